@@ -259,12 +259,16 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
 
 @njit(cache=True, parallel=True)
 def kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, kick, drift, x_ref, poses_now, poses_ref,
-               disp2, from_buf):
+               disp2, from_buf, sync=0.0):
     """from_buf: f = sum of chunk buffers + m g (else the stored f, tq); v += kick a,
     omega += kick alpha; x += drift v.
 
     disp2[i]: squared displacement since the last list build, the largest over the world
-    and every wall frame M (rebuild criterion)."""
+    and every wall frame M (rebuild criterion).
+
+    Returns the kinetic energy (translational + rotational) at the velocities v + sync a,
+    omega + sync alpha taken before the kick: with sync = dt/2 in velocity Verlet these are the
+    synchronised velocities at the time of the forces f (v_{k-1/2} + dt/2 a_k)."""
     n = x.shape[0]
     nch = fbuf.shape[0]
     nw = poses_now.shape[0]
@@ -273,6 +277,7 @@ def kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, kick, drift, x_
     g2 = gvec[2]
     # written out per component, values in locals: the loop over d with array updates in place
     # compiled about 2.5x slower (same arithmetic, same order, bit-identical results)
+    ke = 0.0
     for i in prange(n):
         m = mass[i]
         if from_buf:
@@ -287,6 +292,9 @@ def kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, kick, drift, x_
             f0 = f[i, 0]; f1 = f[i, 1]; f2 = f[i, 2]
             t0 = tq[i, 0]; t1 = tq[i, 1]; t2 = tq[i, 2]
         ii = inertia[i]
+        s0 = v[i, 0] + sync * f0 / m; s1 = v[i, 1] + sync * f1 / m; s2 = v[i, 2] + sync * f2 / m
+        w0 = om[i, 0] + sync * t0 / ii; w1 = om[i, 1] + sync * t1 / ii; w2 = om[i, 2] + sync * t2 / ii
+        ke += 0.5 * (m * (s0 * s0 + s1 * s1 + s2 * s2) + ii * (w0 * w0 + w1 * w1 + w2 * w2))
         v0 = v[i, 0] + kick * f0 / m; v1 = v[i, 1] + kick * f1 / m; v2 = v[i, 2] + kick * f2 / m
         v[i, 0] = v0; v[i, 1] = v1; v[i, 2] = v2
         om[i, 0] += kick * t0 / ii; om[i, 1] += kick * t1 / ii; om[i, 2] += kick * t2 / ii
@@ -305,6 +313,7 @@ def kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, kick, drift, x_
             if s > dd:
                 dd = s
         disp2[i] = dd
+    return ke
 
 
 @njit(cache=True, inline="always")
@@ -361,10 +370,13 @@ def run_steps(k0, check_first, poses, x, v, om, f, tq, radius, mass, inertia, ps
               whist, wreg, wd2, wq, verts, tri_v, tri_n, tri_wall, tri_mu, tri_edges, edge_tris, edge_owner,
               vert_owner, vt_start, vt_idx, const, dt, bounds, span, fbuf, tbuf, wbuf, fimp, fflag, ftouch, ncnt, gvec,
               x_ref,
-              poses_ref, disp2, skin2, face_impulse, face_time, wrench_step, wsum):
+              poses_ref, disp2, skin2, face_impulse, face_time, wrench_step, wsum, wins):
     """Sub-steps k0, k0+1, ... of one advance (poses (n_sub, n_walls, 18) at every sub-step time),
     each: forces at poses[k], wall reduction, wsum += wrench, kick/drift to the next sub-step
     (the last one only half-kicks).  All in compiled code: no Python per step.
+
+    wins (3,) accumulates the window sums of the kinetic energy at the synchronised velocities
+    of each sub-step's force time, and of the particle-particle and particle-wall contact counts.
 
     Stops before step k when the lists need a rebuild (some particle moved more than skin/2
     since the last build, disp2 from the preceding kick_drift) and returns k; returns n_sub
@@ -387,10 +399,18 @@ def run_steps(k0, check_first, poses, x, v, om, f, tq, radius, mass, inertia, ps
         for w in range(wsum.shape[0]):
             for d in range(6):
                 wsum[w, d] += wrench_step[w, d]
+        npp = 0
+        npw = 0
+        for c in range(ncnt.shape[0]):
+            npp += ncnt[c, 0]
+            npw += ncnt[c, 1]
         if k == n_sub - 1:
-            kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, 0.5 * dt, 0.0, x_ref, pk, poses_ref,
-                       disp2, True)
+            ke = kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, 0.5 * dt, 0.0, x_ref, pk, poses_ref,
+                            disp2, True, 0.5 * dt)
         else:
-            kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, dt, dt, x_ref, poses[k + 1], poses_ref,
-                       disp2, True)
+            ke = kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, dt, dt, x_ref, poses[k + 1],
+                            poses_ref, disp2, True, 0.5 * dt)
+        wins[0] += ke
+        wins[1] += npp
+        wins[2] += npw
     return n_sub

@@ -4,10 +4,14 @@
     sim.fill(mass=5.0); sim.settle()
     sim.advance(h, WallTrajectory.constant_acceleration(t0, h, p, q, v, w, a, alpha))
     sim.wrench_end, sim.wrench_mean, sim.kinetic_energy, sim.n_contacts, wall.face_impulse
+    sim.kinetic_energy_mean, sim.n_contacts_mean          # window means over the last advance
 
 ``advance(h)`` takes N = ceil(h / dt) equal sub-steps of h/N (<= the parameter step), the wall
 pose/twist evaluated at every sub-step time.  Wrenches are the force and torque the particles
 exert on the walls about each wall's M origin, world axes (sum over walls for ``wrench_*``).
+Window means (``*_mean``) average the N sub-steps of the last advance, each taken at its force
+time: the kinetic energy at the synchronised velocities v_{k-1/2} + dt/2 a_k, the contact counts
+of the force pass.  End values (``wrench_end``, ``kinetic_energy``, ``n_contacts``) are at t0 + h.
 """
 from __future__ import annotations
 
@@ -52,6 +56,8 @@ class DemSim:
         self.wall_wrench_mean = np.zeros((nw, 6))
         self.n_rebuilds = 0
         self.n_contacts = (0, 0)
+        self.kinetic_energy_mean = 0.0
+        self.n_contacts_mean = (0.0, 0.0)
         if state is None:
             state = DemState.from_particles(np.zeros((0, 3)), np.zeros(0), params.density,
                                             wall_pose=self._identity_poses(), n_faces=self.n_faces)
@@ -151,6 +157,8 @@ class DemSim:
         self.wall_wrench_end = self._wrench_step[:len(self.walls)].copy()
         self.wall_wrench_mean = self.wall_wrench_end.copy()
         self.n_contacts = (int(self._ncnt[:, 0].sum()), int(self._ncnt[:, 1].sum()))
+        self.kinetic_energy_mean = st.kinetic_energy()
+        self.n_contacts_mean = (float(self.n_contacts[0]), float(self.n_contacts[1]))
         st.forces_valid = True
 
     # ------------------------------------------------------------------ stepping
@@ -192,6 +200,7 @@ class DemSim:
         poses = self._poses_for(trajectory, times)
         skin2 = (0.5 * self.skin) ** 2
         wsum = np.zeros_like(self._wrench_step)
+        wins = np.zeros(3)
         g = self._g
         # first half kick with the stored forces, drift, displacement w.r.t. the first sub-step's poses
         kick_drift(st.x, st.v, st.omega, st.force, st.torque, st.mass, st.inertia, self._fbuf, self._tbuf, g,
@@ -206,7 +215,8 @@ class DemSim:
                           wp["tri_edges"], wp["edge_tris"], wp["edge_owner"], wp["vert_owner"], wp["vt_start"],
                           wp["vt_idx"], self._const, dt, self._bounds, self._span, self._fbuf, self._tbuf,
                           self._wbuf, self._fimp, self._fflag, self._ftouch, self._ncnt, g, st.x_ref,
-                          st.wall_pose_ref, self._disp2, skin2, st.face_impulse, st.face_contact_time, self._wrench_step, wsum)
+                          st.wall_pose_ref, self._disp2, skin2, st.face_impulse, st.face_contact_time, self._wrench_step, wsum,
+                          wins)
             if k < n:  # lists out of date before sub-step k: rebuild at its poses, then go on
                 st.wall_pose = poses[k]
                 self._rebuild()
@@ -219,6 +229,8 @@ class DemSim:
         self.wall_wrench_end = self._wrench_step[:nw].copy()
         self.wall_wrench_mean = (wsum / n)[:nw]
         self.n_contacts = (int(self._ncnt[:, 0].sum()), int(self._ncnt[:, 1].sum()))
+        self.kinetic_energy_mean = float(wins[0] / n)
+        self.n_contacts_mean = (float(wins[1] / n), float(wins[2] / n))
         self.last_dt = dt
         return self
 

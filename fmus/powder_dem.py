@@ -29,7 +29,8 @@ of DemSim.settle), the clock is set to the start time and the wall-contact map z
 
 Outputs: ``wrench.force.*`` / ``wrench.torque.*`` the wrench on the mould (F, T about M's
 origin, world axes) averaged over the sub-steps of the last step (connect this one),
-``wrench_end.*`` its value at the step's end, ``kinetic_energy``, ``contacts.*``,
+``wrench_end.*`` its value at the step's end, ``kinetic_energy`` and ``contacts.*`` at the step's
+end, ``kinetic_energy_mean`` and ``contacts_mean.*`` their means over the step's sub-steps,
 ``interface_work`` = -int (F.v + T.omega) dt into the powder with the mean wrench and the
 mean wall twist over the sub-steps (h F_mean . twist_mean per step), and
 ``ring.contact_<deg>`` the relative wall contact (master.thickness: compressive normal
@@ -149,6 +150,12 @@ class PowderDEM(RobomouldSlave):
                      description="number of particle-particle contacts at the end of the last step")
         self.integer("contacts.particle_wall", causality="output",
                      description="number of particle-wall contacts at the end of the last step")
+        self.real("kinetic_energy_mean", causality="output", unit="J",
+                  description="kinetic energy averaged over the sub-steps of the last step (synchronised velocities)")
+        self.real("contacts_mean.particle_particle", causality="output", unit="1",
+                  description="particle-particle contacts averaged over the sub-steps of the last step")
+        self.real("contacts_mean.particle_wall", causality="output", unit="1",
+                  description="particle-wall contacts averaged over the sub-steps of the last step")
         self.integer("particles", causality="output", description="number of particles")
         self.real("interface_work", causality="output", unit="J",
                   description="work flowing into the powder through the mould, -int (F.v + T.w) dt")
@@ -233,6 +240,9 @@ class PowderDEM(RobomouldSlave):
         self["kinetic_energy"] = float(sim.kinetic_energy)
         self["contacts.particle_particle"] = int(sim.n_contacts[0])
         self["contacts.particle_wall"] = int(sim.n_contacts[1])
+        self["kinetic_energy_mean"] = float(sim.kinetic_energy_mean)
+        self["contacts_mean.particle_particle"] = float(sim.n_contacts_mean[0])
+        self["contacts_mean.particle_wall"] = float(sim.n_contacts_mean[1])
         self["particles"] = int(sim.state.n)
 
     # ------------------------------------------------------------------ step
@@ -345,6 +355,7 @@ class PowderDEM(RobomouldSlave):
         st = sim.state
         row = {"time": t_end, "wrench_mean": sim.wrench_mean, "wrench_end": sim.wrench_end,
                "kinetic_energy": sim.kinetic_energy, "contacts": np.array(sim.n_contacts, dtype=np.int64),
+               "kinetic_energy_mean": sim.kinetic_energy_mean, "contacts_mean": np.array(sim.n_contacts_mean),
                "interface_work": self["interface_work"], "mould_pose": self._wall[:7]}
         # per-step rows are buffered and written in blocks: one resize per dataset and block
         self._step_rows.append({k: np.array(v, copy=True) for k, v in row.items()})
@@ -419,6 +430,8 @@ class PowderDEM(RobomouldSlave):
         _series(s, "wrench_end", (6,), "N, N m", "world", "(F, T about M's origin) on the mould, step end")
         _series(s, "kinetic_energy", (), "J", "-", "particle kinetic energy")
         _series(s, "contacts", (2,), "-", "-", "(particle-particle, particle-wall) contacts", dtype=np.int64)
+        _series(s, "kinetic_energy_mean", (), "J", "-", "particle kinetic energy, step mean over the sub-steps")
+        _series(s, "contacts_mean", (2,), "-", "-", "(particle-particle, particle-wall) contacts, step mean")
         _series(s, "interface_work", (), "J", "-", "work into the powder, -int (F.v + T.w) dt")
         _series(s, "mould_pose", (7,), "m, -", "world", "wall position and quaternion (w,x,y,z) at the step end")
         w = f.create_group("wall_contact")
@@ -458,6 +471,7 @@ class PowderDEM(RobomouldSlave):
         sim = self.sim
         return {"dem": sim.get_state(), "wrench_end": sim.wall_wrench_end.copy(),
                 "wrench_mean": sim.wall_wrench_mean.copy(), "n_contacts": tuple(sim.n_contacts),
+                "ke_mean": sim.kinetic_energy_mean, "n_contacts_mean": tuple(sim.n_contacts_mean),
                 "wall": self._wall.copy(), "pos": dict(self._pos)}
 
     def set_model_state(self, s):
@@ -468,6 +482,8 @@ class PowderDEM(RobomouldSlave):
         sim.wall_wrench_end = s["wrench_end"]
         sim.wall_wrench_mean = s["wrench_mean"]
         sim.n_contacts = tuple(s["n_contacts"])
+        sim.kinetic_energy_mean = s["ke_mean"]
+        sim.n_contacts_mean = tuple(s["n_contacts_mean"])
         self._wall = s["wall"]
         self._pos = dict(s["pos"])
         self._ring_cache = (-1, None)

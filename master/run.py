@@ -65,6 +65,8 @@ def series_layout() -> tuple[dict[str, list[str]], dict[str, str]]:
                              + [f"powder.wrench_end.torque.{c}" for c in XYZ],
         "powder/kinetic_energy": ["powder.kinetic_energy"],
         "powder/contacts": ["powder.contacts.particle_particle", "powder.contacts.particle_wall"],
+        "powder/kinetic_energy_mean": ["powder.kinetic_energy_mean"],
+        "powder/contacts_mean": ["powder.contacts_mean.particle_particle", "powder.contacts_mean.particle_wall"],
         "interface/work_robot": ["robot.interface_work"],
         "interface/work_powder": ["powder.interface_work"],
         "interface/energy_residual_step": ["master.energy_residual"],

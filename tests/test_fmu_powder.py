@@ -209,6 +209,10 @@ def test_outputs_equal_dem_called_directly(fmu):
         assert np.array_equal(got[:-36], want[:-36]), k
         assert np.allclose(got[-36:], want[-36:], rtol=1e-12, atol=1e-12), k
         assert s.get_value("contacts.particle_wall") == sim.n_contacts[1]
+        assert s.get_value("kinetic_energy_mean") == sim.kinetic_energy_mean
+        assert s.get_value("contacts_mean.particle_particle") == sim.n_contacts_mean[0]
+        assert s.get_value("contacts_mean.particle_wall") == sim.n_contacts_mean[1]
+    assert 0.0 < sim.n_contacts_mean[1]  # the rolling bed touches the wall: the comparison is not 0 == 0
     s.terminate()
 
 
