@@ -25,6 +25,7 @@ COMMANDS: dict[str, str] = {
     "compare": "compare_cmd",
     "sweep": "sweep_cmd",
     "build-fmus": "build_fmus_cmd",
+    "drum": "drum_cmd",
 }
 
 
