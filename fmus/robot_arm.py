@@ -65,8 +65,34 @@ class RobotArm(RobomouldSlave):
         self.real("interface_work", causality="output", unit="J",
                   description="work flowing into the robot through the mould, int (F.v + T.w) dt")
         self.sim = None
+        # Initial unknowns are computed in initialisation mode: an importer may read the outputs
+        # before exitInitializationMode (libcosim does, to propagate initial values), and then
+        # sees the initial state the parameters set so far give, not the declared start values.
+        self._preview_key = None
+        for var in self.vars.values():
+            m = self.meta.get(var.name)
+            if m is not None and m.causality == "output":
+                var.getter = (lambda n=var.name: self._output(n))
+
+    def _output(self, name):
+        if not self._initialized and self._failure is None:
+            key = tuple(repr(self[p]) for p, m in self.meta.items() if m.causality == "parameter")
+            if key != self._preview_key:
+                self._preview_key = key
+                try:
+                    self._build(quiet=True)
+                    self.sim.reset(float(self._t))
+                    self._publish()
+                except Exception:  # reported by exitInitializationMode, which builds again
+                    self.sim = None
+        return self._val[name]
 
     def model_setup(self, t0):
+        self._build(quiet=False)
+        self.sim.reset(float(t0))
+        self._publish()
+
+    def _build(self, quiet: bool):
         values = {p: self[p] for p in self.meta}
         try:
             self.scenario = scenario_from_values(values, "RobotArm")
@@ -81,11 +107,9 @@ class RobotArm(RobomouldSlave):
                 self.sim = make_robot(self.scenario)
             except Exception as e:
                 raise ValueError(translate_error(str(e), "RobotArm")) from None
-        for w in caught:
+        for w in caught if not quiet else ():
             self.log(f"{self.instance_name}: warning: {translate_error(str(w.message), 'RobotArm')}",
                      status=_status("warning"))
-        self.sim.reset(float(t0))
-        self._publish()
 
     def model_step(self, t, h):
         w = np.concatenate([self.vec("wrench.force"), self.vec("wrench.torque")])
