@@ -117,12 +117,14 @@ def load_run(run_dir: str | Path) -> SimulatedRun:
     except ScenarioError as e:
         raise UserError(f"run folder {str(d)!r}: its scenario is invalid: {e}") from None
     half = 0.5 * sc.mould.liner_length_m
-    grid, gv = read_points_csv(d / "thickness.csv", "relative_thickness", axial_range=(-half, half))
+    # simulated relative thickness is 0 where the powder never touched the wall
+    grid, gv = read_points_csv(d / "thickness.csv", "relative_thickness", positive="zero", axial_range=(-half, half))
     if as_grid(grid, gv) is None:
         raise UserError(f"{d / 'thickness.csv'}: the points are not a full axial x angle product grid")
     ring = rv = None
     if (d / "ring.csv").is_file():
-        ring, rv = read_points_csv(d / "ring.csv", "relative_thickness", axial_range=(-half, half))
+        ring, rv = read_points_csv(d / "ring.csv", "relative_thickness", positive="zero",
+                                   axial_range=(-half, half))
     return SimulatedRun(grid, gv, ring, rv, sc.mould.liner_radius_m, sc.mould.liner_length_m, src)
 
 

@@ -194,8 +194,9 @@ def run_metrics(run_dir: str | Path) -> dict[str, float]:
     for name in ("thickness.csv", "ring.csv"):
         if not (d / name).is_file():
             raise UserError(f"run folder {d} has no {name}: the run function did not write it")
-    _, g = read_points_csv(d / "thickness.csv", "relative_thickness")
-    rp, r = read_points_csv(d / "ring.csv", "relative_thickness")
+    # a wall zone the powder never touched has relative thickness 0 (a hole in the part): valid
+    _, g = read_points_csv(d / "thickness.csv", "relative_thickness", positive="zero")
+    rp, r = read_points_csv(d / "ring.csv", "relative_thickness", positive="zero")
     return thickness_metrics(g, rp, r)
 
 
@@ -221,6 +222,8 @@ def execute_run(run_fn, scenario_toml: str, run_dir: str, key: str, threads: int
         if "resume" in params and (d / RUN_CHECKPOINT).is_file():
             kwargs["resume"] = True
         fn(sc, d, **kwargs)
+        import numba
+        info["numba_threads"] = numba.get_num_threads()
         metrics = run_metrics(d)
         wall = time.perf_counter() - t0
         from master.provenance import robomould_version

@@ -340,11 +340,12 @@ def write_points_csv(path: str | Path, points: Points, values, column: str = "re
     return p
 
 
-def read_points_csv(path: str | Path, column: str, positive: bool = True,
+def read_points_csv(path: str | Path, column: str, positive: bool | str = True,
                     axial_range: tuple[float, float] | None = None,
                     angle_range: tuple[float, float] = (-360.0, 360.0)) -> tuple[Points, np.ndarray]:
     """Read ``axial_m,angle_deg,<column>`` strictly.  A missing column, a non-numeric or
-    non-finite cell, a value <= 0 (``positive``), an axial position outside ``axial_range``
+    non-finite cell, a value <= 0 (``positive`` True) or < 0 (``positive="zero"``: a simulated
+    relative thickness is 0 where the powder never touched the wall), an axial position outside ``axial_range``
     (the cylindrical part), an angle outside ``angle_range`` or a repeated point (angles
     mod 360) is a :class:`UserError` naming the file's line, the column and the value."""
     p = Path(path)
@@ -384,7 +385,9 @@ def read_points_csv(path: str | Path, column: str, positive: bool = True,
             if j == 1 and not (angle_range[0] <= x <= angle_range[1]):
                 raise UserError(f"{p}: line {ln}, column angle_deg: {cell} deg, allowed "
                                 f"[{angle_range[0]:g}, {angle_range[1]:g}] deg")
-            if j == 2 and positive and x <= 0:
+            if j == 2 and positive == "zero" and x < 0:
+                raise UserError(f"{p}: line {ln}, column {c}: {cell!r} must be >= 0")
+            elif j == 2 and positive is True and x <= 0:
                 raise UserError(f"{p}: line {ln}, column {c}: {cell!r} must be > 0")
             data[k, j] = x
     if len(data) == 0:

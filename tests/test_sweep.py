@@ -152,6 +152,43 @@ def test_local_cluster_sweep_failure_retry_resume_and_measured(tmp_path, capsys)
                [o.metrics.get("cv") for o in res.outcomes if o.status == "done"]
 
 
+def test_real_cosimulation_sweep_on_two_workers(tmp_path):
+    """The default run function, the full co-simulation (both FMUs through fmpy), on a
+    LocalCluster of 2 single-threaded workers: a tiny liner (1 kg of powder, 60 ms) at two
+    rocking angles.  Each run folder is a complete main-job result, made in its own worker."""
+    import h5py
+    from distributed import Client, LocalCluster
+    tiny = {"powder.mass_kg": 1.0, "cosim.end_time_s": 0.06, "cosim.settle_time_s": 0.2,
+            "cosim.output_interval_s": 0.01, "cosim.checkpoint_interval_s": 0.03}
+    base = Scenario.load(overrides=tiny)
+    out = tmp_path / "real"
+    sets = [parse_set("motion.rocking_angle_deg=4,8")]
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+            Client(cluster) as client:
+        res = run_sweep(base, sets, out, client=client, progress=False, figures=False)
+    assert not res.failed, [o.error for o in res.failed]
+    rows = read_csv(out / "sweep.csv")
+    assert [r["status"] for r in rows] == ["done", "done"]
+    pids, q5 = set(), {}
+    for r in rows:
+        d = out / r["run_dir"]
+        done = json.loads((d / "done.json").read_text())
+        pids.add(done["pid"])
+        assert done["numba_threads"] == 1
+        # 60 ms: the bed has touched only the lower wall, so some grid points read 0
+        assert 0 <= float(r["min_max_ratio"]) < 1 and 0 < float(r["cv"]) < 10
+        with h5py.File(d / "results.h5", "r") as f:
+            t = f["time"][:]
+            assert t[-1] == pytest.approx(0.06)
+            assert f["robot/tau"].shape == (len(t), 6) and np.all(np.isfinite(f["powder/wrench"][:]))
+            # the bed's weight is on the mould: |F| near 1 kg x g after settling
+            assert np.linalg.norm(f["powder/wrench"][-1, :3]) == pytest.approx(9.81, rel=0.3)
+            sc = Scenario.from_toml_text(f.attrs["scenario"], "results")
+            q5[sc.motion.rocking_angle_deg] = f["robot/q"][:, 4]
+    assert os.getpid() not in pids and len(pids) == 2  # both workers ran one each
+    assert not np.allclose(q5[4.0], q5[8.0])  # the swept key reached the robot FMU
+
+
 def _free_port() -> int:
     with socket.socket() as s:
         s.bind(("127.0.0.1", 0))

@@ -152,6 +152,20 @@ def test_tables_metrics_and_csv_round_trip(tmp_path, meshes):
     assert np.allclose(p2.axial_m, gp.axial_m) and np.allclose(v2, gv, rtol=1e-8)
 
 
+def test_simulated_tables_may_read_zero_where_no_powder_came(tmp_path):
+    """A wall zone the powder never touched has relative thickness 0: read as valid for a
+    simulated table (positive="zero"), refused for a measurement (> 0), negative refused always."""
+    f = tmp_path / "t.csv"
+    f.write_text("axial_m,angle_deg,relative_thickness\n0,0,0\n0,90,2\n")
+    _, v = read_points_csv(f, "relative_thickness", positive="zero")
+    assert list(v) == [0.0, 2.0]
+    with pytest.raises(UserError, match=r"line 2, column relative_thickness: '0' must be > 0"):
+        read_points_csv(f, "relative_thickness")
+    f.write_text("axial_m,angle_deg,relative_thickness\n0,0,-0.5\n")
+    with pytest.raises(UserError, match=r"'-0.5' must be >= 0"):
+        read_points_csv(f, "relative_thickness", positive="zero")
+
+
 def test_profile_zones_first_harmonic():
     th = np.arange(0, 360, 10.0)
     z = profile_zones(th, 1 + 0.2 * np.cos(np.radians(th - 123.0)))
