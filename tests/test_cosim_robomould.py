@@ -1,0 +1,209 @@
+"""Convergence of the robomould co-simulation in the coupling interval.
+
+A deterministic case first: RobotArm coupled to the LumpedLoad FMU (a 5 kg point mass on a
+spring-damper anchored in the mould, fmus/lumped_load.py) through exactly the connections
+of the powder (master.run.connect_robomould).  Against a fine-interval reference, the error
+of the J5/J6 drive torques and of the load's position falls as h^1 with zero-order hold and
+h^2 with linear extrapolation; the adaptive (energy-residual) interval reaches a torque
+error target with fewer steps than the fixed interval that reaches it.  Then the powder
+itself: a tiny bed (see POWDER_TINY) at halving intervals against its seed noise floor.
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from fmus.params import start_values
+from master.cosim import Adaptive, Jacobi, System
+from master.observers import MemoryObserver
+from master.run import connect_robomould
+from master.scenario import Scenario
+
+TORQUES = ["robot.joint.tau5", "robot.joint.tau6"]
+LOAD_X = [f"load.load.position.{c}" for c in "xyz"]
+
+
+@pytest.fixture(scope="module")
+def fmus(tmp_path_factory):
+    from fmus.build import build_fmu
+    out = tmp_path_factory.mktemp("robot_load_fmus")
+    return {"RobotArm": build_fmu("fmus.robot_arm:RobotArm", out),
+            "LumpedLoad": build_fmu("fmus.lumped_load:LumpedLoad", out)}
+
+
+def robot_load_system(fmus, scenario: Scenario, load: dict, one_way: bool = False) -> System:
+    s = System()
+    s.add_fmu("robot", fmus["RobotArm"], start_values(scenario, "RobotArm"), logging_on=False)
+    s.add_fmu("load", fmus["LumpedLoad"], load)
+    connect_robomould(s, powder="load", one_way=one_way)
+    return s
+
+
+def sampled(system, extrapolation, interval, end, sample):
+    """(J5/J6 torques [N m], load position [m]) at a fixed sampling rate, and the run result."""
+    obs = MemoryObserver(TORQUES + LOAD_X, interval=sample)
+    res = system.run(Jacobi(extrapolation=extrapolation), interval=interval, end=end, observers=[obs])
+    return np.column_stack([obs[n] for n in TORQUES]), np.column_stack([obs[n] for n in LOAD_X]), res
+
+
+# --------------------------------------------------------------------------- the clean order
+# The robot integrates with internal steps of 1/16 ms, a divisor of every interval, so its own
+# discretisation is the same in every run and the coupling is the only error that changes.
+H_ROBOT = 6.25e-5
+ORDER_INTERVALS = [0.004, 0.002, 0.001, 0.0005]
+FIT = slice(1, None)      # fitted over 2, 1, 0.5 ms (see test_lumped_load_clean_order)
+END = 0.512               # 128 intervals of 4 ms, from the rest at the start of a half-rock
+LOAD = {"load.initial_offset.x": 0.03, "load.initial_offset.z": 0.02}   # a free 2 Hz oscillation too
+
+
+@pytest.fixture(scope="module")
+def order_runs(fmus):
+    sc = Scenario.load(overrides={"robot.internal_step_s": H_ROBOT})
+    system = robot_load_system(fmus, sc, LOAD)
+    ref = sampled(system, "linear", H_ROBOT, END, ORDER_INTERVALS[0])
+    runs = {ex: [sampled(system, ex, h, END, ORDER_INTERVALS[0]) for h in ORDER_INTERVALS]
+            for ex in ("zoh", "linear")}
+    one_way = sampled(robot_load_system(fmus, sc, LOAD, one_way=True), "linear", 0.002, END, ORDER_INTERVALS[0])
+    return ref, runs, one_way
+
+
+def errors(run, ref):
+    """max over the samples of |tau5 - ref|, |tau6 - ref| [N m] and |x_load - ref| [m]."""
+    tau, x, _ = run
+    return np.array([np.max(np.abs(tau[:, 0] - ref[0][:, 0])), np.max(np.abs(tau[:, 1] - ref[0][:, 1])),
+                     np.max(np.linalg.norm(x - ref[1], axis=1))])
+
+
+@pytest.mark.parametrize("extrapolation,expected", [("zoh", 1.0), ("linear", 2.0)])
+def test_lumped_load_clean_order(order_runs, extrapolation, expected):
+    """Global error order over halving intervals: 1 for zero-order hold, 2 for linear
+    extrapolation (the FMUs hold inputs; linear = the extrapolated midpoint value), +-0.15 as
+    for the oscillator.  The fit leaves out 4 ms: J5's servo (8 Hz, damping 1, closed-loop rate
+    50 /s) keeps the J5 torque under linear extrapolation out of the asymptotic range above
+    ~2 ms (its error / h^2 grows by 1.7, 1.2, 1.04 per halving from 8 ms: local orders 1.3,
+    1.7, 1.9, then 2); everything else is asymptotic from 8 ms.  The reference interval is
+    1/16 ms: its own zoh error biases the zoh fit by about +0.05."""
+    ref, runs, _ = order_runs
+    e = np.array([errors(r, ref) for r in runs[extrapolation]])
+    h = np.array(ORDER_INTERVALS)
+    orders = [np.polyfit(np.log(h[FIT]), np.log(e[FIT, j]), 1)[0] for j in range(3)]
+    print(f"{extrapolation}: errors (tau5 N m, tau6 N m, load m) per interval {h.tolist()}:\n{e}\n"
+          f"fitted orders {np.round(orders, 3)}")
+    assert orders == pytest.approx([expected] * 3, abs=0.15)
+    assert np.all(e[-1] < e[0])
+    if extrapolation == "linear":
+        assert np.all(e[-1] < np.array([errors(r, ref) for r in runs["zoh"]])[-1] / 10)
+
+
+def test_two_way_coupling_changes_the_torques_beyond_the_coupling_error(order_runs):
+    """One-way (robot ignores the load's wrench): J5 misses the load's weight times its lever
+    (49 N x about 1 m), J6 its moment about the mould axis; the load itself barely moves
+    differently (the servo holds the mould within a millimetre either way)."""
+    ref, runs, one_way = order_runs
+    coupling_err = errors(runs["linear"][1], ref)        # 2 ms, the default interval
+    d = errors(one_way, ref)
+    print(f"one-way vs two-way: tau5 {d[0]:.3g} N m, tau6 {d[1]:.3g} N m, load {d[2]:.3g} m; "
+          f"coupling error at 2 ms {coupling_err}")
+    assert d[0] > 20.0 and d[1] > 1.0                    # tens of N m on J5, N m on J6
+    assert np.all(d[:2] > 1e3 * coupling_err[:2])
+    assert d[2] < 2e-3
+
+
+# --------------------------------------------------------------------------- adaptive vs fixed
+ADAPT_LOAD = {"load.stiffness": 5.0 * (2 * math.pi * 5.0) ** 2,          # 5 Hz,
+              "load.damping": 2 * 0.2 * 5.0 * 2 * math.pi * 5.0,        # damping ratio 0.2: a transient
+              "load.initial_offset.x": 0.05, "load.initial_offset.z": 0.05}   # that decays in ~0.2 s
+ADAPT_END, ADAPT_SAMPLE, TARGET_NM = 2.0, 0.032, 0.08
+
+
+def test_adaptive_interval_reaches_the_torque_target_with_fewer_steps(fmus):
+    """Target: max error of the J5 and J6 torques 0.08 N m over 2 s (linear extrapolation,
+    reference 0.5 ms).  The fixed interval that reaches it is 1 ms (2000 steps; 2 ms = 1000
+    steps misses it); the adaptive interval (energy residual 1e-5 J per step, 0.5 ... 32 ms)
+    reaches it with fewer steps than even the 2 ms run: small steps while the load rings,
+    large ones once it has settled."""
+    sc = Scenario.load()                          # robot internal step 0.5 ms
+    system = robot_load_system(fmus, sc, ADAPT_LOAD)
+    ref = sampled(system, "linear", 5e-4, ADAPT_END, ADAPT_SAMPLE)
+
+    def torque_error(run):
+        return float(np.max(np.abs(run[0] - ref[0])))
+    fixed = {h: sampled(system, "linear", h, ADAPT_END, ADAPT_SAMPLE) for h in (0.002, 0.001)}
+    ad = sampled(system, "linear", Adaptive(initial=1e-3, tolerance=1e-5, h_min=5e-4, h_max=ADAPT_SAMPLE),
+                 ADAPT_END, ADAPT_SAMPLE)
+    ef = {h: torque_error(r) for h, r in fixed.items()}
+    ea, n_ad = torque_error(ad), ad[2].steps
+    iv = ad[2].stats.intervals
+    print(f"target {TARGET_NM} N m: fixed 2 ms {fixed[0.002][2].steps} steps error {ef[0.002]:.3g}, fixed 1 ms "
+          f"{fixed[0.001][2].steps} steps error {ef[0.001]:.3g}; adaptive {n_ad} steps error {ea:.3g} "
+          f"(intervals {min(iv) * 1e3:.3g} .. {max(iv) * 1e3:.3g} ms)")
+    assert ef[0.002] > TARGET_NM >= ef[0.001]          # 1 ms is the fixed interval that reaches the target
+    assert ea <= TARGET_NM
+    assert n_ad < fixed[0.002][2].steps < fixed[0.001][2].steps
+    assert ad[2].end_tick == 2_000_000_000
+
+
+# --------------------------------------------------------------------------- the powder itself
+#: ~10 spheres of 30 mm in a short coarse liner; DEM step 0.25 ms divides every interval, so
+#: sub-stepping does not change the DEM step between runs (the robot's 0.5 ms does too)
+POWDER_TINY = {"powder.particle_radius_m": 0.03, "powder.mass_kg": 1.0, "powder.restitution": 0.3,
+               "powder.rolling_model": "epsd2", "powder.rolling_friction": 0.1, "cosim.settle_time_s": 0.1,
+               "mould.liner_length_m": 0.2, "mould.mesh_segments": 12, "powder.time_step_s": 2.5e-4}
+J5_LEVER_M = 0.965    # J5 axis to M's origin: d6 0.215 m + flange offset 0.75 m (docs/robot.md)
+
+
+def powder_study(tmp_path, overrides, intervals, seeds):
+    import functools
+
+    from master.converge import plot, study, write_table
+    from master.run import run_scenario
+    sc = Scenario.load(overrides=overrides)
+    run = functools.partial(run_scenario, fmu_dir=tmp_path / "fmus")
+    res = study(sc, intervals, tmp_path, seeds=seeds, run=run)
+    write_table(res, tmp_path / "converge.csv")
+    plot(res, tmp_path / "converge.png")
+    for k, d in res.differences().items():
+        vals = " ".join(f"{m[k]:.6g}" for m in res.metrics) if np.ndim(res.metrics[0][k]) == 0 else "(profile)"
+        print(f"{k:15s} {vals} | diffs {' '.join(f'{x:.3g}' for x in d)} | seed noise {res.noise[k]:.3g}")
+    return res
+
+
+def check_powder_study(res, default=0.002):
+    diffs, conv = res.differences(), res.converged_from(noise_factor=2.0)
+    print("converged from:", conv)
+    # every metric (mean/RMS wrench, J5/J6 torque RMS, ring profile) has converged to within the
+    # granular noise floor from the default interval on
+    for k in diffs:
+        assert conv[k] is not None and conv[k] >= default, (k, diffs[k], res.noise[k])
+    # the deterministic robot-side response converges: the J6 torque RMS differences shrink
+    d6 = diffs["tau6_rms_Nm"]
+    assert all(a > b for a, b in zip(d6, d6[1:])), d6
+    # two-way coupling: J5 carries the powder's weight on its lever (the servo adds it), which
+    # the one-way run misses entirely; the powder itself does not notice (robot holds the mould)
+    fine = res.metrics[-1]
+    extra = fine["tau5_rms_Nm"] - res.one_way["tau5_rms_Nm"]
+    print(f"two-way - one-way: tau5 RMS {extra:.3g} N m (powder force {fine['force_mean_N']:.3g} N x "
+          f"{J5_LEVER_M} m = {fine['force_mean_N'] * J5_LEVER_M:.3g} N m)")
+    assert 0.6 * fine["force_mean_N"] * J5_LEVER_M < extra < 1.05 * fine["force_mean_N"] * J5_LEVER_M
+    assert extra > 100 * res.noise["tau5_rms_Nm"]
+    assert abs(fine["force_mean_N"] - res.one_way["force_mean_N"]) < 2 * res.noise["force_mean_N"]
+
+
+def test_tiny_powder_converges_in_the_interval_to_the_seed_noise_floor(tmp_path):
+    """8, 4, 2, 1 ms on the tiny bed for 0.4 s (the start of a half-rock), 3 seeds at 2 ms, one-way run."""
+    res = powder_study(tmp_path, dict(POWDER_TINY, **{"cosim.end_time_s": 0.4}), [0.008, 0.004, 0.002, 0.001], 3)
+    check_powder_study(res)
+    assert (tmp_path / "converge.png").is_file()
+    assert (tmp_path / "converge.csv").read_text().splitlines()[-2].startswith("noise_floor")
+
+
+@pytest.mark.slow
+def test_small_powder_bed_converges_over_two_seconds(tmp_path):
+    """The same study on a bed of ~270 spheres of 10 mm over 2 s (about 15 min on 2 cores)."""
+    small = dict(POWDER_TINY, **{"powder.particle_radius_m": 0.01, "powder.rolling_friction": 0.1,
+                                 "mould.liner_length_m": 0.4, "mould.mesh_segments": 24,
+                                 "cosim.settle_time_s": 0.5, "cosim.end_time_s": 2.0})
+    res = powder_study(tmp_path, small, [0.008, 0.004, 0.002, 0.001], 3)
+    check_powder_study(res)
