@@ -116,9 +116,13 @@ class ConvergenceStudy:
 def study(scenario: Scenario, intervals: Sequence[float], out_dir: Path, *, seeds: int = 2,
           reference: float | None = None, one_way: bool = True, skip_s: float = 0.0,
           run: Callable | None = None, progress: bool = False) -> ConvergenceStudy:
-    """Run the study (each run in out_dir/<label>); returns the table."""
+    """Run the study (each run in out_dir/<label>, the FMUs built once into out_dir/fmus);
+    returns the table.  ``run(scenario, dir, progress=, one_way=)`` defaults to the main job."""
     if run is None:
-        from master.run import run_scenario as run
+        import functools
+
+        from master.run import run_scenario
+        run = functools.partial(run_scenario, fmu_dir=Path(out_dir) / "fmus")
     intervals = sorted((float(h) for h in intervals), reverse=True)
     if len(intervals) < 3:
         raise UserError(f"converge: {len(intervals)} intervals given; at least 3 are needed for an order")

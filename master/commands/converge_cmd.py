@@ -23,6 +23,8 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    import numpy as np
+
     from master.commands.run_cmd import parse_sets
     from master.converge import plot, study, write_table
     from master.errors import UserError
@@ -37,5 +39,15 @@ def run(args) -> int:
     plot(res, out / "converge.png")
     for k, d in res.differences().items():
         print(f"{k:16s} diffs " + " ".join(f"{x:.3g}" for x in d) + f"   noise {res.noise.get(k, float('nan')):.3g}")
-    print(f"converged from (interval): {res.converged_from()}")
+    conv = res.converged_from()
+    print(f"converged from (interval): {conv}")
+    ref = args.reference if args.reference is not None else sc.cosim.coupling_interval_s
+    bad = [k for k, h in conv.items() if h is None or h < ref]
+    print(f"reference interval {ref:g} s: " + ("inside the converged range of every metric" if not bad else
+                                                "NOT converged (successive difference above 2x the seed noise) for "
+                                                + ", ".join(bad)))
+    if res.one_way is not None:
+        print("one-way minus two-way (finest interval): " + ", ".join(
+            f"{k} {float(np.mean(np.asarray(res.one_way[k]) - np.asarray(res.metrics[-1][k]))):.3g}"
+            for k in res.differences() if k != "ring_profile"))
     return 0
