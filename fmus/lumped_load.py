@@ -11,18 +11,15 @@ It has the **same interface as PowderDEM** for the coupling: the 19 mould inputs
 ``mould.position.*``, ``mould.quaternion.{w,x,y,z}``, ``mould.velocity.*``,
 ``mould.angular_velocity.*``, ``mould.acceleration.*``, ``mould.angular_acceleration.*``
 (the accelerations are accepted and unused: the load's dynamics needs only the anchor's
-position and velocity) and the wrench outputs ``wrench.force.*``, ``wrench.torque.*``, so
+position and velocity) and, as PowderDEM, ``wrench.force.*``, ``wrench.torque.*`` = the
+**mean over the last step** (impulse / h; before the first step the value at t0) and
+``wrench_end.*`` = the value at the communication point (computed from the state and the
+current inputs when read: direct feedthrough, declared in the model structure).  So
 ``master.run.connect_robomould(system, powder="load")`` couples it to RobotArm exactly as the
-powder is coupled.  Differences from PowderDEM, both needed for a clean order in the interval:
-
-- the wrench is the value **at the communication point**, computed from the load's state and
-  the current inputs when read (direct feedthrough, declared in the model structure), not
-  the step mean: a step mean read as a point value lags by h/2 and turns linear
-  extrapolation back into a first-order scheme; the step mean is output as
-  ``wrench_mean.*``;
-- within a step the inputs are held (as every pythonfmu FMU holds them) and the linear ODE
-  is integrated exactly (matrix exponential about the held anchor's fixed point), so the
-  coupling is the only error source.
+powder is coupled (step-mean connections, see master/algorithms.py).  Within a step the
+inputs are held (as every pythonfmu FMU holds them) and the linear ODE is integrated
+exactly (matrix exponential about the held anchor's fixed point), so the coupling is the
+only error source.
 
 Other outputs: ``load.position.*``, ``load.velocity.*`` [world], ``interface_work`` =
 -∫ F·v_a dt (work flowing into the load through the mould, the power-bond sign of PowderDEM).
@@ -90,23 +87,26 @@ class LumpedLoad(RobomouldSlave):
                     description="acceleration of M's origin (accepted for PowderDEM's interface; unused)")
         self.vector("mould.angular_acceleration", causality="input", unit="rad/s2", lo=-1e6, hi=1e6,
                     description="angular acceleration of M (accepted for PowderDEM's interface; unused)")
-        self.vector("wrench.force", causality="output", unit="N", depends_on=POSE_INPUTS,
+        self.vector("wrench.force", causality="output", unit="N",
+                    description="force of the load on the mould, mean over the last step, world")
+        self.vector("wrench.torque", causality="output", unit="N.m",
+                    description="torque of the load on the mould about M's origin, mean over the last step")
+        self.vector("wrench_end.force", causality="output", unit="N", depends_on=POSE_INPUTS,
                     description="force of the load on the mould at the communication point, world")
-        self.vector("wrench.torque", causality="output", unit="N.m", depends_on=POSE_INPUTS,
+        self.vector("wrench_end.torque", causality="output", unit="N.m", depends_on=POSE_INPUTS,
                     description="torque of the load on the mould about M's origin at the communication point")
-        self.vector("wrench_mean.force", causality="output", unit="N",
-                    description="force of the load on the mould, mean over the last step")
-        self.vector("wrench_mean.torque", causality="output", unit="N.m",
-                    description="torque about M's origin, mean over the last step (about the held anchor)")
         self.vector("load.position", causality="output", unit="m", description="position of the load, world")
         self.vector("load.velocity", causality="output", unit="m/s", description="velocity of the load, world")
         self.real("interface_work", causality="output", unit="J",
                   description="work flowing into the load through the mould, -int F.v_anchor dt")
         self.x = self.v = None
+        self._stepped = False      # before the first step, wrench.* shows the value at t0
         self._phi: dict[float, np.ndarray] = {}
         # feedthrough outputs are computed from the current state and inputs whenever read
-        live = {f"wrench.force.{c}": ("F", i) for i, c in enumerate(XYZ)}
-        live.update({f"wrench.torque.{c}": ("T", i) for i, c in enumerate(XYZ)})
+        live = {f"wrench_end.force.{c}": ("F", i) for i, c in enumerate(XYZ)}
+        live.update({f"wrench_end.torque.{c}": ("T", i) for i, c in enumerate(XYZ)})
+        live.update({f"wrench.force.{c}": ("F", i, "mean") for i, c in enumerate(XYZ)})
+        live.update({f"wrench.torque.{c}": ("T", i, "mean") for i, c in enumerate(XYZ)})
         live.update({f"load.position.{c}": ("x", i) for i, c in enumerate(XYZ)})
         live.update({f"load.velocity.{c}": ("v", i) for i, c in enumerate(XYZ)})
         for vr, var in self.vars.items():
@@ -137,7 +137,9 @@ class LumpedLoad(RobomouldSlave):
         f = k * (x - pa) + c * (v - va)
         return {"F": f, "T": np.cross(r, f), "x": x, "v": v}
 
-    def _live_value(self, what: str, i: int) -> float:
+    def _live_value(self, what: str, i: int, mean: str | None = None) -> float:
+        if mean and self._stepped:
+            return self[f"wrench.{'force' if what == 'F' else 'torque'}.{XYZ[i]}"]
         try:  # a getter must never raise into pythonfmu (fmus/base.py)
             return float(self._live()[what][i])
         except Exception:
@@ -169,14 +171,15 @@ class LumpedLoad(RobomouldSlave):
         x1, v1 = xs + z1[0], z1[1]
         impulse = k * (z1[2] + h * (xs - pa)) + c * (x1 - self.x - h * va)   # int F dt over the step
         fm = impulse / h
-        self.set_vec("wrench_mean.force", fm)
-        self.set_vec("wrench_mean.torque", np.cross(r, fm))
+        self.set_vec("wrench.force", fm)
+        self.set_vec("wrench.torque", np.cross(r, fm))
+        self._stepped = True
         self["interface_work"] -= float(impulse @ va)
         self.x, self.v = x1, v1
 
     def model_state(self):
-        return None if self.x is None else (self.x.copy(), self.v.copy())
+        return None if self.x is None else (self.x.copy(), self.v.copy(), self._stepped)
 
     def set_model_state(self, s):
         if s is not None:
-            self.x, self.v = s
+            self.x, self.v, self._stepped = s

@@ -47,7 +47,9 @@ APPROXIMATIONS = ("zoh", "linear")
 @dataclass(frozen=True)
 class Connection:
     """``src.src_var`` (output) -> ``dst.dst_var`` (input); ``approx`` None = the scheme's default;
-    ``rate``: the destination's rate input (slope of the ramp), optional."""
+    ``rate``: the destination's rate input (slope of the ramp), optional; ``mean``: the output
+    is the mean over the step just taken (an impulse / h, as PowderDEM's wrench), not a value
+    at the communication point (see ``Coupling._held``)."""
 
     src: str
     src_var: str
@@ -55,6 +57,7 @@ class Connection:
     dst_var: str
     approx: str | None = None
     rate: str | None = None
+    mean: bool = False
 
 
 @dataclass(frozen=True)
@@ -187,6 +190,7 @@ class Coupling:
                 raise UserError(f"GaussSeidel order = {order!r}: must list every slave once ({', '.join(slaves)})")
         self.approx = np.array([(c.approx or algorithm.extrapolation) == "linear" for c in self.conns], dtype=bool)
         self._has_rate = np.array([c.rate is not None for c in self.conns], dtype=bool)
+        self._mean = np.array([c.mean for c in self.conns], dtype=bool)
         self._conn_of = {(c.dst, c.dst_var): i for i, c in enumerate(self.conns)}
         self.held_used = np.zeros(len(self.conns))  # mean input value each connection gave over the last step
         # per source slave: its connected output names (read once per slave)
@@ -204,12 +208,13 @@ class Coupling:
         self.y0 = np.zeros(n)         # connection values at the current communication point
         self.yprev = np.zeros(n)      # ... at the previous one
         self.hprev = 0.0              # previous interval (s); 0 = no history yet
+        self.hprev2 = 0.0             # the one before (spacing of step means: (hprev + hprev2) / 2)
         self.stats = StepStats(slave_time_s={s: 0.0 for s in slaves})
         self._bond_work_prev: list[tuple[float, float]] = []
         self._bond_ports_prev: list[tuple[np.ndarray, ...]] = []
 
     # ----------------------------------------------------------------- checkpoints
-    _STATE_FIELDS = ("y0", "yprev", "hprev", "held_used", "_bond_work_prev", "_bond_ports_prev")
+    _STATE_FIELDS = ("y0", "yprev", "hprev", "hprev2", "held_used", "_bond_work_prev", "_bond_ports_prev")
 
     def get_master_state(self) -> dict:
         """Everything the next step depends on besides the slaves' own states (deep copy)."""
@@ -221,6 +226,8 @@ class Coupling:
     def set_master_state(self, st: dict) -> None:
         import copy
         for k in self._STATE_FIELDS:
+            if k == "hprev2" and k not in st:   # a checkpoint written before step means were known
+                st = dict(st, hprev2=st["hprev"])
             setattr(self, k, copy.deepcopy(st[k]))
         self.stats = copy.deepcopy(st["stats"])
 
@@ -253,20 +260,32 @@ class Coupling:
         y1 None: extrapolate from (yprev, y0); else interpolate between y0 and y1.
         With a rate input the value is the start value and the rate the slope; without it,
         the polynomial's midpoint value (same integral over the step as the ramp).
+
+        Step means (``Connection.mean``): y0 is the mean over the last step, located at its
+        midpoint, so the line through the last two means is evaluated at the new step's
+        midpoint, (h + hprev)/2 ahead (a point-value reading lags by h/2 and is first order);
+        interpolating, y1 already is the mean over this very step and is given as it is.
         """
+        mean = self._mean
         if y1 is None:
-            slope = (self.y0 - self.yprev) / self.hprev if self.hprev > 0 else np.zeros_like(self.y0)
+            spacing = np.where(mean, 0.5 * (self.hprev + self.hprev2), self.hprev)
+            slope = ((self.y0 - self.yprev) / np.where(spacing > 0, spacing, 1.0) if self.hprev > 0
+                     else np.zeros_like(self.y0))
             zoh = self.y0
         else:
-            slope = (y1 - self.y0) / h
+            spacing = np.where(mean, 0.5 * (h + self.hprev), h)
+            slope = (y1 - self.y0) / spacing
             zoh = y1
         slope = np.where(self.approx, slope, 0.0)
-        linear = np.where(self._has_rate, self.y0, self.y0 + 0.5 * h * slope)
+        # the line's value at the step start (the last mean lies hprev/2 before it)
+        start = self.y0 + np.where(mean, 0.5 * self.hprev, 0.0) * slope
+        linear = np.where(self._has_rate, start, start + 0.5 * h * slope)
         return np.where(self.approx, linear, zoh), slope
 
     def _end_values(self, h: float, value: np.ndarray, rate: np.ndarray) -> np.ndarray:
         """Value of each input's approximation at the step's end (for feedthrough reads)."""
-        end_linear = np.where(self._has_rate, value + rate * h, 2.0 * value - self.y0)
+        end_linear = np.where(self._has_rate, value + rate * h,
+                              np.where(self._mean, value + 0.5 * h * rate, 2.0 * value - self.y0))
         return np.where(self.approx, end_linear, value)
 
     def _step_slave(self, name: str, t: float, h: float, value, rate) -> None:
@@ -300,7 +319,7 @@ class Coupling:
             y = self.settle(y)
         self.y0 = y
         self.yprev = y.copy()
-        self.hprev = 0.0
+        self.hprev = self.hprev2 = 0.0
         self._bond_start()
 
     # ----------------------------------------------------------------- one step
@@ -330,7 +349,7 @@ class Coupling:
             y1 = self._iterate(t, h)
         if alg.consistent_outputs:
             y1 = self.settle(y1)
-        self.yprev, self.y0, self.hprev = self.y0, y1, h
+        self.yprev, self.y0, self.hprev, self.hprev2 = self.y0, y1, h, self.hprev
         self.stats.steps += 1
         self.stats.intervals.append(h)
 
@@ -340,7 +359,7 @@ class Coupling:
         try:
             _, slope = self._held(h, None)
             # initial guess of the end values: the extrapolation's end point
-            y = np.where(self.approx, self.y0 + slope * h, self.y0)
+            y = np.where(self.approx, self.y0 + slope * np.where(self._mean, 0.5 * (h + self.hprev), h), self.y0)
             scale = alg.atol + alg.rtol * np.abs(self.y0)  # residuals in units of the tolerance
             omega = alg.omega
             r_prev = g_prev = None

@@ -94,10 +94,13 @@ class System:
         self._factories[name] = factory
         self._params[name] = dict(parameters or {})
 
-    def connect(self, src: str, dst: str, approx: str | None = None, rate: str | None = None) -> None:
+    def connect(self, src: str, dst: str, approx: str | None = None, rate: str | None = None,
+                mean: bool = False) -> None:
         """Output ``src`` ("A.out") feeds input ``dst`` ("B.in"); ``approx`` "zoh"/"linear"
         overrides the scheme's extrapolation for this connection; ``rate`` ("B.in_rate") is
-        the destination's rate input, if it has one."""
+        the destination's rate input, if it has one; ``mean``: ``src`` is the mean over the
+        step just taken (e.g. PowderDEM's wrench), which linear extrapolation must place at
+        the step's midpoint to stay second order."""
         s, sv = _split(src, "connect source")
         d, dv = _split(dst, "connect destination")
         r = None
@@ -107,7 +110,7 @@ class System:
                 raise UserError(f"connect rate = {rate!r}: must be an input of {d!r}")
         if any(c.dst == d and c.dst_var == dv for c in self.connections):
             raise UserError(f"input {dst} is already connected")
-        self.connections.append(Connection(s, sv, d, dv, approx, r))
+        self.connections.append(Connection(s, sv, d, dv, approx, r, bool(mean)))
 
     def power_bond(self, flow_out: Sequence[str], effort_in: Sequence[str], effort_out: Sequence[str],
                    flow_in: Sequence[str], work: tuple[str, str] | None = None) -> None:

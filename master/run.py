@@ -148,8 +148,8 @@ def connect_robomould(system, robot: str = "robot", powder: str = "powder", *, o
     for s in MOULD_SIGNALS:
         system.connect(f"{robot}.{s}", f"{powder}.{s}")
     if not one_way:
-        for s in WRENCH_SIGNALS:
-            system.connect(f"{powder}.{s}", f"{robot}.{s}")
+        for s in WRENCH_SIGNALS:   # the step mean (the impulse the powder gave): extrapolated as such
+            system.connect(f"{powder}.{s}", f"{robot}.{s}", mean=True)
     system.power_bond(flow_out=[f"{robot}.{s}" for s in TWIST_SIGNALS],
                       effort_in=[f"{robot}.{s}" for s in WRENCH_SIGNALS],
                       effort_out=[f"{powder}.{s}" for s in WRENCH_SIGNALS],

@@ -115,32 +115,34 @@ def test_two_way_coupling_changes_the_torques_beyond_the_coupling_error(order_ru
 ADAPT_LOAD = {"load.stiffness": 5.0 * (2 * math.pi * 5.0) ** 2,          # 5 Hz,
               "load.damping": 2 * 0.2 * 5.0 * 2 * math.pi * 5.0,        # damping ratio 0.2: a transient
               "load.initial_offset.x": 0.05, "load.initial_offset.z": 0.05}   # that decays in ~0.2 s
-ADAPT_END, ADAPT_SAMPLE, TARGET_NM = 2.0, 0.032, 0.08
+ADAPT_END, ADAPT_SAMPLE = 2.0, 0.032
+TARGET = (0.1, 2.5e-6)    # max error of the J5/J6 torques [N m] and of the load's position [m]
 
 
-def test_adaptive_interval_reaches_the_torque_target_with_fewer_steps(fmus):
-    """Target: max error of the J5 and J6 torques 0.08 N m over 2 s (linear extrapolation,
-    reference 0.5 ms).  The fixed interval that reaches it is 1 ms (2000 steps; 2 ms = 1000
-    steps misses it); the adaptive interval (energy residual 1e-5 J per step, 0.5 ... 32 ms)
-    reaches it with fewer steps than even the 2 ms run: small steps while the load rings,
-    large ones once it has settled."""
+def test_adaptive_interval_reaches_the_error_target_with_fewer_steps(fmus):
+    """Target: max error of the J5 and J6 torques 0.1 N m and of the load's position 2.5 um
+    over 2 s (linear extrapolation, reference 0.5 ms).  The fixed interval that reaches it is
+    1 ms (2000 steps; 2 ms = 1000 steps misses both); the adaptive interval (energy residual
+    1e-5 J per step, 0.5 ... 32 ms) reaches it with fewer steps than even the 2 ms run: small
+    steps while the load rings, large ones once it has settled."""
     sc = Scenario.load()                          # robot internal step 0.5 ms
     system = robot_load_system(fmus, sc, ADAPT_LOAD)
     ref = sampled(system, "linear", 5e-4, ADAPT_END, ADAPT_SAMPLE)
 
-    def torque_error(run):
-        return float(np.max(np.abs(run[0] - ref[0])))
+    def error(run):
+        return (float(np.max(np.abs(run[0] - ref[0]))), float(np.max(np.linalg.norm(run[1] - ref[1], axis=1))))
     fixed = {h: sampled(system, "linear", h, ADAPT_END, ADAPT_SAMPLE) for h in (0.002, 0.001)}
     ad = sampled(system, "linear", Adaptive(initial=1e-3, tolerance=1e-5, h_min=5e-4, h_max=ADAPT_SAMPLE),
                  ADAPT_END, ADAPT_SAMPLE)
-    ef = {h: torque_error(r) for h, r in fixed.items()}
-    ea, n_ad = torque_error(ad), ad[2].steps
+    ef = {h: error(r) for h, r in fixed.items()}
+    ea, n_ad = error(ad), ad[2].steps
     iv = ad[2].stats.intervals
-    print(f"target {TARGET_NM} N m: fixed 2 ms {fixed[0.002][2].steps} steps error {ef[0.002]:.3g}, fixed 1 ms "
-          f"{fixed[0.001][2].steps} steps error {ef[0.001]:.3g}; adaptive {n_ad} steps error {ea:.3g} "
+    print(f"target {TARGET} (N m, m): fixed 2 ms {fixed[0.002][2].steps} steps error {ef[0.002]}, fixed 1 ms "
+          f"{fixed[0.001][2].steps} steps error {ef[0.001]}; adaptive {n_ad} steps error {ea} "
           f"(intervals {min(iv) * 1e3:.3g} .. {max(iv) * 1e3:.3g} ms)")
-    assert ef[0.002] > TARGET_NM >= ef[0.001]          # 1 ms is the fixed interval that reaches the target
-    assert ea <= TARGET_NM
+    for k in range(2):      # 1 ms is the fixed interval that reaches the target, 2 ms does not
+        assert ef[0.002][k] > TARGET[k] >= ef[0.001][k]
+        assert ea[k] <= TARGET[k]
     assert n_ad < fixed[0.002][2].steps < fixed[0.001][2].steps
     assert ad[2].end_tick == 2_000_000_000
 
@@ -151,7 +153,6 @@ def test_adaptive_interval_reaches_the_torque_target_with_fewer_steps(fmus):
 POWDER_TINY = {"powder.particle_radius_m": 0.03, "powder.mass_kg": 1.0, "powder.restitution": 0.3,
                "powder.rolling_model": "epsd2", "powder.rolling_friction": 0.1, "cosim.settle_time_s": 0.1,
                "mould.liner_length_m": 0.2, "mould.mesh_segments": 12, "powder.time_step_s": 2.5e-4}
-J5_LEVER_M = 0.965    # J5 axis to M's origin: d6 0.215 m + flange offset 0.75 m (docs/robot.md)
 
 
 def powder_study(tmp_path, overrides, intervals, seeds):
@@ -170,40 +171,62 @@ def powder_study(tmp_path, overrides, intervals, seeds):
     return res
 
 
-def check_powder_study(res, default=0.002):
+def check_powder_study(res, default=0.002, shrinking=()):
     diffs, conv = res.differences(), res.converged_from(noise_factor=2.0)
     print("converged from:", conv)
     # every metric (mean/RMS wrench, J5/J6 torque RMS, ring profile) has converged to within the
     # granular noise floor from the default interval on
     for k in diffs:
         assert conv[k] is not None and conv[k] >= default, (k, diffs[k], res.noise[k])
-    # the deterministic robot-side response converges: the J6 torque RMS differences shrink
-    d6 = diffs["tau6_rms_Nm"]
-    assert all(a > b for a, b in zip(d6, d6[1:])), d6
-    # two-way coupling: J5 carries the powder's weight on its lever (the servo adds it), which
-    # the one-way run misses entirely; the powder itself does not notice (robot holds the mould)
+    # where a metric's differences are deterministic (below the noise but not noise-made, as
+    # the J6 torque of a quasi-rigid tiny bed) they shrink with the interval
+    for k in shrinking:
+        assert all(a > b for a, b in zip(diffs[k], diffs[k][1:])), (k, diffs[k])
+    # one-way coupling changes the powder's own metrics by less than their noise (the servo holds
+    # the mould within a millimetre either way)
     fine = res.metrics[-1]
-    extra = fine["tau5_rms_Nm"] - res.one_way["tau5_rms_Nm"]
-    print(f"two-way - one-way: tau5 RMS {extra:.3g} N m (powder force {fine['force_mean_N']:.3g} N x "
-          f"{J5_LEVER_M} m = {fine['force_mean_N'] * J5_LEVER_M:.3g} N m)")
-    assert 0.6 * fine["force_mean_N"] * J5_LEVER_M < extra < 1.05 * fine["force_mean_N"] * J5_LEVER_M
-    assert extra > 100 * res.noise["tau5_rms_Nm"]
     assert abs(fine["force_mean_N"] - res.one_way["force_mean_N"]) < 2 * res.noise["force_mean_N"]
+    assert abs(fine["tau5_rms_Nm"] - res.one_way["tau5_rms_Nm"]) > 100 * res.noise["tau5_rms_Nm"]
+
+
+def check_servo_carries_the_powder(run_dir, one_way_dir):
+    """Two-way minus one-way drive torque = -(J^T w)_j, the powder wrench mapped to the joints
+    (quasi-static: M q'' + c + g = tau + J^T w, the servo cancels the extra load): means over
+    the run after the servo's first 0.1 s, J5 and J6, within 5 %."""
+    import h5py
+
+    from master.robot_setup import make_model
+    from robot.kinematics import jacobian
+    model = make_model(Scenario.from_toml_text((run_dir / "scenario.toml").read_text()), warn=False)
+
+    def series(d):
+        with h5py.File(d / "results.h5", "r") as f:
+            return f["time"][()], f["robot/q"][()], f["robot/tau"][()], f["powder/wrench"][()]
+    t, q, tau2, w = series(run_dir)
+    _, _, tau1, _ = series(one_way_dir)
+    late = t > 0.1
+    pred = -np.array([jacobian(model, qi).T @ wi for qi, wi in zip(q[late], w[late])]).mean(axis=0)
+    meas = (tau2[late] - tau1[late]).mean(axis=0)
+    print(f"two-way - one-way drive torque J5, J6: {meas[4]:.4g}, {meas[5]:.4g} N m; -(J^T w): {pred[4]:.4g}, "
+          f"{pred[5]:.4g} N m")
+    assert abs(pred[4]) > 1.0                                    # the powder's weight on J5's lever
+    assert meas[4:] == pytest.approx(pred[4:], rel=0.05)
 
 
 def test_tiny_powder_converges_in_the_interval_to_the_seed_noise_floor(tmp_path):
     """8, 4, 2, 1 ms on the tiny bed for 0.4 s (the start of a half-rock), 3 seeds at 2 ms, one-way run."""
     res = powder_study(tmp_path, dict(POWDER_TINY, **{"cosim.end_time_s": 0.4}), [0.008, 0.004, 0.002, 0.001], 3)
-    check_powder_study(res)
+    check_powder_study(res, shrinking=("tau6_rms_Nm",))
+    check_servo_carries_the_powder(tmp_path / "interval_2ms", tmp_path / "one_way")
     assert (tmp_path / "converge.png").is_file()
     assert (tmp_path / "converge.csv").read_text().splitlines()[-2].startswith("noise_floor")
 
 
 @pytest.mark.slow
 def test_small_powder_bed_converges_over_two_seconds(tmp_path):
-    """The same study on a bed of ~270 spheres of 10 mm over 2 s (about 15 min on 2 cores)."""
-    small = dict(POWDER_TINY, **{"powder.particle_radius_m": 0.01, "powder.rolling_friction": 0.1,
-                                 "mould.liner_length_m": 0.4, "mould.mesh_segments": 24,
-                                 "cosim.settle_time_s": 0.5, "cosim.end_time_s": 2.0})
+    """The same study on a bed of ~270 spheres of 10 mm (default material, 1 kg) in the default
+    liner over 2 s (DEM step 1/8 ms, 17 % of the Rayleigh time, divides every interval)."""
+    small = {"powder.mass_kg": 1.0, "powder.time_step_s": 1.25e-4, "cosim.end_time_s": 2.0}
     res = powder_study(tmp_path, small, [0.008, 0.004, 0.002, 0.001], 3)
     check_powder_study(res)
+    check_servo_carries_the_powder(tmp_path / "interval_2ms", tmp_path / "one_way")
