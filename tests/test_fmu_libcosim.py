@@ -165,8 +165,7 @@ def test_robot_and_lumped_load_same_under_libcosim_and_our_jacobi(tmp_path):
     scale = np.max(np.abs(ours), axis=0)
     rel = np.max(np.abs(ours - theirs), axis=0) / scale
     print("libcosim vs ours, max relative difference per signal:", rel)
-    # round-off: the J6 torque (a few N m, from arithmetic on J5's 700 N m) differs by ~1e-12 of itself
-    assert rel.max() < 1e-11
+    assert rel.max() < 1e-13
     from fmus.lumped_load import DEFAULTS
     # starts at rest on its spring, 20 mm above its static sag: F_z = -m g + k 0.02
     assert theirs[0, 5] == pytest.approx(-5.0 * 9.81 + DEFAULTS["load.stiffness"] * 0.02, rel=1e-12)
