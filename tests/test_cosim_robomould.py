@@ -230,3 +230,18 @@ def test_small_powder_bed_converges_over_two_seconds(tmp_path):
     res = powder_study(tmp_path, small, [0.008, 0.004, 0.002, 0.001], 3)
     check_powder_study(res)
     check_servo_carries_the_powder(tmp_path / "interval_2ms", tmp_path / "one_way")
+
+
+def test_example_lumped_load_order_runs(tmp_path, capsys):
+    """examples/lumped_load_order.py on a short horizon (CI runs every example)."""
+    import importlib.util
+    from pathlib import Path
+    path = Path(__file__).resolve().parents[1] / "examples" / "lumped_load_order.py"
+    spec = importlib.util.spec_from_file_location("lumped_load_order", path)
+    mod = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(mod)
+    assert mod.main(["--end", "0.064", "--out", str(tmp_path)]) == 0
+    lines = [ln for ln in capsys.readouterr().out.splitlines() if "fitted order" in ln]
+    orders = [[float(x.split()[-1].rstrip(",")) for x in ln.split(":")[1].split(",")] for ln in lines]
+    print(lines)
+    assert orders[0] == pytest.approx([1.0, 1.0], abs=0.15) and orders[1] == pytest.approx([2.0, 2.0], abs=0.15)
