@@ -245,3 +245,66 @@ def test_example_lumped_load_order_runs(tmp_path, capsys):
     orders = [[float(x.split()[-1].rstrip(",")) for x in ln.split(":")[1].split(",")] for ln in lines]
     print(lines)
     assert orders[0] == pytest.approx([1.0, 1.0], abs=0.15) and orders[1] == pytest.approx([2.0, 2.0], abs=0.15)
+
+
+# --------------------------------------------------------------------------- the load's own physics
+def _load_slave(params, pose):
+    from fmus.lumped_load import LumpedLoad, POSE_INPUTS
+    from master.slave import PythonSlave
+    s = PythonSlave(LumpedLoad, "load")
+    s.setup(0.0, dict(params, **dict(zip(POSE_INPUTS, pose))))
+    return s
+
+
+def test_lumped_load_is_an_exact_damped_oscillator_about_its_sag():
+    """Mould held still (rotated 90 deg about z, anchor 0.1 m along x_M -> world +y): released
+    40 mm off its static sag, the load follows e(t) = e0 exp(-zeta w t) (cos wd t + zeta w / wd
+    sin wd t) to round-off for any step (exact integration); the sag is m g / k below the anchor;
+    the wrench on the mould is its weight plus the spring's pull; no work flows in (mould at rest)."""
+    m, k, zeta = 5.0, 800.0, 0.1
+    w = math.sqrt(k / m)
+    c, wd = 2 * zeta * m * w, w * math.sqrt(1 - zeta ** 2)
+    p_m = np.array([2.0, 0.5, 1.5])
+    pose = np.concatenate([p_m, [math.cos(math.pi / 4), 0, 0, math.sin(math.pi / 4)], np.zeros(6)])
+    s = _load_slave({"load.mass": m, "load.stiffness": k, "load.damping": c, "load.initial_offset.z": 0.04}, pose)
+    anchor = p_m + np.array([0.0, 0.1, 0.0])
+    sag = anchor + np.array([0.0, 0.0, -m * 9.81 / k])
+    x = [f"load.position.{a}" for a in "xyz"]
+    assert s.get(x) == pytest.approx(sag + [0, 0, 0.04], abs=1e-14)
+    h = 0.0137
+    for n in range(1, 60):
+        s.do_step((n - 1) * h, h)
+        t = n * h
+        e = 0.04 * math.exp(-zeta * w * t) * (math.cos(wd * t) + zeta * w / wd * math.sin(wd * t))
+        pos = np.array(s.get(x))
+        assert pos == pytest.approx(sag + [0, 0, e], abs=1e-13)
+    f_end = np.array(s.get([f"wrench_end.force.{a}" for a in "xyz"]))
+    v_z = s.get(["load.velocity.z"])[0]
+    assert f_end == pytest.approx([0.0, 0.0, -m * 9.81 + k * e + c * v_z], abs=1e-9)
+    t_end = np.array(s.get([f"wrench_end.torque.{a}" for a in "xyz"]))
+    assert t_end == pytest.approx(np.cross([0.0, 0.1, 0.0], f_end), abs=1e-9)
+    assert s.get(["interface_work"])[0] == 0.0
+    s.terminate()
+
+
+def test_lumped_load_step_mean_wrench_is_the_impulse_over_the_step():
+    """wrench.* after one 50 ms step = the time average of wrench_end over the same step (from
+    400 steps of 0.125 ms, Simpson's rule), the mould moving and turning with held inputs."""
+    pose = np.concatenate([[1.0, 0.0, 1.0], [1.0, 0, 0, 0], [0.05, 0.0, 0.02], [0.0, 0.0, 0.8], np.zeros(6)])
+    params = {"load.initial_offset.x": 0.02, "load.initial_offset.z": -0.01}
+    big = _load_slave(params, pose)
+    big.do_step(0.0, 0.05)
+    mean = np.array(big.get([f"wrench.{q}.{a}" for q in ("force", "torque") for a in "xyz"]))
+    fine = _load_slave(params, pose)
+    names = [f"wrench_end.{q}.{a}" for q in ("force", "torque") for a in "xyz"]
+    samples = [fine.get(names)]
+    for n in range(400):
+        fine.do_step(n * 1.25e-4, 1.25e-4)
+        samples.append(fine.get(names))
+    y = np.array(samples)
+    simpson = (y[0] + y[-1] + 4 * y[1:-1:2].sum(axis=0) + 2 * y[2:-1:2].sum(axis=0)) / (3 * 400)
+    assert mean == pytest.approx(simpson, rel=1e-9, abs=1e-9)
+    assert np.array(fine.get([f"load.position.{a}" for a in "xyz"])) == pytest.approx(
+        big.get([f"load.position.{a}" for a in "xyz"]), abs=1e-13)
+    big.terminate()
+    fine.terminate()
