@@ -7,9 +7,22 @@ seconds apart.  Every snapshot is rendered and analysed by ``dem.daor`` (render_
 fit_interface, daor), so the two DAORs differ only by the simulations.  Runs with and without
 rolling friction (``epsd2``, ``--mu-r``).  Target (issue 5): |DAOR_ours - DAOR_LIGGGHTS| <= 2 deg.
 
-Full run (4, 15, 35 rpm x 2 models, 7300 spheres) is long on 2 cores (about an hour);
-``--quick`` runs a narrower cell (5 mm, ~1800 spheres), one speed, fewer snapshots.
-Last line: ``max_daor_difference_deg: X``.
+Spin-up: at least ``--spinup`` seconds and at least a quarter turn of the drum (a slow drum must
+turn its bed up to the angle of repose before the interface can be steady).
+
+epsd2 at the drum wall (issue 5's +8.9 deg): LIGGGHTS' ``rolling_model_epsd2.h`` takes, for a wall
+contact, the particle's absolute spin (``cdata.wr = cr omega_i / r``, the surface model's value;
+the moving mesh's rotation is not subtracted), while this engine uses the spin relative to the
+wall (omega_i - omega_wall).  In a turning drum a particle carried with the wall spins at Omega:
+LIGGGHTS then winds its rolling spring up to the cap mu_r R |Fn| against that spin, ours applies
+nothing.  The variant ``LIGGGHTS wall mu_r = 0`` (``--wall-variant``) switches rolling friction
+off at the wall pair (type 1-2) in LIGGGHTS only, to measure how much of the difference that
+wall term makes.  Particle-particle epsd2 is the same in both codes (k_r = k_t R*^2, cap
+mu_r R* |Fn|, no dashpot).
+
+Full run (4, 15, 35 rpm x 2 models, 7300 spheres) is long on 2 cores (about an hour or more);
+``--quick`` runs a narrower cell (5 mm, ~1800 spheres); ``--quick-all`` the same cell at every
+``--rpm``.  Last line: ``max_daor_difference_deg: X``.
 """
 from __future__ import annotations
 
@@ -54,6 +67,32 @@ def liggghts_snapshots(case, spin_steps, every, n, workdir):
     return [_read_dump(f) for f in keep[:n]]
 
 
+def _no_wall_rolling(case_mu_r):
+    """Context: LIGGGHTS decks written with rolling friction 0 for the particle-wall pair (1-2)."""
+    import contextlib
+    import bench.liggghts.deck as deck
+
+    @contextlib.contextmanager
+    def patched():
+        orig = deck.write_deck
+
+        def write(case, workdir, dump_every=0):
+            path = orig(case, workdir, dump_every=dump_every)
+            txt = path.read_text()
+            m = case.mu_r
+            old = f"coefficientRollingFriction peratomtypepair 2 {m} {m} {m} {m}"
+            if old not in txt:
+                raise RuntimeError("deck layout changed: coefficientRollingFriction line not found")
+            path.write_text(txt.replace(old, f"coefficientRollingFriction peratomtypepair 2 {m} 0.0 0.0 0.0"))
+            return path
+        deck.write_deck = write
+        try:
+            yield
+        finally:
+            deck.write_deck = orig
+    return patched()
+
+
 def ours_snapshots(case, spin_steps, every, n):
     from bench.engine_adapter import build_drum_sim, rotation
     sim = build_drum_sim(case)
@@ -75,7 +114,10 @@ def main(argv=None) -> int:
     ap.add_argument("--snapshots", type=int, default=10)
     ap.add_argument("--settle", type=int, default=20000)
     ap.add_argument("--pixel", type=float, default=0.2e-3)
-    ap.add_argument("--quick", action="store_true")
+    ap.add_argument("--quick", action="store_true", help="5 mm cell, 1800 spheres, 15 rpm only")
+    ap.add_argument("--quick-all", action="store_true", help="5 mm cell, 1800 spheres, every --rpm")
+    ap.add_argument("--wall-variant", action="store_true",
+                    help="also run LIGGGHTS with epsd2 off at the wall pair (see the module doc)")
     a = ap.parse_args(argv)
     try:
         find_liggghts()
@@ -86,13 +128,17 @@ def main(argv=None) -> int:
     if a.quick:
         a.rpm, a.snapshots, a.spinup, a.settle = [15.0], 5, 0.6, 12000
         kw = dict(width_m=0.005, n_particles=1800)
+    if a.quick_all:
+        a.settle = 12000
+        kw = dict(width_m=0.005, n_particles=1800)
     worst = 0.0
     for mu_r in (0.0, a.mu_r):
         for rpm in a.rpm:
             case = drum_case("small", rpm=rpm, mu_r=mu_r, **kw)
             every = max(1, int(round(a.interval / case.time_step)))
             # LIGGGHTS dumps on multiples of `every`: settle and spin-up are whole multiples of it
-            spin = every * int(math.ceil(a.spinup / case.time_step / every))
+            t_spin = max(a.spinup, 15.0 / rpm)  # >= a quarter turn
+            spin = every * int(math.ceil(t_spin / case.time_step / every))
             case = case.replace(n_settle=every * int(math.ceil(a.settle / every)))
             with tempfile.TemporaryDirectory() as wd:
                 lg = daor_of(liggghts_snapshots(case, spin, every, a.snapshots, Path(wd)), case, a.pixel)
@@ -101,7 +147,13 @@ def main(argv=None) -> int:
             worst = max(worst, abs(d))
             print(f"rpm {rpm:5.1f} mu_r {mu_r:.2f}: ours {us.daor_deg:6.2f} +- {us.daor_std_deg:.2f} deg, LIGGGHTS "
                   f"{lg.daor_deg:6.2f} +- {lg.daor_std_deg:.2f} deg, difference {d:+.2f} deg "
-                  f"({'ok' if abs(d) <= 2.0 else 'ABOVE 2 deg'})", flush=True)
+                  f"({'ok' if abs(d) <= 2.0 else 'ABOVE 2 deg'}; 2 s.e. of the difference "
+                  f"{2 * math.hypot(us.daor_std_deg, lg.daor_std_deg) / math.sqrt(a.snapshots):.2f})", flush=True)
+            if mu_r > 0 and a.wall_variant:
+                with _no_wall_rolling(mu_r), tempfile.TemporaryDirectory() as wd:
+                    lw = daor_of(liggghts_snapshots(case, spin, every, a.snapshots, Path(wd)), case, a.pixel)
+                print(f"rpm {rpm:5.1f} mu_r {mu_r:.2f}: LIGGGHTS with wall mu_r = 0: {lw.daor_deg:6.2f} +- "
+                      f"{lw.daor_std_deg:.2f} deg (ours - this: {us.daor_deg - lw.daor_deg:+.2f} deg)", flush=True)
     print(f"max_daor_difference_deg: {worst:.2f}")
     return 0
 

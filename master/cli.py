@@ -26,6 +26,7 @@ COMMANDS: dict[str, str] = {
     "sweep": "sweep_cmd",
     "build-fmus": "build_fmus_cmd",
     "drum": "drum_cmd",
+    "calibrate": "calibrate_cmd",
 }
 
 
