@@ -12,7 +12,8 @@ Successive differences |m(h) - m(h/2)| should shrink until they reach the statis
 noise floor of the granular flow, measured by repeating the run at the reference
 (default) interval with other seeds (the spread of each metric over seeds).  A metric has
 converged at interval h when its successive difference is below ``noise_factor`` times the
-noise floor.  The observed order between three intervals is log2(d1/d2).
+noise floor of a difference (sqrt(2) x the seed spread: both runs carry their own noise).
+The observed order between three intervals is log2(d1/d2).
 """
 from __future__ import annotations
 
@@ -99,10 +100,13 @@ class ConvergenceStudy:
         return out
 
     def converged_from(self, noise_factor: float = 2.0) -> dict[str, float | None]:
-        """Largest interval from which every successive difference is below noise_factor x noise."""
+        """Largest interval from which every successive difference is below noise_factor x the
+        noise of a difference: two runs whose granular noise is independent (a changed
+        interval decorrelates a chaotic flow as a changed seed does) differ by sqrt(2) x the
+        single-run spread ``noise`` in RMS."""
         out = {}
         for k, d in self.differences().items():
-            floor = noise_factor * self.noise.get(k, 0.0)
+            floor = noise_factor * math.sqrt(2.0) * self.noise.get(k, 0.0)
             ok = None
             for i in range(len(d) - 1, -1, -1):
                 if d[i] <= floor:

@@ -44,7 +44,7 @@ def run(args) -> int:
     ref = args.reference if args.reference is not None else sc.cosim.coupling_interval_s
     bad = [k for k, h in conv.items() if h is None or h < ref]
     print(f"reference interval {ref:g} s: " + ("inside the converged range of every metric" if not bad else
-                                                "NOT converged (successive difference above 2x the seed noise) for "
+                                                "NOT converged (successive difference above 2 x sqrt(2) x the seed noise) for "
                                                 + ", ".join(bad)))
     if res.one_way is not None:
         print("one-way minus two-way (finest interval): " + ", ".join(
