@@ -15,7 +15,9 @@ DESCRIPTION = ("Build the robot and the powder FMUs (FMI 2.0 co-simulation, pyth
                "the robomould installed in the host's Python and refuse to run against another version. "
                "Variables are SI with units in the model description; see docs/using_fmus.md.")
 
-FMU_CLASSES = {"RobotArm": "fmus.robot_arm:RobotArm", "PowderDEM": "fmus.powder_dem:PowderDEM"}
+FMU_CLASSES = {"RobotArm": "fmus.robot_arm:RobotArm", "PowderDEM": "fmus.powder_dem:PowderDEM",
+               # the deterministic stand-in for the powder (same coupling interface): convergence studies
+               "LumpedLoad": "fmus.lumped_load:LumpedLoad"}
 DOC_BEGIN = "<!-- BEGIN GENERATED VARIABLES (robomould build-fmus --doc) -->"
 DOC_END = "<!-- END GENERATED VARIABLES -->"
 
@@ -29,7 +31,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def build_fmus(out_dir: str | Path, names=None) -> dict[str, Path]:
-    """Build the named FMUs (default both) into ``out_dir``; returns {name: path}."""
+    """Build the named FMUs (default all) into ``out_dir``; returns {name: path}."""
     from fmus.build import build_fmu
     out = {}
     for name in names or FMU_CLASSES:
