@@ -91,6 +91,13 @@ def build_fmu(slave_class_module_path: str, out_dir: str | Path, *, model_name: 
     from master.provenance import git_revision
     from master.provenance import robomould_version as installed_version
 
+    import pythonfmu.builder
+    binaries = Path(pythonfmu.builder.__file__).parent / "resources" / "binaries"
+    if not binaries.is_dir():
+        raise UserError(f"pythonfmu was imported from {Path(pythonfmu.__file__).parent}, which has no "
+                        f"resources/binaries: that is the copy bundled inside an FMU's resources folder (on "
+                        f"sys.path because an FMU was loaded in this process or its parent). Build FMUs in a "
+                        f"process whose sys.path has the installed pythonfmu first")
     mod_name, cls_name, cls = _load_class(slave_class_module_path)
     model_name = model_name or cls_name
     if not re.fullmatch(r"[A-Za-z_]\w*", model_name):

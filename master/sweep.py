@@ -200,6 +200,16 @@ def run_metrics(run_dir: str | Path) -> dict[str, float]:
     return thickness_metrics(g, rp, r)
 
 
+def _drop_fmu_resource_paths() -> None:
+    """Remove FMU resource folders from sys.path.  pythonfmu's host wrapper puts an FMU's
+    ``resources/`` (which bundles a copy of pythonfmu without its binaries) at the front of
+    sys.path when it loads the FMU, and a spawned worker inherits the parent's sys.path: the
+    worker would then import that copy and build FMUs without binaries."""
+    for p in list(sys.path):
+        if p and os.path.isfile(os.path.join(p, "slavemodule.txt")):
+            sys.path.remove(p)
+
+
 def execute_run(run_fn, scenario_toml: str, run_dir: str, key: str, threads: int = 1) -> dict:
     """Run one scenario into ``run_dir`` (in a worker): set the thread count, call the run
     function, compute the metrics and write ``done.json`` last.  Never raises for a failed
@@ -208,6 +218,7 @@ def execute_run(run_fn, scenario_toml: str, run_dir: str, key: str, threads: int
     t0 = time.perf_counter()
     info = {"host": platform.node(), "pid": os.getpid()}
     try:
+        _drop_fmu_resource_paths()
         _set_threads(threads)
         d = Path(run_dir)
         d.mkdir(parents=True, exist_ok=True)

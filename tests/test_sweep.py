@@ -158,6 +158,14 @@ def test_real_cosimulation_sweep_on_two_workers(tmp_path):
     rocking angles.  Each run folder is a complete main-job result, made in its own worker."""
     import h5py
     from distributed import Client, LocalCluster
+
+    from fmus import oscillator
+    from master.slave import FMUSlave
+    # an FMU loaded in this process puts its resources/ (with a binary-less copy of pythonfmu)
+    # on sys.path, which spawned workers inherit: their FMU builds must not pick that copy up
+    s = FMUSlave(oscillator.build(tmp_path / "osc")[0], "m1")
+    s.setup(0.0, {"x1_0": 0.2})
+    s.terminate()
     tiny = {"powder.mass_kg": 1.0, "cosim.end_time_s": 0.06, "cosim.settle_time_s": 0.2,
             "cosim.output_interval_s": 0.01, "cosim.checkpoint_interval_s": 0.03}
     base = Scenario.load(overrides=tiny)
