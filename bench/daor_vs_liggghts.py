@@ -20,6 +20,15 @@ off at the wall pair (type 1-2) in LIGGGHTS only, to measure how much of the dif
 wall term makes.  Particle-particle epsd2 is the same in both codes (k_r = k_t R*^2, cap
 mu_r R* |Fn|, no dashpot).
 
+Start lattice jitter (``--jitter``, default 0.009 r in z, seeded, the same positions for both
+codes).  ``lattice_fill`` puts the spheres on a cubic lattice of spacing >= 2.02 r: neighbouring
+z layers never touch, every contact normal lies in an x-y plane, and LIGGGHTS keeps that symmetry
+exactly -- its bed stays a stack of independent 2-D monolayers (in the 5 mm quick cell all 1800
+spheres were still at z = +-1.01 mm after 1.7 s at 35 rpm, packed hexagonally), while this engine's
+round-off breaks it and its bed becomes 3-D.  The two then differ by up to 26 deg (35 rpm), which is
+a difference of start state, not of contact law.  A z jitter below 0.01 r (no start overlap)
+breaks the symmetry in both codes.
+
 Full run (4, 15, 35 rpm x 2 models, 7300 spheres) is long on 2 cores (about an hour or more);
 ``--quick`` runs a narrower cell (5 mm, ~1800 spheres); ``--quick-all`` the same cell at every
 ``--rpm``.  Last line: ``max_daor_difference_deg: X``.
@@ -65,6 +74,30 @@ def liggghts_snapshots(case, spin_steps, every, n, workdir):
     step0 = c.n_settle
     keep = [f for f in files if int(f.stem.split("_")[1]) - step0 >= spin_steps + every]
     return [_read_dump(f) for f in keep[:n]]
+
+
+def _jittered_lattice(amplitude: float, seed: int = 2026):
+    """Context: deck.lattice_fill (used by both codes' set-up) with a seeded z jitter of
+    +-amplitude x r, so neighbouring z layers are no longer exactly 2.02 r apart."""
+    import contextlib
+    import bench.engine_adapter as adapter
+    import bench.liggghts.deck as deck
+
+    @contextlib.contextmanager
+    def patched():
+        orig = deck.lattice_fill
+
+        def fill(case):
+            p = orig(case).copy()
+            rng = np.random.default_rng(seed)
+            p[:, 2] += rng.uniform(-amplitude, amplitude, len(p)) * case.radius_m
+            return np.ascontiguousarray(p)
+        deck.lattice_fill = adapter.lattice_fill = fill
+        try:
+            yield
+        finally:
+            deck.lattice_fill = adapter.lattice_fill = orig
+    return patched()
 
 
 def _no_wall_rolling(case_mu_r):
@@ -116,6 +149,10 @@ def main(argv=None) -> int:
     ap.add_argument("--pixel", type=float, default=0.2e-3)
     ap.add_argument("--quick", action="store_true", help="5 mm cell, 1800 spheres, 15 rpm only")
     ap.add_argument("--quick-all", action="store_true", help="5 mm cell, 1800 spheres, every --rpm")
+    ap.add_argument("--models", nargs="+", choices=("off", "epsd2"), default=["off", "epsd2"],
+                    help="rolling models to compare (off = mu_r 0, epsd2 = --mu-r)")
+    ap.add_argument("--jitter", type=float, default=0.009,
+                    help="z jitter of the start lattice in radii (0 = the exact lattice; see the module doc)")
     ap.add_argument("--wall-variant", action="store_true",
                     help="also run LIGGGHTS with epsd2 off at the wall pair (see the module doc)")
     a = ap.parse_args(argv)
@@ -132,7 +169,11 @@ def main(argv=None) -> int:
         a.settle = 12000
         kw = dict(width_m=0.005, n_particles=1800)
     worst = 0.0
-    for mu_r in (0.0, a.mu_r):
+    import contextlib
+    jit = _jittered_lattice(a.jitter) if a.jitter > 0 else contextlib.nullcontext()
+    jit.__enter__()
+    print(f"start lattice z jitter: {a.jitter} r", flush=True)
+    for mu_r in [0.0 if m == "off" else a.mu_r for m in a.models]:
         for rpm in a.rpm:
             case = drum_case("small", rpm=rpm, mu_r=mu_r, **kw)
             every = max(1, int(round(a.interval / case.time_step)))
@@ -154,6 +195,7 @@ def main(argv=None) -> int:
                     lw = daor_of(liggghts_snapshots(case, spin, every, a.snapshots, Path(wd)), case, a.pixel)
                 print(f"rpm {rpm:5.1f} mu_r {mu_r:.2f}: LIGGGHTS with wall mu_r = 0: {lw.daor_deg:6.2f} +- "
                       f"{lw.daor_std_deg:.2f} deg (ours - this: {us.daor_deg - lw.daor_deg:+.2f} deg)", flush=True)
+    jit.__exit__(None, None, None)
     print(f"max_daor_difference_deg: {worst:.2f}")
     return 0
 
