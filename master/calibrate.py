@@ -429,7 +429,7 @@ def calibrate(measured: Measured, names: Sequence[str], out_dir, *, base_scenari
               cell=None, protocol=None, bounds: dict | None = None, n_initial: int | None = None, rounds: int = 3,
               batch: int | None = None, seed: int = 1, scheduler: str | None = None, n_workers: int | None = None,
               client=None, connect_timeout_s: float = 5.0, sigma_floor_deg: float = 0.5,
-              measured_images: int = 20, kappa: float = 2.0, replicates: int = 3,
+              measured_images: int = 20, kappa: float = 2.0, replicates: int = 3, threads: int = 1,
               progress=None) -> CalibrationResult:
     """Fit ``names`` to ``measured`` (see module doc); writes the files into ``out_dir``."""
     from dem.drum import DrumCell, DrumProtocol
@@ -475,7 +475,7 @@ def calibrate(measured: Measured, names: Sequence[str], out_dir, *, base_scenari
                 if hit is not None:
                     record(i, kind, c, hit)
                     continue
-                f = client.submit(evaluate_candidate, c, base_toml, radius_m, cell_d, proto_d, rpm, sd, 1,
+                f = client.submit(evaluate_candidate, c, base_toml, radius_m, cell_d, proto_d, rpm, sd, int(threads),
                                   pure=False, key=f"robomould-drum-{setup}-{kind}-{i}-{sd}")
                 futs[f.key], idx[f.key] = f, (i, c, sd, kind)
             for f in as_completed(list(futs.values())):

@@ -63,7 +63,8 @@ def run(args: argparse.Namespace) -> int:
                     protocol=proto, bounds=bounds, n_initial=args.initial, rounds=args.rounds, batch=args.batch,
                     seed=args.seed, scheduler=args.scheduler, n_workers=args.workers,
                     connect_timeout_s=args.connect_timeout_s, sigma_floor_deg=args.sigma_floor_deg,
-                    measured_images=args.measured_images, replicates=args.replicates, progress=progress)
+                    measured_images=args.measured_images, replicates=args.replicates, threads=args.threads,
+                    progress=progress)
     print("fitted: " + ", ".join(f"{k} = {v:.4g} +- {res.sigma[k]:.2g}" + (" (at its bound)" if res.at_bound[k] else "")
                                  for k, v in res.best.items()))
     for r, m, c, e in zip(res.rpm, res.measured_deg, res.confirmed_deg, res.residual_deg):
