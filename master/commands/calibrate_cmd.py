@@ -65,8 +65,11 @@ def run(args: argparse.Namespace) -> int:
                     connect_timeout_s=args.connect_timeout_s, sigma_floor_deg=args.sigma_floor_deg,
                     measured_images=args.measured_images, replicates=args.replicates, threads=args.threads,
                     progress=progress)
-    print("fitted: " + ", ".join(f"{k} = {v:.4g} +- {res.sigma[k]:.2g}" + (" (at its bound)" if res.at_bound[k] else "")
-                                 for k, v in res.best.items()))
+    def note(k):
+        lo, hi = bounds[k]
+        return ((" (at its bound)" if res.at_bound[k] else "")
+                + (" (not constrained by the data: sigma exceeds the search range)" if res.sigma[k] > hi - lo else ""))
+    print("fitted: " + ", ".join(f"{k} = {v:.4g} +- {res.sigma[k]:.2g}" + note(k) for k, v in res.best.items()))
     for r, m, c, e in zip(res.rpm, res.measured_deg, res.confirmed_deg, res.residual_deg):
         print(f"  {r:6g} rpm: measured {m:.2f} deg, simulated at the fit {c:.2f} deg, residual {e:+.2f} deg")
     print(f"{res.n_evaluations} candidates; results in {args.out}: powder.toml, calibration.json, candidates.csv, "
