@@ -298,6 +298,7 @@ class CalibrationResult:
     residual_deg: list
     chi2_surrogate: float
     n_evaluations: int
+    correlation: list = field(default_factory=list)
     out_dir: str = ""
     files: dict = field(default_factory=dict)
 
@@ -410,6 +411,14 @@ class _Surrogate:
     def chi2(self, U, kappa: float = 0.0):
         mu, var = self.predict(U)
         return np.sum(((mu - self.m) ** 2 - kappa * var) / self.sigma2, axis=1)
+
+
+def _correlation(cov) -> list:
+    c = np.asarray(cov, dtype=float)
+    s = np.sqrt(np.abs(np.diag(c)))
+    with np.errstate(invalid="ignore", divide="ignore"):
+        r = c / np.outer(s, s)
+    return [[float(x) if np.isfinite(x) else float("nan") for x in row] for row in r]
 
 
 def _minimise(fun, d: int, seed: int, n_sobol: int = 1024, n_polish: int = 3) -> np.ndarray:
@@ -571,7 +580,8 @@ def calibrate(measured: Measured, names: Sequence[str], out_dir, *, base_scenari
         measured_deg=[float(x) for x in measured.daor_deg], surrogate_deg=[float(x) for x in mu_best[0]],
         confirmed_deg=[float(x) for x in conf_d], confirmed_std_deg=[float(x) for x in conf_s],
         residual_deg=[float(a - b) for a, b in zip(conf_d, measured.daor_deg)],
-        chi2_surrogate=float(sur.chi2(u_best[None, :])[0]), n_evaluations=len(evals), out_dir=str(out))
+        chi2_surrogate=float(sur.chi2(u_best[None, :])[0]), n_evaluations=len(evals), out_dir=str(out),
+        correlation=_correlation(cov))
     (out / "powder.toml").write_text(powder_toml(base, {k: v for k, v in res.best.items()}))
     plot_daor_vs_rpm(out / "calibration.png", rpm, measured.daor_deg, measured.daor_std_deg, label="measured",
                      other=(rpm, conf_d, conf_s, "simulated at the fit"),

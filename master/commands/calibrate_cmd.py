@@ -70,6 +70,13 @@ def run(args: argparse.Namespace) -> int:
         return ((" (at its bound)" if res.at_bound[k] else "")
                 + (" (not constrained by the data: sigma exceeds the search range)" if res.sigma[k] > hi - lo else ""))
     print("fitted: " + ", ".join(f"{k} = {v:.4g} +- {res.sigma[k]:.2g}" + note(k) for k, v in res.best.items()))
+    n = len(res.names)
+    for i in range(n):
+        for j in range(i + 1, n):
+            rho = res.correlation[i][j]
+            if abs(rho) > 0.9:
+                print(f"  {res.names[i]} and {res.names[j]} are strongly correlated (rho = {rho:+.2f}): the measured "
+                      "DAOR constrains a combination of them better than either")
     for r, m, c, e in zip(res.rpm, res.measured_deg, res.confirmed_deg, res.residual_deg):
         print(f"  {r:6g} rpm: measured {m:.2f} deg, simulated at the fit {c:.2f} deg, residual {e:+.2f} deg")
     print(f"{res.n_evaluations} candidates; results in {args.out}: powder.toml, calibration.json, candidates.csv, "
