@@ -1,14 +1,14 @@
 """Sweep speed-up: 4 runs on 2 single-threaded Dask workers against the same runs one after
 another single-threaded (target >= 1.8x) and one after another with two numba threads each.
 
-    python bench/sweep_speedup.py [--real] [--work-s 8]
+    python bench/sweep_speedup.py [--real [--end-time-s 10]] [--work-s 8]
 
 Each run goes through master.sweep.execute_run (the very function the workers call: thread
 setting, run, metrics, done.json).  The run itself is, by default, a stand-in with the
 co-simulation's cost profile: a numba prange soft-sphere pair-force loop (all pairs, as a DEM
 step without a neighbour grid) sized to take about --work-s seconds on one thread, followed by
 the real thickness mapping of a per-face map on the liner mesh.  --real uses
-master.run.run_scenario on a short scenario instead (once the co-simulation exists).
+master.run.run_scenario on the default scenario cut to --end-time-s (default 10 s) instead.
 
 Printed: wall times, the speed-up of the Dask sweep with the cluster already started (the
 sweep phase) and including the cluster's start, and the ratio of two threads to one.
@@ -115,6 +115,9 @@ def main() -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--real", action="store_true", help="use master.run.run_scenario (short scenario)")
     ap.add_argument("--work-s", type=float, default=8.0, help="single-threaded seconds per stand-in run")
+    ap.add_argument("--end-time-s", type=float, default=10.0,
+                    help="--real: simulated seconds per run (the bed must reach the mid-section ring, whose "
+                         "thickness metrics every run reports; 0.5 s is too short at 40 deg)")
     args = ap.parse_args()
 
     from distributed import Client, LocalCluster
@@ -124,7 +127,7 @@ def main() -> int:
 
     if args.real:
         run_fn = "master.run:run_scenario"
-        base = Scenario().with_values({"cosim.end_time_s": 0.5})
+        base = Scenario().with_values({"cosim.end_time_s": args.end_time_s})
     else:
         run_fn = "sweep_speedup:stand_in_run"
         os.environ["ROBOMOULD_BENCH_STEPS"] = str(_steps_for(args.work_s))
