@@ -153,6 +153,8 @@ def main() -> int:
 
     t_seq1 = sequential(1, "seq1")
     print(f"sequential, 1 thread each : {t_seq1:7.2f} s")
+    if args.real:  # the powder FMU sets numba's thread count from powder.threads at every step
+        specs = plan_sweep(base.with_values({"powder.threads": 2}), sets)
     t_seq2 = sequential(2, "seq2")
     print(f"sequential, 2 threads each: {t_seq2:7.2f} s")
 
@@ -163,6 +165,12 @@ def main() -> int:
     client = Client(cluster)
     client.run(lambda: __import__("master.sweep"))  # workers import the package before timing
     t_start = time.perf_counter() - t0
+    # each worker does the warm-up run the sequential baseline did before its timing (imports,
+    # numba kernels loaded from the cache, first FMU instantiation), so both are timed warm
+    t0 = time.perf_counter()
+    warm = plan_sweep(base, sets)[0]  # single-threaded, as the workers run
+    client.run(lambda: execute_run(run_fn, warm.scenario_toml, str(tmp / f"warm-{os.getpid()}"), "warm", threads=1))
+    t_warm = time.perf_counter() - t0
     t1 = time.perf_counter()
     res = run_sweep(base, sets, tmp / "dask", client=client, run_fn=run_fn, progress=False, figures=False)
     t_dask = time.perf_counter() - t1
@@ -170,7 +178,8 @@ def main() -> int:
     cluster.close()
     if res.failed:
         raise SystemExit(f"dask runs failed: {[o.error for o in res.failed]}")
-    print(f"dask, 2 workers x 1 thread: {t_dask:7.2f} s (+ {t_start:.2f} s cluster start)")
+    print(f"dask, 2 workers x 1 thread: {t_dask:7.2f} s (+ {t_start:.2f} s cluster start, + {t_warm:.2f} s "
+          f"warm-up run per worker, side by side)")
     print(f"speed-up dask vs sequential 1-thread (sweep phase)      : {t_seq1 / t_dask:5.2f}x  (target >= 1.8)")
     print(f"speed-up dask vs sequential 1-thread (with cluster start): {t_seq1 / (t_dask + t_start):5.2f}x")
     print(f"speed-up dask vs sequential 2-thread (sweep phase)      : {t_seq2 / t_dask:5.2f}x")
