@@ -2,7 +2,10 @@
 
 Problem (bench/liggghts/deck.py ``DrumCase``): the GranuDrum cell (82 mm diameter, flat side walls,
 mesh ``dem.geometry.drum_mesh``) with spheres of radius 1 mm started on the same lattice in both
-codes, about half filled: ``small`` = 20 mm wide, 7300 spheres; ``large`` = 80 mm wide, 29200.
+codes (z-jittered by +-0.009 r, ``--jitter``: LIGGGHTS keeps the exact lattice's z symmetry and
+settles it as stacked 2-D monolayers, a sparser bed than ours; both codes print their neighbours
+per atom so the beds can be compared), about half filled: ``small`` = 20 mm wide, 7300 spheres;
+``large`` = 80 mm wide, 29200.
 Contact law ``hertz tangential history`` (rolling friction ``epsd2`` with ``--rolling``), the same
 E, nu, e, mu_pp, mu_pw (drum wall), density, time step (0.2 Rayleigh times), neighbour skin and
 tensile handling (``--limit-force`` for LIGGGHTS' ``limitForce on`` in both; default: both allow
@@ -127,6 +130,9 @@ def main(argv=None) -> int:
     ap.add_argument("--rolling", type=float, default=0.0, help="epsd2 rolling friction mu_r (0 = off)")
     ap.add_argument("--limit-force", action="store_true", help="clip the normal force at zero in both codes")
     ap.add_argument("--skin", type=float, default=0.5e-3, help="neighbour skin, m (both codes)")
+    ap.add_argument("--jitter", type=float, default=0.009,
+                    help="seeded z jitter of the shared start lattice, in radii (0 = the exact lattice, which "
+                         "LIGGGHTS settles as stacked 2-D monolayers with fewer neighbours: not the same bed)")
     ap.add_argument("--quick", action="store_true", help="smoke run: small case, few steps")
     ap.add_argument("--no-jit", action="store_true", help="skip the compile-time measurement")
     ap.add_argument("--serial-only", action="store_true",
@@ -155,7 +161,7 @@ def main(argv=None) -> int:
     ratios = []
     for size in a.sizes:
         case = drum_case(size, n_settle=a.settle, n_steps=a.steps, rpm=a.rpm, mu_r=a.rolling,
-                         limit_force=a.limit_force, skin_m=a.skin, n_repeats=a.repeats)
+                         limit_force=a.limit_force, skin_m=a.skin, n_repeats=a.repeats, z_jitter_r=a.jitter)
         n = case.n_particles
         print(f"\n== {size}: {n} spheres r = {case.radius_m * 1e3:g} mm, drum {case.diameter_m * 1e3:g} x "
               f"{case.width_m * 1e3:g} mm, dt = {case.time_step:.4g} s, {case.n_settle} settle + "
@@ -166,7 +172,8 @@ def main(argv=None) -> int:
             l1 = run_liggghts(case, Path(wd) / "np1", ranks=1)
             l2 = None if a.serial_only else run_liggghts(case, Path(wd) / "np2", ranks=2)
         print(f"  LIGGGHTS 1 process : {l1['rate']:.4g} particle-steps/s (best loop {l1['loop_s']:.2f} s of "
-              f"{_fmt(l1['loops_s'])}; {l1['atoms']} atoms)  cost {1e9 / l1['rate']:.1f} ns/particle-step")
+              f"{_fmt(l1['loops_s'])}; {l1['atoms']} atoms)  cost {1e9 / l1['rate']:.1f} ns/particle-step; "
+              f"{l1['neighs_per_atom']:.2f} neighbours per atom")
         if l2:
             print(f"  LIGGGHTS 2 ranks   : {l2['rate']:.4g} particle-steps/s  ({l2['rate'] / l1['rate']:.2f}x of 1)")
         print(f"  load before ours: {load()}")
@@ -178,6 +185,7 @@ def main(argv=None) -> int:
         if not a.serial_only:
             print(f"  ours 2 threads     : {o2:.4g} particle-steps/s  (speed-up 1->2 threads {o2 / o1:.2f}x)")
         print(f"  ours: settled KE {ours['ke_settled']:.3g} J, contacts (pp, pw) {ours['contacts']}, "
+              f"{ours['neighs_per_atom']:.2f} neighbours per atom, "
               f"{ours['rebuilds_per_run']:.1f} list rebuilds per timed run")
         r = o1 / l1["rate"]
         ratios.append(r)

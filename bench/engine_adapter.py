@@ -85,6 +85,8 @@ def time_drum(case: DrumCase, threads_list) -> dict:
         out.setdefault("cpu_rate", {})[str(th)] = settled.n * case.n_steps * len(cpus) / sum(cpus)
         out["rebuilds_per_run"] = (sim.n_rebuilds - r0) / len(times)
     out["contacts"] = list(sim.n_contacts)
+    # neighbour-list pairs per particle (a half list, within 2 r + skin), as LIGGGHTS' "Ave neighs/atom"
+    out["neighs_per_atom"] = float(len(sim.state.pj)) / max(int(sim.state.n), 1)
     out["ke_end"] = float(sim.kinetic_energy)
     return out
 

@@ -68,6 +68,7 @@ class DrumCase:
     n_repeats: int = 3          # timed rotation runs back to back; the best is reported (shared machine)
     gravity: float = 9.81
     seed: int = 12345
+    z_jitter_r: float = 0.0     # seeded +-z jitter of the start lattice, in radii (see lattice_fill)
 
     @property
     def rayleigh_time(self) -> float:
@@ -127,7 +128,13 @@ def lattice_fill(case: DrumCase) -> np.ndarray:
                              f"(at most {len(p)} on the start lattice)")
         s *= 0.98
     order = np.lexsort((p[:, 2], p[:, 0], p[:, 1]))  # y first (lowest layers), then x, z
-    return np.ascontiguousarray(p[order[: case.n_particles]])
+    p = p[order[: case.n_particles]].copy()
+    if case.z_jitter_r > 0:
+        # the exact lattice keeps z layers 2.02 r apart, and LIGGGHTS preserves that symmetry
+        # (its bed settles as stacked 2-D monolayers); below 0.01 r the jitter makes no overlap
+        rng = np.random.default_rng(case.seed)
+        p[:, 2] += rng.uniform(-case.z_jitter_r, case.z_jitter_r, len(p)) * case.radius_m
+    return np.ascontiguousarray(p)
 
 
 def write_stl(case: DrumCase, path: Path) -> Path:
@@ -243,6 +250,7 @@ def find_liggghts() -> str:
 
 
 _LOOP = re.compile(r"Loop time of ([0-9.eE+-]+) on (\d+) procs for (\d+) steps with (\d+) atoms")
+_NEIGHS = re.compile(r"Ave neighs/atom = ([0-9.eE+-]+)")
 
 
 def run_liggghts(case: DrumCase, workdir: Path, ranks: int = 1, dump_every: int = 0,
@@ -295,7 +303,9 @@ def run_liggghts(case: DrumCase, workdir: Path, ranks: int = 1, dump_every: int 
     times = [float(r[0]) for r in rots]
     loop_s, atoms, nsteps = min(times), int(rots[-1][3]), int(rots[-1][2])
     cpu_rot = (cpu_total - cpu_mark) if cpu_mark is not None else float("nan")
-    return dict(loop_s=loop_s, loops_s=times, settle_s=float(settle[0]), n_steps=nsteps, atoms=atoms,
+    neighs = _NEIGHS.findall(log)
+    return dict(neighs_per_atom=float(neighs[-1]) if neighs else float("nan"),
+                loop_s=loop_s, loops_s=times, settle_s=float(settle[0]), n_steps=nsteps, atoms=atoms,
                 ranks=int(rots[-1][1]), rate=atoms * nsteps / loop_s, wall_s=wall, log=str(logp),
                 cpu_timed_s=cpu_rot, cpu_rate=atoms * nsteps * nrep / cpu_rot if cpu_mark is not None else float("nan"))
 
