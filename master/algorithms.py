@@ -424,7 +424,8 @@ class Coupling:
                                              self.slaves[b.b].get_value(b.work_b)))
             else:
                 self._bond_work_prev.append((0.0, 0.0))
-            self._bond_ports_prev.append(self._bond_values(b))
+            # the port values are needed only where no side reports its own interface work
+            self._bond_ports_prev.append(None if (b.work_a and b.work_b) else self._bond_values(b))
 
     def _held_or(self, slave: str, names, fallback: np.ndarray) -> np.ndarray:
         idx = [self._conn_of.get((slave, n)) for n in names]
@@ -434,13 +435,13 @@ class Coupling:
         """δE of each bond over the step just taken (J), and update the bond history."""
         out = []
         for i, b in enumerate(self.bonds):
-            ports = self._bond_values(b)
             if b.work_a and b.work_b:
                 wa, wb = self.slaves[b.a].get_value(b.work_a), self.slaves[b.b].get_value(b.work_b)
                 wa0, wb0 = self._bond_work_prev[i]
                 out.append((wa - wa0) + (wb - wb0))
                 self._bond_work_prev[i] = (wa, wb)
             else:
+                ports = self._bond_values(b)
                 fo0, _, eo0, _ = self._bond_ports_prev[i]
                 fo1, ei1, eo1, fi1 = ports
                 ei = self._held_or(b.a, b.effort_in, ei1)
@@ -448,7 +449,7 @@ class Coupling:
                 wa = h * float(ei @ (0.5 * (fo0 + fo1)))     # held input x trapezoidal output
                 wb = -h * float((0.5 * (eo0 + eo1)) @ fi)
                 out.append(wa + wb)
-            self._bond_ports_prev[i] = ports
+                self._bond_ports_prev[i] = ports
         return out
 
 

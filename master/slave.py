@@ -215,14 +215,17 @@ class FMUSlave(Slave):
                + (": " + " | ".join(lines) if lines else ""))
         return (StepDiscarded if status == 2 else FMUError)(msg)
 
-    def _call(self, what: str, fn, *args):
+    def _call(self, what, fn, *args):
+        """``what``: the call's description for an error message, a string or a function giving
+        it (built only on error: the per-step calls would spend microseconds formatting it)."""
         if self._terminated:  # the instance is freed: a call would touch freed memory (segfault)
+            what = what() if callable(what) else what
             raise FMUError(f"FMU {self.name} ({self.path.name}): {what} after terminate; the instance is freed")
         n = len(self.log_lines)
         try:
             return fn(*args)
         except Exception as e:
-            raise self._error(what, e, n) from None
+            raise self._error(what() if callable(what) else what, e, n) from None
 
     def enter_init(self, t0: float, start_values: dict[str, Any] | None = None) -> None:
         self._init_log = len(self.log_lines)
@@ -265,22 +268,22 @@ class FMUSlave(Slave):
 
     def get(self, names: Sequence[str]) -> np.ndarray:
         vr, buf, n = self._buffers(names)
-        self._call(f"get {', '.join(names)}", self._fmu.fmi2GetReal, self._fmu.component, vr, n, buf)
+        self._call(lambda: f"get {', '.join(names)}", self._fmu.fmi2GetReal, self._fmu.component, vr, n, buf)
         return np.frombuffer(buf, dtype=np.float64, count=n).copy()
 
     def set(self, names: Sequence[str], values: Iterable[float]) -> None:
         vr, buf, n = self._buffers(names)
         buf[:] = [float(x) for x in values]
-        self._call(f"set {', '.join(names)}", self._fmu.fmi2SetReal, self._fmu.component, vr, n, buf)
+        self._call(lambda: f"set {', '.join(names)}", self._fmu.fmi2SetReal, self._fmu.component, vr, n, buf)
 
     def get_value(self, name: str) -> Any:
         v = self.var(name)
         f = {"Real": self._fmu.getReal, "Integer": self._fmu.getInteger, "Enumeration": self._fmu.getInteger,
              "Boolean": self._fmu.getBoolean, "String": self._fmu.getString}[v.type]
-        return self._call(f"get {name}", f, [v.vr])[0]
+        return self._call(lambda: f"get {name}", f, [v.vr])[0]
 
     def do_step(self, t: float, h: float) -> None:
-        self._call(f"fmi2DoStep(t={t:.9g} s, h={h:.3g} s)", self._fmu.doStep, t, h)
+        self._call(lambda: f"fmi2DoStep(t={t:.9g} s, h={h:.3g} s)", self._fmu.doStep, t, h)
 
     def _need_state(self):
         if not self.can_save_state:
