@@ -143,19 +143,19 @@ def main() -> int:
     # warm the numba cache so every process loads, not compiles
     execute_run(run_fn, specs[0].scenario_toml, str(tmp / "warm"), "warm", threads=1)
 
-    def sequential(threads: int, name: str) -> float:
+    def sequential(runs, threads: int, name: str) -> float:
         t = time.perf_counter()
-        for s in specs:
+        for s in runs:
             r = execute_run(run_fn, s.scenario_toml, str(tmp / name / s.dir_name), s.key, threads=threads)
             if not r["ok"]:
                 raise SystemExit(f"run failed: {r['error']}")
         return time.perf_counter() - t
 
-    t_seq1 = sequential(1, "seq1")
+    t_seq1 = sequential(specs, 1, "seq1")
     print(f"sequential, 1 thread each : {t_seq1:7.2f} s")
-    if args.real:  # the powder FMU sets numba's thread count from powder.threads at every step
-        specs = plan_sweep(base.with_values({"powder.threads": 2}), sets)
-    t_seq2 = sequential(2, "seq2")
+    # the powder FMU sets numba's thread count from powder.threads at every step
+    specs2 = plan_sweep(base.with_values({"powder.threads": 2}), sets) if args.real else specs
+    t_seq2 = sequential(specs2, 2, "seq2")
     print(f"sequential, 2 threads each: {t_seq2:7.2f} s")
 
     t0 = time.perf_counter()
@@ -168,7 +168,7 @@ def main() -> int:
     # each worker does the warm-up run the sequential baseline did before its timing (imports,
     # numba kernels loaded from the cache, first FMU instantiation), so both are timed warm
     t0 = time.perf_counter()
-    warm = plan_sweep(base, sets)[0]  # single-threaded, as the workers run
+    warm = specs[0]  # single-threaded, as the workers run
     client.run(lambda: execute_run(run_fn, warm.scenario_toml, str(tmp / f"warm-{os.getpid()}"), "warm", threads=1))
     t_warm = time.perf_counter() - t0
     t1 = time.perf_counter()
