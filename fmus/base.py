@@ -196,6 +196,31 @@ class RobomouldSlave(Fmi2Slave):
         return self._declare(String, "String", name, causality=causality, variability=variability,
                              description=description, start=str(start))
 
+    # ------------------------------------------------------------------ FMI value calls
+    # pythonfmu's get_real/set_real look every variable up and type-check it per call; ours
+    # resolve the Real variables once (a Dask worker or a co-simulation calls them every step).
+    # The variable objects, not their getters, are kept: a model may replace a getter later.
+    def _real_vars(self) -> dict[int, Real]:
+        cached = self.__dict__.get("_reals")
+        if cached is None or cached[0] != len(self.vars):  # rebuilt if a variable was registered since
+            cached = self._reals = (len(self.vars), {vr: v for vr, v in self.vars.items() if isinstance(v, Real)})
+        return cached[1]
+
+    def get_real(self, vrs):
+        reals = self._real_vars()
+        try:
+            return [float(reals[vr].getter()) for vr in vrs]
+        except KeyError:  # not a Real: pythonfmu's own call names the variable in its error
+            return super().get_real(vrs)
+
+    def set_real(self, vrs, values):
+        reals = self._real_vars()
+        try:
+            for vr, x in zip(vrs, values):
+                reals[vr].setter(x)
+        except KeyError:  # as pythonfmu's: the values before the bad reference are set
+            super().set_real(vrs, values)
+
     # ------------------------------------------------------------------ value access
     def __getitem__(self, name: str) -> Any:
         return self._val[name]

@@ -193,17 +193,40 @@ class Coupling:
         self._mean = np.array([c.mean for c in self.conns], dtype=bool)
         self._conn_of = {(c.dst, c.dst_var): i for i, c in enumerate(self.conns)}
         self.held_used = np.zeros(len(self.conns))  # mean input value each connection gave over the last step
-        # per source slave: its connected output names (read once per slave)
+        # per source slave: the output names read in one get per step (connected outputs, then the
+        # bonds' interface-work outputs), and where each connection's value sits in that read
         self._src_names: dict[str, list[str]] = {}
-        self._src_index: list[tuple[str, int]] = []
+        src_pos: list[tuple[str, int]] = []
         for c in self.conns:
             names = self._src_names.setdefault(c.src, [])
             if c.src_var not in names:
                 names.append(c.src_var)
-            self._src_index.append((c.src, names.index(c.src_var)))
+            src_pos.append((c.src, names.index(c.src_var)))
+        self._work_at: dict[tuple[str, str], int] = {}   # (slave, work output) -> index in its read
+        for b in self.bonds:
+            for s, v in ((b.a, b.work_a), (b.b, b.work_b)):
+                if b.work_a and b.work_b and slaves[s].var(v).type == "Real":
+                    names = self._src_names.setdefault(s, [])
+                    if v not in names:
+                        names.append(v)
+                    self._work_at[(s, v)] = names.index(v)
+        # vectorised scatter of each slave's read into the connection vector
+        self._scatter = {s: (np.array([i for i, (src, _) in enumerate(src_pos) if src == s], dtype=np.intp),
+                             np.array([j for src, j in src_pos if src == s], dtype=np.intp))
+                         for s in self._src_names}
+        self._src_read = {s: tuple(names) for s, names in self._src_names.items()}
+        self._last_read: dict[str, np.ndarray] = {}
+        # per destination slave: its inputs (values, then rate inputs) in one set per step
         self._dst: dict[str, list[int]] = {}
         for i, c in enumerate(self.conns):
             self._dst.setdefault(c.dst, []).append(i)
+        self._dst_plan = {}
+        for s, idx in self._dst.items():
+            with_rate = [i for i in idx if self.conns[i].rate is not None]
+            names = tuple([self.conns[i].dst_var for i in idx] + [self.conns[i].rate for i in with_rate])
+            self._dst_plan[s] = (names, np.array(idx, dtype=np.intp), np.array(with_rate, dtype=np.intp))
+        self._any_linear = bool(self.approx.any())
+        self._feedthrough = [s for s, sl in slaves.items() if sl.feedthrough and self._dst.get(s)]
         n = len(self.conns)
         self.y0 = np.zeros(n)         # connection values at the current communication point
         self.yprev = np.zeros(n)      # ... at the previous one
@@ -233,25 +256,26 @@ class Coupling:
 
     # ----------------------------------------------------------------- values
     def read_outputs(self, only: Sequence[str] | None = None, into: np.ndarray | None = None) -> np.ndarray:
+        """Connection values from one get per source slave (``only``: these slaves; the others'
+        entries are kept from ``into`` or the current values).  The same get reads the bonds'
+        interface-work outputs, kept for :meth:`energy_residual`."""
         y = np.array(self.y0) if into is None else into
-        vals = {s: self.slaves[s].get(names) for s, names in self._src_names.items()
-                if only is None or s in only}
-        for i, (s, j) in enumerate(self._src_index):
-            if s in vals:
-                y[i] = vals[s][j]
+        for s, names in self._src_read.items():
+            if only is None or s in only:
+                vals = self.slaves[s].get(names)
+                self._last_read[s] = vals
+                dst, src = self._scatter[s]
+                y[dst] = vals[src]
         return y
 
     def _set_inputs(self, slave: str, value: np.ndarray, rate: np.ndarray | None) -> None:
-        idx = self._dst.get(slave, [])
-        if not idx:
+        plan = self._dst_plan.get(slave)
+        if plan is None:
             return
-        names = [self.conns[i].dst_var for i in idx]
-        vals = [value[i] for i in idx]
-        for i in idx:
-            r = self.conns[i].rate
-            if r is not None:
-                names.append(r)
-                vals.append(0.0 if rate is None else rate[i])
+        names, idx, with_rate = plan
+        vals = value[idx]
+        if len(with_rate):
+            vals = np.concatenate([vals, np.zeros(len(with_rate)) if rate is None else rate[with_rate]])
         self.slaves[slave].set(names, vals)
 
     def _held(self, h: float, y1: np.ndarray | None) -> tuple[np.ndarray, np.ndarray]:
@@ -266,6 +290,8 @@ class Coupling:
         midpoint, (h + hprev)/2 ahead (a point-value reading lags by h/2 and is first order);
         interpolating, y1 already is the mean over this very step and is given as it is.
         """
+        if not self._any_linear:   # every connection holds its value: no slope to form
+            return (self.y0 if y1 is None else y1), np.zeros_like(self.y0)
         mean = self._mean
         if y1 is None:
             spacing = np.where(mean, 0.5 * (self.hprev + self.hprev2), self.hprev)
@@ -290,8 +316,10 @@ class Coupling:
 
     def _step_slave(self, name: str, t: float, h: float, value, rate) -> None:
         self._set_inputs(name, value, rate)
-        for i in self._dst.get(name, []):
-            self.held_used[i] = value[i] + (0.5 * h * rate[i] if self._has_rate[i] else 0.0)
+        plan = self._dst_plan.get(name)
+        if plan is not None:
+            idx = plan[1]
+            self.held_used[idx] = value[idx] + np.where(self._has_rate[idx], 0.5 * h * rate[idx], 0.0)
         t0 = _time.perf_counter()
         self.slaves[name].do_step(t, h)
         self.stats.slave_time_s[name] += _time.perf_counter() - t0
@@ -302,8 +330,10 @@ class Coupling:
     def settle(self, y: np.ndarray) -> np.ndarray:
         """Consistency pass at a communication point: feedthrough slaves get the current
         connection values as inputs and are re-read (repeated for chains of feedthrough)."""
-        ft = [s for s, sl in self.slaves.items() if sl.feedthrough and self._dst.get(s)]
-        for _ in range(max(1, len(ft))):
+        ft = self._feedthrough
+        if not ft:
+            return y
+        for _ in range(len(ft)):
             for s in ft:
                 self._set_inputs(s, y, None)
             y_new = self.read_outputs(only=ft, into=np.array(y))
@@ -420,12 +450,23 @@ class Coupling:
         self._bond_ports_prev = []
         for b in self.bonds:
             if b.work_a and b.work_b:
-                self._bond_work_prev.append((self.slaves[b.a].get_value(b.work_a),
-                                             self.slaves[b.b].get_value(b.work_b)))
+                self._bond_work_prev.append(self._works(b))
             else:
                 self._bond_work_prev.append((0.0, 0.0))
             # the port values are needed only where no side reports its own interface work
             self._bond_ports_prev.append(None if (b.work_a and b.work_b) else self._bond_values(b))
+
+    def _work(self, slave: str, var: str) -> float:
+        """An interface-work output: from the step's read of the slave (read_outputs reads it along
+        with the connected outputs, so the end-of-step work costs no FMI call of its own)."""
+        j = self._work_at.get((slave, var))
+        last = self._last_read.get(slave)
+        if j is None or last is None:
+            return float(self.slaves[slave].get_value(var))
+        return float(last[j])
+
+    def _works(self, b: PowerBond) -> tuple[float, float]:
+        return self._work(b.a, b.work_a), self._work(b.b, b.work_b)
 
     def _held_or(self, slave: str, names, fallback: np.ndarray) -> np.ndarray:
         idx = [self._conn_of.get((slave, n)) for n in names]
@@ -436,7 +477,7 @@ class Coupling:
         out = []
         for i, b in enumerate(self.bonds):
             if b.work_a and b.work_b:
-                wa, wb = self.slaves[b.a].get_value(b.work_a), self.slaves[b.b].get_value(b.work_b)
+                wa, wb = self._works(b)
                 wa0, wb0 = self._bond_work_prev[i]
                 out.append((wa - wa0) + (wb - wb0))
                 self._bond_work_prev[i] = (wa, wb)

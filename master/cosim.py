@@ -354,19 +354,19 @@ class System:
                 if slaves[s].var(v).type == "String":
                     raise UserError(f"observer variable {s}.{v} is a String; observers record numbers")
 
+        master_items = reals.pop("master", [])
+        plans = [(slaves[s], tuple(v for _, v in items), np.array([i for i, _ in items], dtype=np.intp))
+                 for s, items in reals.items() if items]
+        other_items = [(slaves[s], i, v) for s, items in others.items() for i, v in items]
+
         def read(master_vals):
             out = np.empty(n)
-            for s, items in reals.items():
-                if s == "master":
-                    for i, v in items:
-                        out[i] = master_vals[f"master.{v}"]
-                elif items:
-                    vals = slaves[s].get([v for _, v in items])
-                    for (i, _), x in zip(items, vals):
-                        out[i] = x
-            for s, items in others.items():
-                for i, v in items:
-                    out[i] = float(slaves[s].get_value(v))
+            for i, v in master_items:
+                out[i] = master_vals[f"master.{v}"]
+            for sl, names, idx in plans:
+                out[idx] = sl.get(names)
+            for sl, i, v in other_items:
+                out[i] = float(sl.get_value(v))
             return out
         return read
 

@@ -262,18 +262,23 @@ class FMUSlave(Slave):
                 if i.type != "Real":
                     raise UserError(f"{self.name}.{i.name} is a {i.type}; get/set take Reals (use get_value)")
             vr = (fmi2ValueReference * len(key))(*[i.vr for i in infos])
-            hit = (vr, (fmi2Real * len(key))(), len(key))
+            buf = (fmi2Real * len(key))()
+            hit = (vr, buf, len(key), np.frombuffer(buf, dtype=np.float64, count=len(key)))
             self._bufs[key] = hit
         return hit
 
     def get(self, names: Sequence[str]) -> np.ndarray:
-        vr, buf, n = self._buffers(names)
+        vr, buf, n, view = self._buffers(names)
         self._call(lambda: f"get {', '.join(names)}", self._fmu.fmi2GetReal, self._fmu.component, vr, n, buf)
-        return np.frombuffer(buf, dtype=np.float64, count=n).copy()
+        return view.copy()
 
     def set(self, names: Sequence[str], values: Iterable[float]) -> None:
-        vr, buf, n = self._buffers(names)
-        buf[:] = [float(x) for x in values]
+        vr, buf, n, view = self._buffers(names)
+        try:
+            view[:] = values if isinstance(values, np.ndarray) else [float(x) for x in values]
+        except (TypeError, ValueError) as e:
+            raise UserError(f"{self.name}: set {', '.join(names)}: values {values!r} are not {n} numbers "
+                            f"({e})") from None
         self._call(lambda: f"set {', '.join(names)}", self._fmu.fmi2SetReal, self._fmu.component, vr, n, buf)
 
     def get_value(self, name: str) -> Any:
