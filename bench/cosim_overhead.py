@@ -4,7 +4,9 @@ Runs the default scenario (or --set overrides) for a short horizon through the r
 (fmpy) at several coupling intervals and prints, per interval: wall time, time inside the
 robot FMU's and the powder FMU's doStep, and the rest (FMI calls, master, observers) as a
 fraction of the stepping (the run without its initialisation) — the baseline the fraction is
-measured against is the same run's own stepping time.
+measured against is the same run's own stepping time.  Results are recorded and checkpoints
+taken as the default run does (the scenario's output and checkpoint intervals; the output
+interval is lowered to a common multiple of the coupling intervals where it is not one).
 The last line reads ``overhead_fraction_at_default: X`` (target < 0.05).
 
     python bench/cosim_overhead.py [--end-time-s 1.0] [--intervals 0.008 0.004 0.002 0.001]
@@ -19,6 +21,18 @@ import tempfile
 from pathlib import Path
 
 
+def recording_interval(default_s: float, intervals: list[float]) -> float:
+    """The output interval of every run: the scenario's own where it is a multiple of every
+    coupling interval, else the largest common multiple of them not above it (so the bench
+    records at least as often as the default run does), and at least one common multiple."""
+    from math import lcm
+
+    from master.ticks import to_seconds, to_ticks
+    common = lcm(*[to_ticks(h) for h in intervals])
+    k = max(1, to_ticks(default_s) // common)
+    return to_seconds(k * common)
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
     ap.add_argument("--end-time-s", type=float, default=1.0, help="simulated time per run [s]")
@@ -31,13 +45,14 @@ def main() -> None:
     from master.run import ensure_fmus, run_scenario
     from master.scenario import Scenario
 
-    base = Scenario.load(None, parse_sets(args.set)).with_values(
-        {"cosim.end_time_s": args.end_time_s, "cosim.output_interval_s": max(args.intervals),
-         "cosim.checkpoint_interval_s": 1e6})
+    sc = Scenario.load(None, parse_sets(args.set))
+    out_ival = recording_interval(sc.cosim.output_interval_s, args.intervals)
+    base = sc.with_values({"cosim.end_time_s": args.end_time_s, "cosim.output_interval_s": out_ival})
     default = base.cosim.coupling_interval_s
     print(f"machine: {platform.processor() or platform.machine()}, {os.cpu_count()} cores, "
           f"load {os.getloadavg()[0]:.2f}; scenario default interval {default} s; "
-          f"{args.end_time_s} s simulated per run")
+          f"{args.end_time_s} s simulated per run; results recorded every {out_ival * 1e3:g} ms (scenario: "
+          f"{sc.cosim.output_interval_s * 1e3:g} ms), checkpoints every {base.cosim.checkpoint_interval_s} s")
     rows = []
     with tempfile.TemporaryDirectory() as tmp:
         fmu_dir = Path(tmp) / "fmus"
