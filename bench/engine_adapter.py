@@ -91,6 +91,55 @@ def time_drum(case: DrumCase, threads_list) -> dict:
     return out
 
 
+class DrumTimer:
+    """The drum case settled once (untimed, one thread), then timed rotation runs on demand, one
+    per ``run(threads)`` call, each continuing that thread count's own run from where its last
+    run ended (as LIGGGHTS' back-to-back ``run`` commands do); for interleaved timing against
+    LIGGGHTS (bench/dem_vs_liggghts.py).  ``run`` returns wall and CPU seconds of the stepping."""
+
+    def __init__(self, case: DrumCase):
+        import numba
+        self.case = case
+        self.sim = build_drum_sim(case)
+        numba.set_num_threads(1)
+        t0 = time.perf_counter()
+        done = 0
+        while done < case.n_settle:
+            k = min(2000, case.n_settle - done)
+            self.sim.advance(n_steps=k, trajectory=None)
+            done += k
+        self.settle_s = time.perf_counter() - t0
+        self.ke_settled = float(self.sim.kinetic_energy)
+        self.settled = self.sim.get_state()
+        self.n = int(self.settled.n)
+        self._states: dict[int, object] = {}
+        self._current: int | None = None
+
+    def run(self, threads: int) -> dict:
+        import numba
+        sim = self.sim
+        if self._current != threads:
+            if self._current is not None:
+                self._states[self._current] = sim.get_state()
+            sim.set_state(self._states.get(threads, self.settled))
+            self._current = threads
+        numba.set_num_threads(int(threads))
+        traj = rotation(sim, self.case, self.case.n_steps)
+        r0 = sim.n_rebuilds
+        t1, c1 = time.perf_counter(), time.process_time()
+        sim.advance(n_steps=self.case.n_steps, trajectory=traj)
+        wall, cpu = time.perf_counter() - t1, time.process_time() - c1
+        return {"wall_s": wall, "cpu_s": cpu, "rebuilds": sim.n_rebuilds - r0,
+                "rate": self.n * self.case.n_steps / wall}
+
+    def summary(self) -> dict:
+        sim = self.sim
+        return {"n": self.n, "settle_s": self.settle_s, "ke_settled": self.ke_settled,
+                "contacts": list(sim.n_contacts), "ke_end": float(sim.kinetic_energy),
+                # neighbour-list pairs per particle (a half list within 2 r + skin), as LIGGGHTS' "Ave neighs/atom"
+                "neighs_per_atom": float(len(sim.state.pj)) / max(int(sim.state.n), 1)}
+
+
 def first_steps(case: DrumCase) -> float:
     """Wall time of building the simulation and its first few steps (compiles or loads the kernels)."""
     t0 = time.perf_counter()

@@ -178,12 +178,13 @@ def _models(case: DrumCase) -> str:
     return s
 
 
-def write_deck(case: DrumCase, workdir: Path, dump_every: int = 0) -> Path:
+def write_deck(case: DrumCase, workdir: Path, dump_every: int = 0, timed_runs: bool = True) -> Path:
     """Write drum.stl, drum.data and in.drum into ``workdir``; return the deck's path.
 
     Phases: ``run n_settle`` (drum at rest, untimed) then ``fix move/mesh rotate`` about +z with
     period 60/rpm and ``run n_steps`` (the timed run).  ``dump_every > 0`` dumps positions during
-    the rotation (for DAOR), otherwise nothing is written during the timed run.
+    the rotation (for DAOR), otherwise nothing is written during the timed run.  ``timed_runs``
+    False: the deck stops after defining the rotation (:class:`LiggghtsSession` sends the runs).
     """
     workdir = Path(workdir)
     workdir.mkdir(parents=True, exist_ok=True)
@@ -234,7 +235,9 @@ def write_deck(case: DrumCase, workdir: Path, dump_every: int = 0) -> Path:
         L.append(f"fix rot all move/mesh mesh cad rotate origin 0. 0. 0. axis 0. 0. 1. period {period:.9e}")
     if dump_every > 0:
         L.append(f"dump dmp all custom {dump_every} rot_*.dump id x y z radius")
-    L += [f"thermo {max(case.n_steps // 5, 1)}"] + [f"run {case.n_steps}"] * max(int(case.n_repeats), 1)
+    L += [f"thermo {max(case.n_steps // 5, 1)}"]
+    if timed_runs:
+        L += [f"run {case.n_steps}"] * max(int(case.n_repeats), 1)
     deck = workdir / "in.drum"
     deck.write_text("\n".join(L) + "\n")
     return deck
@@ -314,3 +317,79 @@ def _proc_cpu(pid: int) -> float:
     """utime + stime (s) of a running process from /proc/<pid>/stat."""
     f = Path(f"/proc/{pid}/stat").read_text().rsplit(")", 1)[1].split()
     return (int(f[11]) + int(f[12])) / os.sysconf("SC_CLK_TCK")
+
+
+class LiggghtsSession:
+    """One serial LIGGGHTS process driven through its standard input, so that its timed runs can
+    be interleaved with another code's (both see the same machine state; between its runs LIGGGHTS
+    blocks on the read, using no CPU).
+
+    ``start()`` sends the deck (settle, rotation fix) without waiting; ``wait_settled()`` waits for
+    it; each ``run()`` sends ``run n_steps`` and waits for it, returning the process's CPU seconds
+    of that run; ``finish()`` closes the input and returns the figures of the timed runs from
+    LIGGGHTS' own log (``Loop time`` per run), as :func:`run_liggghts` does.
+    """
+
+    def __init__(self, case: DrumCase, workdir: Path, timeout_s: float = 3600.0):
+        self.case, self.workdir, self.timeout_s = case, Path(workdir), timeout_s
+        self.proc = None
+        self._k = 0
+        self.cpu_runs: list[float] = []
+
+    def start(self) -> "LiggghtsSession":
+        import time
+        exe = find_liggghts()
+        deck = write_deck(self.case, self.workdir, timed_runs=False)
+        self._out = open(self.workdir / "screen.txt", "w")
+        self.proc = subprocess.Popen([exe, "-log", "log.liggghts", "-echo", "none"], cwd=self.workdir,
+                                     stdin=subprocess.PIPE, stdout=self._out, stderr=subprocess.STDOUT,
+                                     text=True, env=dict(os.environ, OMP_NUM_THREADS="1"))
+        self._t0 = time.perf_counter()
+        self._send(f"include {deck.name}", "shell touch mark_settled")
+        return self
+
+    def _send(self, *lines: str) -> None:
+        self.proc.stdin.write("\n".join(lines) + "\n")
+        self.proc.stdin.flush()
+
+    def _wait(self, mark: str) -> None:
+        import time
+        path = self.workdir / mark
+        while not path.exists():
+            if self.proc.poll() is not None:
+                raise RuntimeError(f"LIGGGHTS exited (rc {self.proc.returncode}) in {self.workdir}:\n"
+                                   + (self.workdir / "screen.txt").read_text()[-2000:])
+            if time.perf_counter() - self._t0 > self.timeout_s:
+                self.proc.kill()
+                raise RuntimeError(f"LIGGGHTS ran over {self.timeout_s} s in {self.workdir}")
+            time.sleep(0.005)
+
+    def wait_settled(self) -> None:
+        self._wait("mark_settled")
+
+    def run(self) -> float:
+        self._k += 1
+        c0 = _proc_cpu(self.proc.pid)
+        self._send(f"run {self.case.n_steps}", f"shell touch mark_{self._k}")
+        self._wait(f"mark_{self._k}")
+        cpu = _proc_cpu(self.proc.pid) - c0
+        self.cpu_runs.append(cpu)
+        return cpu
+
+    def finish(self) -> dict:
+        self.proc.stdin.close()
+        rc = self.proc.wait(timeout=120)
+        self._out.close()
+        logp = self.workdir / "log.liggghts"
+        log = logp.read_text() if logp.exists() else ""
+        loops = _LOOP.findall(log)
+        if rc != 0 or len(loops) < 1 + self._k:
+            raise RuntimeError(f"LIGGGHTS failed (rc {rc}) in {self.workdir}:\n" + "\n".join(log.splitlines()[-25:]))
+        rots = loops[-self._k:]
+        times = [float(r[0]) for r in rots]
+        atoms, nsteps = int(rots[-1][3]), int(rots[-1][2])
+        neighs = _NEIGHS.findall(log)
+        return dict(neighs_per_atom=float(neighs[-1]) if neighs else float("nan"), loop_s=min(times),
+                    loops_s=times, settle_s=float(loops[-1 - self._k][0]), n_steps=nsteps, atoms=atoms,
+                    ranks=1, rate=atoms * nsteps / min(times), log=str(logp), cpu_runs_s=self.cpu_runs,
+                    cpu_rate=atoms * nsteps * len(self.cpu_runs) / sum(self.cpu_runs))
