@@ -1,0 +1,58 @@
+"""A seed gives the same run: in a process that compiles the DEM kernels, in one that loads them
+from numba's cache, and on one or two threads.
+
+Found 2026-12-15: with the fastmath licence "contract" (FMA fusion) the freshly compiled kernels
+and the same kernels loaded from the cache rounded differently (numba optimises the two paths
+apart; numba issue #10617 reports the same split for parallel=True code), so the first run after
+an install left its particle trajectories at step 143 of this very sequence and every later run
+differed from it.  dem/kernels.py keeps reassociation but no contraction since.
+"""
+from __future__ import annotations
+
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+ROOT = Path(__file__).resolve().parents[1]
+
+# the default liner's bed: fill with the scenario's seed, then single steps (the sequence that diverged)
+SCRIPT = r"""
+import hashlib, numpy as np
+from master.scenario import Scenario
+from master.dem_setup import make_dem
+from fmus.powder_dem import _pose_row
+sc = Scenario.load(None, {})
+sim = make_dem(sc)
+st = sim.get_state()
+st.wall_pose = _pose_row(np.array([1.6, 0.0, 1.2]), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3))[None, :].copy()
+st.wall_pose_ref = st.wall_pose.copy(); st.lists_valid = False; st.forces_valid = False
+sim.set_state(st)
+sim.fill(mass=sc.powder.mass_kg, seed=7)
+for k in range(400):
+    sim.advance(n_steps=1, trajectory=None)
+h = hashlib.sha256()
+for a in (sim.state.x, sim.state.v, sim.state.omega, sim.state.force, sim.face_maps()["mould"]["impulse"]):
+    h.update(np.ascontiguousarray(a).tobytes())
+print("HASH", h.hexdigest(), sim.n_rebuilds)
+"""
+
+
+def _run(cache: Path, threads: int) -> str:
+    env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), NUMBA_NUM_THREADS=str(threads),
+               PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    out = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, cwd=ROOT,
+                         timeout=900)
+    lines = [ln for ln in out.stdout.splitlines() if ln.startswith("HASH")]
+    assert out.returncode == 0 and lines, out.stderr[-3000:]
+    return lines[0]
+
+
+def test_compiled_and_cached_kernels_give_the_same_run(tmp_path):
+    compiled = _run(tmp_path / "numba_cache", 1)   # empty cache: this process compiles
+    assert any((tmp_path / "numba_cache").rglob("*.nbi")), "the kernels were not cached"
+    cached = _run(tmp_path / "numba_cache", 1)     # the same kernels loaded from the cache
+    two_threads = _run(tmp_path / "numba_cache", 2)
+    assert compiled == cached, "a process that compiles the kernels and one that loads them disagree"
+    assert cached == two_threads, "the run depends on the number of threads"
+    assert int(compiled.split()[2]) > 0  # the sequence crossed neighbour-list rebuilds
