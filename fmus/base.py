@@ -251,10 +251,14 @@ class RobomouldSlave(Fmi2Slave):
 
     def _bad_values(self, causalities: tuple[str, ...]) -> list[str]:
         bad = []
-        for name, m in self.meta.items():
-            if m.causality not in causalities or m.kind not in ("Real", "Integer"):
-                continue
-            v = self._val[name]
+        key = (causalities, len(self.meta))
+        checked = self.__dict__.setdefault("_checked", {}).get(key)
+        if checked is None:  # the numeric variables of these causalities, listed once (checked every step)
+            checked = self._checked[key] = [(name, m) for name, m in self.meta.items()
+                                            if m.causality in causalities and m.kind in ("Real", "Integer")]
+        val = self._val
+        for name, m in checked:
+            v = val[name]
             if isinstance(v, float) and not math.isfinite(v):
                 bad.append(f"{name} = {v!r} is not finite (allowed [{m.lo}, {m.hi}] {m.unit or ''})")
             elif not (m.lo <= v <= m.hi):
