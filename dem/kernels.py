@@ -14,12 +14,11 @@ import math
 import numpy as np
 from numba import njit, prange
 
-# Floating-point licences for the force pass: reassociation, reciprocal and approximate
-# functions; NaN/inf semantics and signed zeros are kept (no "nnan"/"ninf").  No "contract"
-# (FMA fusion): with it a process that compiled the kernels and one that loaded them from the
-# cache rounded differently, so the first run after an install was not the run every later
-# process made (tests/test_dem_reproducible.py).
-FAST = {"reassoc", "arcp", "afn"}
+# Floating-point licences for the force pass: reassociation, contraction (FMA), reciprocal and
+# approximate functions; NaN/inf semantics and signed zeros are kept (no "nnan"/"ninf").  With
+# them freshly compiled and cache-loaded code round differently: dem/warmup.py makes every
+# simulation load the kernels from the cache (tests/test_dem_reproducible.py).
+FAST = {"reassoc", "contract", "arcp", "afn"}
 
 from dem.contact import closest_point_triangle, epsd2_torque, hertz_history, sjkr_area_pp, sjkr_area_pw
 from dem.neighbours import PLANE_SKIP

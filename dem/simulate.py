@@ -26,6 +26,7 @@ from dem.neighbours import build_pair_list, build_triangle_bins, build_wall_list
 from dem.params import DemParams
 from dem.state import DemState
 from dem.walls import MeshWall, pack_walls
+from dem.warmup import ensure_cached
 
 __all__ = ["DemSim"]
 
@@ -37,6 +38,7 @@ class DemSim:
         if not isinstance(params, DemParams):
             raise DemInputError(f"params must be a DemParams, got {type(params).__name__}")
         params.validate()
+        ensure_cached()  # run cache-loaded kernels only: freshly compiled ones round differently (dem/warmup.py)
         if isinstance(walls, MeshWall):
             walls = [walls]
         self.params = params

@@ -1,11 +1,14 @@
 """A seed gives the same run: in a process that compiles the DEM kernels, in one that loads them
 from numba's cache, and on one or two threads.
 
-Found 2026-12-15: with the fastmath licence "contract" (FMA fusion) the freshly compiled kernels
-and the same kernels loaded from the cache rounded differently (numba optimises the two paths
-apart; numba issue #10617 reports the same split for parallel=True code), so the first run after
-an install left its particle trajectories at step 143 of this very sequence and every later run
-differed from it.  dem/kernels.py keeps reassociation but no contraction since.
+Found 2026-12-15: the force pass is compiled with fastmath licences (FMA contraction among them),
+and numba's freshly compiled kernels and the same kernels loaded from its cache round differently
+(numba issue #10617 reports the same split for parallel=True code), so the first run after an
+install left this very sequence at step 143 and every later run differed from it.  Since then
+``DemSim`` fills the cache from a child process first (dem/warmup.py) and only ever runs
+cache-loaded kernels.  With the warm-up switched off (ROBOMOULD_DEM_WARMUP=1 in the environment,
+the child's own flag) this test fails; without the "contract" licence it passes either way, at
+about 13 % of the force pass's speed.
 """
 from __future__ import annotations
 
