@@ -2,9 +2,11 @@
 
 Runs the default scenario (or --set overrides) for a short horizon through the real FMUs
 (fmpy) at several coupling intervals and prints, per interval: wall time, time inside the
-robot FMU's and the powder FMU's doStep, and the rest (FMI calls, master, observers) as a
-fraction of the stepping (the run without its initialisation) — the baseline the fraction is
-measured against is the same run's own stepping time.  Results are recorded and checkpoints
+robot FMU's and the powder FMU's doStep, and the rest of the stepping loop (FMI calls, master,
+observers, checkpoints) as a fraction of that loop's wall time — the baseline the fraction is
+measured against is the same run's own stepping loop.  The one-time costs outside the loop are
+printed apart: initialisation (instantiation, fill and settle) and the results file's set-up and
+finish (file creation, provenance, final flush, FMU termination).  Results are recorded and checkpoints
 taken as the default run does (the scenario's output and checkpoint intervals; the output
 interval is lowered to a common multiple of the coupling intervals where it is not one).
 The last line reads ``overhead_fraction_at_default: X`` (target < 0.05).
@@ -18,7 +20,13 @@ import json
 import os
 import platform
 import tempfile
+import sys
 from pathlib import Path
+
+# this tree's packages, not an installed copy (the FMUs' code runs in this interpreter too)
+ROOT = Path(__file__).resolve().parents[1]
+if str(ROOT) not in sys.path:
+    sys.path.insert(0, str(ROOT))
 
 
 def recording_interval(default_s: float, intervals: list[float]) -> float:
@@ -62,14 +70,17 @@ def main() -> None:
             run_scenario(base.with_values({"cosim.coupling_interval_s": h}), out, progress=False, fmu_dir=fmu_dir)
             t = json.loads((out / "timing.json").read_text())
             rows.append({"interval_s": h, **t})
-            print(f"interval {h * 1e3:6.2f} ms: wall {t['wall_s']:7.2f} s, robot {t['robot_s']:6.2f} s, "
+            print(f"interval {h * 1e3:6.2f} ms: wall {t['wall_s']:7.2f} s, loop {t['loop_s']:7.2f} s, robot {t['robot_s']:6.2f} s, "
                   f"DEM {t['dem_s']:7.2f} s, FMI/master {t['fmi_master_overhead_s']:6.2f} s "
-                  f"({100 * t['overhead_fraction']:.1f} % of the stepping), {t['steps']} steps")
+                  f"({100 * t['overhead_fraction']:.1f} % of the stepping loop, "
+                  f"{1e6 * t['fmi_master_overhead_s'] / max(t['steps'], 1):.0f} us per step), {t['steps']} steps; "
+                  f"init {t['init_s']:.2f} s, set-up and finish {t['setup_finish_s']:.2f} s")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2))
     ref = min(rows, key=lambda r: abs(r["interval_s"] - default))
-    slow = rows[-1]["wall_s"] / rows[0]["wall_s"]
-    print(f"run time at {rows[-1]['interval_s'] * 1e3:g} ms / at {rows[0]['interval_s'] * 1e3:g} ms: {slow:.2f}x")
+    slow = rows[-1]["loop_s"] / rows[0]["loop_s"]
+    print(f"stepping time at {rows[-1]['interval_s'] * 1e3:g} ms / at {rows[0]['interval_s'] * 1e3:g} ms: {slow:.2f}x "
+          f"(the first run's initialisation also loads the FMUs and kernels: init times are not compared)")
     print(f"overhead_fraction_at_default: {ref['overhead_fraction']:.4f}")
 
 

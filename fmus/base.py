@@ -215,6 +215,17 @@ class RobomouldSlave(Fmi2Slave):
 
     def set_real(self, vrs, values):
         reals = self._real_vars()
+        inputs = self.__dict__.get("_real_inputs")
+        if inputs is None:  # inputs only store their value (the base setter's checks concern parameters)
+            inputs = self._real_inputs = {vr: v.name for vr, v in reals.items()
+                                          if self.meta.get(v.name) is not None and self.meta[v.name].causality == "input"}
+        val = self._val
+        try:
+            for vr, x in zip(vrs, values):
+                val[inputs[vr]] = x
+            return
+        except KeyError:  # not all inputs: every value through its variable's setter
+            pass
         try:
             for vr, x in zip(vrs, values):
                 reals[vr].setter(x)

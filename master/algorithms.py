@@ -158,6 +158,7 @@ class StepStats:
     slave_time_s: dict[str, float] = field(default_factory=dict)
     wall_s: float = 0.0
     init_s: float = 0.0      # instantiation + initialisation (e.g. filling and settling a bed)
+    loop_s: float = 0.0      # the stepping loop: first step to last (observers, checkpoints included)
 
     @property
     def max_iterations(self) -> int:

@@ -234,6 +234,7 @@ class System:
                                     "of seconds with a checkpoint callback")
                 k_ck = exact_ticks(checkpoint_interval, "checkpoint interval")
                 next_ck = (t // k_ck + 1) * k_ck
+            loop0 = _time.perf_counter()
             while t < t_end:
                 h = h_fixed if ctrl is None else ctrl.ticks()
                 h = min(h, t_end - t)
@@ -244,21 +245,24 @@ class System:
                 coupling.step(t, h)
                 t += h
                 res = coupling.energy_residual(to_seconds(h)) if coupling.bonds else []
-                resid = float(np.sum(res)) if res else 0.0
+                resid = float(sum(res)) if res else 0.0
                 coupling.stats.residuals.append(resid)
                 if ctrl is not None:
                     ctrl.next(max((abs(r) for r in res), default=0.0))
-                master_vals = {"master.interval": to_seconds(h), "master.energy_residual": resid,
-                               "master.iterations": float(coupling.stats.iterations[-1])}
+                master_vals = None
                 for ob, rd in zip(observers, readers):
                     k = sample.get(id(ob))
                     if k is None or t % k == 0 or t == t_end:
+                        if master_vals is None:
+                            master_vals = {"master.interval": to_seconds(h), "master.energy_residual": resid,
+                                           "master.iterations": float(coupling.stats.iterations[-1])}
                         ob.record(t, rd(master_vals))
                 if checkpoint is not None and t >= next_ck and t < t_end and all(t % k == 0 for k in sample.values()):
                     checkpoint(self._snapshot(t, slaves, coupling, ctrl))
                     next_ck = (t // k_ck + 1) * k_ck
                 if progress is not None:
                     progress(to_seconds(t), to_seconds(t_end))
+            coupling.stats.loop_s = _time.perf_counter() - loop0
             coupling.stats.wall_s = _time.perf_counter() - wall0
             return RunResult(coupling.stats, t, coupling.stats.wall_s, slaves)
         finally:

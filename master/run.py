@@ -252,15 +252,18 @@ class Checkpointer:
 
 
 def time_breakdown(result, wall_s: float) -> dict:
-    """Where the run's time went: initialisation (FMU instantiation, bed fill and settle), the two
-    FMUs' doStep, and the rest (FMI calls, master, observers, checkpoints) over the stepping."""
+    """Where the run's time went: initialisation (FMU instantiation, bed fill and settle), the
+    stepping loop -- the two FMUs' doStep and the rest (FMI calls, master, observers, checkpoints),
+    whose share of the loop is ``overhead_fraction`` -- and ``setup_finish_s``, the one-time rest
+    (results file and provenance at the start, final flush and FMU termination at the end)."""
     st = result.stats.slave_time_s
     robot, powder = st.get("robot", 0.0), st.get("powder", 0.0)
     init = result.stats.init_s
-    stepping = max(wall_s - init, 1e-12)
-    rest = max(stepping - robot - powder, 0.0)
-    return {"wall_s": wall_s, "init_s": init, "robot_s": robot, "dem_s": powder,
-            "fmi_master_overhead_s": rest, "overhead_fraction": rest / stepping, "steps": result.stats.steps}
+    loop = result.stats.loop_s or max(wall_s - init, 1e-12)
+    rest = max(loop - robot - powder, 0.0)
+    return {"wall_s": wall_s, "init_s": init, "loop_s": loop, "setup_finish_s": max(wall_s - init - loop, 0.0),
+            "robot_s": robot, "dem_s": powder, "fmi_master_overhead_s": rest,
+            "overhead_fraction": rest / max(loop, 1e-12), "steps": result.stats.steps}
 
 
 def format_timing(t: dict) -> str:
@@ -268,7 +271,8 @@ def format_timing(t: dict) -> str:
     return (f"time: {t['wall_s']:.1f} s wall, {t['init_s']:.1f} s of it initialisation (fill + settle), "
             f"then {t['steps']} steps — robot {t['robot_s']:.1f} s "
             f"({100 * t['robot_s'] / w:.0f} %), DEM {t['dem_s']:.1f} s ({100 * t['dem_s'] / w:.0f} %), "
-            f"FMI/master {t['fmi_master_overhead_s']:.1f} s ({100 * t['overhead_fraction']:.1f} % of the stepping)")
+            f"FMI/master {t['fmi_master_overhead_s']:.1f} s ({100 * t['overhead_fraction']:.1f} % of the stepping); "
+            f"results file set-up and finish {t.get('setup_finish_s', 0.0):.2f} s")
 
 
 # ------------------------------------------------------------------------------ post-processing

@@ -41,6 +41,14 @@ class StepDiscarded(FMUError):
     """fmi2DoStep returned fmi2Discard: the FMU refused the step (e.g. a NaN input)."""
 
 
+class _Status(Exception):
+    """A non-OK status of an FMI call made without fmpy's wrapper (FMUSlave._checked)."""
+
+    def __init__(self, status: int):
+        super().__init__(f"status {status}")
+        self.status = status
+
+
 @dataclass(frozen=True)
 class VariableInfo:
     name: str
@@ -192,7 +200,8 @@ class FMUSlave(Slave):
         self._fmu = FMU2Slave(guid=md.guid, unzipDirectory=_extract(path),
                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self._callbacks = self._make_callbacks(logging_on)
-        self._bufs: dict[tuple[str, ...], tuple[Any, Any, int]] = {}
+        self._bufs: dict[tuple[str, ...], tuple[Any, Any, int, np.ndarray]] = {}
+        self._raw_get = self._raw_set = self._raw_step = None
         self._instantiated = False
         self._terminated = False
 
@@ -234,6 +243,8 @@ class FMUSlave(Slave):
         except Exception as e:
             raise self._error("fmi2Instantiate", e, self._init_log) from None
         self._instantiated = True
+        self._raw_get, self._raw_set = self._raw("fmi2GetReal"), self._raw("fmi2SetReal")
+        self._raw_step = self._raw("fmi2DoStep")
         self._call("fmi2SetupExperiment", self._fmu.setupExperiment, None, t0)
         for name, value in (start_values or {}).items():
             self._set_any(name, value)
@@ -267,9 +278,27 @@ class FMUSlave(Slave):
             self._bufs[key] = hit
         return hit
 
+    def _raw(self, fname: str):
+        """The FMU's C function itself where fmpy would only forward to it (no FMI call logger):
+        the per-step calls then skip two Python layers; the status is checked here (_checked)."""
+        fns = getattr(self._fmu, "_functions", None)
+        if fns is None or getattr(self._fmu, "fmiCallLogger", None) is not None or fname not in fns:
+            return None
+        return fns[fname]
+
+    def _checked(self, what, fn, raw, *args):
+        if raw is None or self._terminated:
+            return self._call(what, fn, *args)
+        n = len(self.log_lines)
+        status = raw(*args)
+        if status > 1:  # fmi2Discard, fmi2Error, fmi2Fatal (fmi2Warning is logged, not an error)
+            raise self._error(what() if callable(what) else what, _Status(status), n) from None
+        return status
+
     def get(self, names: Sequence[str]) -> np.ndarray:
         vr, buf, n, view = self._buffers(names)
-        self._call(lambda: f"get {', '.join(names)}", self._fmu.fmi2GetReal, self._fmu.component, vr, n, buf)
+        self._checked(lambda: f"get {', '.join(names)}", self._fmu.fmi2GetReal, self._raw_get, self._fmu.component,
+                      vr, n, buf)
         return view.copy()
 
     def set(self, names: Sequence[str], values: Iterable[float]) -> None:
@@ -279,7 +308,8 @@ class FMUSlave(Slave):
         except (TypeError, ValueError) as e:
             raise UserError(f"{self.name}: set {', '.join(names)}: values {values!r} are not {n} numbers "
                             f"({e})") from None
-        self._call(lambda: f"set {', '.join(names)}", self._fmu.fmi2SetReal, self._fmu.component, vr, n, buf)
+        self._checked(lambda: f"set {', '.join(names)}", self._fmu.fmi2SetReal, self._raw_set, self._fmu.component,
+                      vr, n, buf)
 
     def get_value(self, name: str) -> Any:
         v = self.var(name)
@@ -288,7 +318,11 @@ class FMUSlave(Slave):
         return self._call(lambda: f"get {name}", f, [v.vr])[0]
 
     def do_step(self, t: float, h: float) -> None:
-        self._call(lambda: f"fmi2DoStep(t={t:.9g} s, h={h:.3g} s)", self._fmu.doStep, t, h)
+        if self._raw_step is None:
+            self._call(lambda: f"fmi2DoStep(t={t:.9g} s, h={h:.3g} s)", self._fmu.doStep, t, h)
+        else:
+            self._checked(lambda: f"fmi2DoStep(t={t:.9g} s, h={h:.3g} s)", None, self._raw_step,
+                          self._fmu.component, t, h, 1)
 
     def _need_state(self):
         if not self.can_save_state:
