@@ -57,15 +57,6 @@ def build_sim(case: DrumCase):
     return build_drum_sim(case)
 
 
-def _ours_worker(case_json: str, threads_list: str) -> None:
-    """Child process: settle (untimed), then time ``n_steps`` of rotation for each thread count,
-    each from the same settled state.  Prints one JSON line."""
-    from bench.engine_adapter import time_drum
-    case = DrumCase(**json.loads(case_json))
-    res = time_drum(case, [int(t) for t in threads_list.split(",")])
-    print("RESULT " + json.dumps(res), flush=True)
-
-
 def _session_worker(case_json: str) -> None:
     """Child process of :class:`OursSession`: settle, print READY, then one timed run per
     ``run T`` line on stdin (T threads), one RESULT line each; ``summary`` prints the bed's figures."""
@@ -177,11 +168,6 @@ def _child(args: list[str], env_extra: dict | None = None, timeout: float = 7200
     raise RuntimeError(f"engine run failed (rc {proc.returncode}):\n{proc.stdout[-3000:]}\n{proc.stderr[-3000:]}")
 
 
-def run_ours(case: DrumCase, threads=(1, 2)) -> dict:
-    return _child(["--worker", json.dumps(case.__dict__), ",".join(str(t) for t in threads)],
-                  {"NUMBA_NUM_THREADS": str(max(threads)), "OMP_NUM_THREADS": "1"})
-
-
 def jit_times(case: DrumCase) -> dict:
     """Compile time with an empty numba cache, then the start-up with the cache filled (fresh processes)."""
     small = case.replace(n_particles=500, n_settle=10, n_steps=10)
@@ -245,13 +231,9 @@ def main(argv=None) -> int:
     ap.add_argument("--serial-only", action="store_true",
                     help="skip LIGGGHTS on 2 ranks and ours on 2 threads (an overloaded machine makes them meaningless)")
     ap.add_argument("--json", type=Path, default=None, help="also write the figures to this JSON file")
-    ap.add_argument("--worker", nargs=2, help=argparse.SUPPRESS)
     ap.add_argument("--jit-worker", nargs=1, help=argparse.SUPPRESS)
     ap.add_argument("--session-worker", nargs=1, help=argparse.SUPPRESS)
     a = ap.parse_args(argv)
-    if a.worker:
-        _ours_worker(*a.worker)
-        return 0
     if a.jit_worker:
         _jit_worker(a.jit_worker[0])
         return 0

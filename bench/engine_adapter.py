@@ -48,49 +48,6 @@ def rotation(sim, case: DrumCase, n_steps: int):
                                                 (0, 0, case.omega))
 
 
-def time_drum(case: DrumCase, threads_list) -> dict:
-    """Settle (untimed, drum at rest), then for each thread count, from that same settled state,
-    n_repeats back-to-back rotation runs of case.n_steps (as the LIGGGHTS deck); the fastest is
-    reported.  Rates in particle-steps per second; ``cpu_s``: process CPU time of that run."""
-    import numba
-    sim = build_drum_sim(case)
-    numba.set_num_threads(1)  # the untimed settling on one thread: on a shared machine 2 threads may crawl
-    t0 = time.perf_counter()
-    chunk = 2000
-    done = 0
-    while done < case.n_settle:
-        k = min(chunk, case.n_settle - done)
-        sim.advance(n_steps=k, trajectory=None)
-        done += k
-    settle_s = time.perf_counter() - t0
-    ke = float(sim.kinetic_energy)
-    settled = sim.get_state()
-    out = {"rate": {}, "time_s": {}, "settle_s": settle_s, "ke_settled": ke, "n": int(settled.n)}
-    for th in threads_list:
-        numba.set_num_threads(int(th))
-        sim.set_state(settled)
-        times, cpus = [], []
-        r0 = sim.n_rebuilds
-        for _ in range(max(int(case.n_repeats), 1)):
-            traj = rotation(sim, case, case.n_steps)
-            t1, c1 = time.perf_counter(), time.process_time()
-            sim.advance(n_steps=case.n_steps, trajectory=traj)
-            times.append(time.perf_counter() - t1)
-            cpus.append(time.process_time() - c1)
-        best = int(np.argmin(times))
-        out["rate"][str(th)] = settled.n * case.n_steps / times[best]
-        out["time_s"][str(th)] = times[best]
-        out.setdefault("times_s", {})[str(th)] = times
-        out.setdefault("cpu_s", {})[str(th)] = cpus[best]
-        out.setdefault("cpu_rate", {})[str(th)] = settled.n * case.n_steps * len(cpus) / sum(cpus)
-        out["rebuilds_per_run"] = (sim.n_rebuilds - r0) / len(times)
-    out["contacts"] = list(sim.n_contacts)
-    # neighbour-list pairs per particle (a half list, within 2 r + skin), as LIGGGHTS' "Ave neighs/atom"
-    out["neighs_per_atom"] = float(len(sim.state.pj)) / max(int(sim.state.n), 1)
-    out["ke_end"] = float(sim.kinetic_energy)
-    return out
-
-
 class DrumTimer:
     """The drum case settled once (untimed, one thread), then timed rotation runs on demand, one
     per ``run(threads)`` call, each continuing that thread count's own run from where its last
@@ -151,6 +108,7 @@ def first_steps(case: DrumCase) -> float:
 
 if __name__ == "__main__":  # quick manual check: python -m bench.engine_adapter
     c = DrumCase(n_settle=2000, n_steps=500)
-    print(time_drum(c, [1, 2]))
+    timer = DrumTimer(c)
+    print(timer.run(1), timer.run(2), timer.summary())
     s = build_drum_sim(c)
     print(np.asarray(s.state.x).shape)
