@@ -44,6 +44,7 @@ from typing import Sequence
 import numpy as np
 
 from master.errors import UserError
+from master.tables import number
 
 __all__ = ["FIT_PARAMETERS", "Measured", "read_measured", "parse_fit", "GP", "evaluate_candidate",
            "CalibrationResult", "calibrate", "powder_toml"]
@@ -94,12 +95,7 @@ def read_measured(path) -> Measured:
     for n, row in enumerate(rows[1:], start=2):
         for c, k in cols.items():
             cell = row[k].strip() if k < len(row) else ""
-            try:
-                v = float(cell)
-            except ValueError:
-                raise UserError(f"measured DAOR file {p}, line {n}: {c} = {cell!r} is not a number") from None
-            if not math.isfinite(v):
-                raise UserError(f"measured DAOR file {p}, line {n}: {c} = {cell!r} is not finite")
+            v = number(cell, f"measured DAOR file {p}, line {n}: {c} = ")
             if c == "rpm" and not 0 < v <= 200:
                 raise UserError(f"measured DAOR file {p}, line {n}: rpm = {cell}: allowed (0, 200]")
             if c == "daor_deg" and not 0 <= v < 90:

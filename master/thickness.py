@@ -39,6 +39,7 @@ from numba import njit, prange
 from scipy.spatial import cKDTree
 
 from master.errors import UserError
+from master.tables import number
 
 __all__ = [
     "DEFAULT_KERNEL_RADIUS_M", "QUANTITIES", "Points", "grid_points", "ring_points", "face_density",
@@ -373,12 +374,7 @@ def read_points_csv(path: str | Path, column: str, positive: bool | str = True,
             raise UserError(f"{p}: line {ln} has {len(row)} cells, the header has {len(header)}")
         for j, c in enumerate(need):
             cell = row[col[c]].strip()
-            try:
-                x = float(cell)
-            except ValueError:
-                raise UserError(f"{p}: line {ln}, column {c}: {cell!r} is not a number") from None
-            if not math.isfinite(x):
-                raise UserError(f"{p}: line {ln}, column {c}: {cell!r} is not finite")
+            x = number(cell, f"{p}: line {ln}, column {c}: ")
             if j == 0 and axial_range is not None and not (axial_range[0] - 1e-9 <= x <= axial_range[1] + 1e-9):
                 raise UserError(f"{p}: line {ln}, column axial_m: {cell} m lies outside the mould's cylindrical "
                                 f"part, allowed [{axial_range[0]:g}, {axial_range[1]:g}] m")
