@@ -23,10 +23,14 @@ import tempfile
 import sys
 from pathlib import Path
 
-# this tree's packages, not an installed copy (the FMUs' code runs in this interpreter too)
+# bench/ from this tree; robomould must be this tree too (the FMUs' code runs in this interpreter)
 ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
+
+from bench import require_tree  # noqa: E402
+
+require_tree()
 
 
 def recording_interval(default_s: float, intervals: list[float]) -> float:
@@ -35,7 +39,7 @@ def recording_interval(default_s: float, intervals: list[float]) -> float:
     records at least as often as the default run does), and at least one common multiple."""
     from math import lcm
 
-    from master.ticks import to_seconds, to_ticks
+    from robomould.scenario.ticks import to_seconds, to_ticks
     common = lcm(*[to_ticks(h) for h in intervals])
     k = max(1, to_ticks(default_s) // common)
     return to_seconds(k * common)
@@ -49,9 +53,9 @@ def main() -> None:
     ap.add_argument("--json", default=None, help="also write the figures to this JSON file")
     args = ap.parse_args()
 
-    from master.commands.run_cmd import parse_sets
-    from master.run import ensure_fmus, run_scenario
-    from master.scenario import Scenario
+    from robomould.master.cli.run_cmd import parse_sets
+    from robomould.master.job.run import ensure_fmus, run_scenario
+    from robomould.scenario.schema import Scenario
 
     sc = Scenario.load(None, parse_sets(args.set))
     out_ival = recording_interval(sc.cosim.output_interval_s, args.intervals)

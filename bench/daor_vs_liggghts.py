@@ -47,6 +47,10 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from bench import require_tree  # noqa: E402
+
+require_tree()
+
 from bench.liggghts.deck import LiggghtsMissing, drum_case, find_liggghts, run_liggghts  # noqa: E402
 
 
@@ -59,7 +63,7 @@ def _read_dump(path: Path) -> np.ndarray:
 
 
 def daor_of(snapshots, case, pixel_m):
-    from dem.daor import daor, render_backlit
+    from robomould.dem.daor import daor, render_backlit
     imgs, view = [], None
     for x in snapshots:
         img, view = render_backlit(x, case.radius_m, 0.5 * case.diameter_m, pixel_m)

@@ -44,6 +44,10 @@ ROOT = Path(__file__).resolve().parents[1]
 if str(ROOT) not in sys.path:
     sys.path.insert(0, str(ROOT))
 
+from bench import require_tree  # noqa: E402
+
+require_tree()
+
 import numpy as np  # noqa: E402
 
 from bench.liggghts.deck import (DrumCase, LiggghtsMissing, LiggghtsSession, drum_case,  # noqa: E402
@@ -180,7 +184,7 @@ def jit_times(case: DrumCase) -> dict:
 
 def _jit_worker(case_json: str) -> None:
     t0 = time.perf_counter()
-    import dem.simulate  # noqa: F401  (imports the kernel modules; compiling happens at first call)
+    import robomould.dem.simulate  # noqa: F401  (imports the kernel modules; compiling happens at first call)
     from bench.engine_adapter import first_steps
     t_imp = time.perf_counter() - t0
     case = DrumCase(**json.loads(case_json))

@@ -15,7 +15,7 @@ from bench.liggghts.deck import DrumCase, lattice_fill
 
 
 def make_params(case: DrumCase):
-    from dem.params import DemParams
+    from robomould.dem.params import DemParams
     return DemParams.from_material(
         radius=case.radius_m, density=case.density, youngs_modulus=case.youngs, poisson_ratio=case.poisson,
         restitution=case.restitution, mu_pp=case.mu_pp, mu_pw=case.mu_pw,
@@ -24,10 +24,10 @@ def make_params(case: DrumCase):
 
 
 def build_drum_sim(case: DrumCase):
-    from dem.geometry import drum_mesh
-    from dem.simulate import DemSim
-    from dem.state import DemState
-    from dem.walls import MeshWall
+    from robomould.dem.geometry import drum_mesh
+    from robomould.dem.simulate import DemSim
+    from robomould.dem.state import DemState
+    from robomould.dem.walls import MeshWall
     params = make_params(case)
     wall = MeshWall(drum_mesh(case.diameter_m, case.width_m, case.segments), mu=case.mu_pw, name="drum")
     sim = DemSim(params, [wall])
@@ -39,7 +39,7 @@ def build_drum_sim(case: DrumCase):
 
 def rotation(sim, case: DrumCase, n_steps: int):
     """Trajectory turning the drum at +Omega about z from the current time and pose for n_steps steps."""
-    from dem.motion import WallTrajectory
+    from robomould.dem.motion import WallTrajectory
     t0 = sim.time
     R = sim.state.wall_pose[0, 3:12].reshape(3, 3)
     ang = math.atan2(R[1, 0], R[0, 0])  # current angle about z

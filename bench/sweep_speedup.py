@@ -29,6 +29,9 @@ import numpy as np
 from numba import njit, prange
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+from bench import require_tree  # noqa: E402
+
+require_tree()
 
 N_PARTICLES = 2500
 
@@ -90,8 +93,8 @@ def _state(seed: int):
 def stand_in_run(scenario, out_dir):
     """Stand-in run: STEPS pair-loop steps (env ROBOMOULD_BENCH_STEPS), then the real thickness
     mapping of a per-face map built from the final particle positions' angles."""
-    from master.robot_setup import mould_mesh
-    from master.thickness import ThicknessResolutionWarning, thickness_tables, write_points_csv
+    from robomould.scenario.build import mould_mesh
+    from robomould.master.analysis.thickness import ThicknessResolutionWarning, thickness_tables, write_points_csv
     steps = int(os.environ.get("ROBOMOULD_BENCH_STEPS", "100"))
     x, v, f = _state(scenario.powder.seed)
     for _ in range(steps):
@@ -122,11 +125,11 @@ def main() -> int:
 
     from distributed import Client, LocalCluster
 
-    from master.scenario import Scenario
-    from master.sweep import THREAD_ENV, execute_run, parse_set, plan_sweep, run_sweep
+    from robomould.scenario.schema import Scenario
+    from robomould.master.studies.sweep import THREAD_ENV, execute_run, parse_set, plan_sweep, run_sweep
 
     if args.real:
-        run_fn = "master.run:run_scenario"
+        run_fn = "robomould.master.job.run:run_scenario"
         base = Scenario().with_values({"cosim.end_time_s": args.end_time_s})
     else:
         run_fn = "sweep_speedup:stand_in_run"
@@ -163,7 +166,7 @@ def main() -> int:
                            env={v: "1" for v in THREAD_ENV} | {"ROBOMOULD_BENCH_STEPS":
                                                               os.environ.get("ROBOMOULD_BENCH_STEPS", "")})
     client = Client(cluster)
-    client.run(lambda: __import__("master.sweep"))  # workers import the package before timing
+    client.run(lambda: __import__("robomould.master.studies.sweep"))  # workers import the package before timing
     t_start = time.perf_counter() - t0
     # each worker does the warm-up run the sequential baseline did before its timing (imports,
     # numba kernels loaded from the cache, first FMU instantiation), so both are timed warm

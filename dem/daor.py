@@ -34,7 +34,7 @@ from typing import Sequence
 
 import numpy as np
 
-from dem.errors import DemInputError
+from robomould.dem.errors import DemInputError
 
 __all__ = ["DrumView", "InterfaceFit", "DaorResult", "render_backlit", "otsu_threshold", "fit_interface",
            "daor", "froude", "flow_regimes", "FLOW_REGIMES", "save_interface_image"]

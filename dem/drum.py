@@ -33,8 +33,8 @@ from pathlib import Path
 
 import numpy as np
 
-from dem.daor import DrumView, daor, fit_interface, froude, render_backlit, save_interface_image
-from dem.errors import DemInputError
+from robomould.dem.daor import DrumView, daor, fit_interface, froude, render_backlit, save_interface_image
+from robomould.dem.errors import DemInputError
 
 __all__ = ["DrumCell", "DrumProtocol", "DrumRow", "run_drum", "is_stationary", "drum_particle_count",
            "start_positions"]
@@ -182,11 +182,11 @@ class _Drum:
     """The running experiment: simulation, drum angle, image rendering."""
 
     def __init__(self, params, cell: DrumCell, protocol: DrumProtocol, seed: int):
-        from dem.geometry import drum_mesh
-        from dem.params import DemParams
-        from dem.simulate import DemSim
-        from dem.state import DemState
-        from dem.walls import MeshWall
+        from robomould.dem.geometry import drum_mesh
+        from robomould.dem.params import DemParams
+        from robomould.dem.simulate import DemSim
+        from robomould.dem.state import DemState
+        from robomould.dem.walls import MeshWall
         if not isinstance(params, DemParams):
             raise DemInputError(f"params must be a DemParams, got {type(params).__name__}")
         g = float(np.linalg.norm(params.gravity))
@@ -210,7 +210,7 @@ class _Drum:
         self.view = DrumView(protocol.pixel_m, 0.5 * cell.diameter_m)
 
     def turn(self, rpm: float, duration: float):
-        from dem.motion import WallTrajectory
+        from robomould.dem.motion import WallTrajectory
         om = 2.0 * math.pi * rpm / 60.0
         q0 = (math.cos(0.5 * self.angle), 0.0, 0.0, math.sin(0.5 * self.angle))
         traj = WallTrajectory.constant_acceleration(self.sim.time, duration, (0, 0, 0), q0, (0, 0, 0), (0, 0, om))

@@ -18,9 +18,9 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from dem.contact import closest_point_triangle
-from dem.errors import DemInputError
-from dem.state import DemState
+from robomould.dem.contact import closest_point_triangle
+from robomould.dem.errors import DemInputError
+from robomould.dem.state import DemState
 
 
 @njit(cache=True, parallel=True)

@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
-from dem.errors import DemInputError
+from robomould.dem.errors import DemInputError
 
 __all__ = ["liner_mesh", "drum_mesh", "box_mesh", "load_mesh", "check_container", "as_container"]
 

@@ -20,8 +20,8 @@ from numba import njit, prange
 # simulation load the kernels from the cache (tests/test_dem_reproducible.py).
 FAST = {"reassoc", "contract", "arcp", "afn"}
 
-from dem.contact import closest_point_triangle, epsd2_torque, hertz_history, sjkr_area_pp, sjkr_area_pw
-from dem.neighbours import PLANE_SKIP
+from robomould.dem.contact import closest_point_triangle, epsd2_torque, hertz_history, sjkr_area_pp, sjkr_area_pw
+from robomould.dem.neighbours import PLANE_SKIP
 
 N_CHUNKS = 2
 # kernel constants (DemParams.kernel_constants)

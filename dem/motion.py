@@ -16,7 +16,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from dem.errors import DemInputError
+from robomould.dem.errors import DemInputError
 
 __all__ = ["WallTrajectory", "quat_to_matrix", "quat_mul", "quat_exp", "quat_log", "pose_array"]
 

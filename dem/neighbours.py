@@ -15,7 +15,7 @@ import math
 import numpy as np
 from numba import njit, prange
 
-from dem.contact import closest_point_triangle
+from robomould.dem.contact import closest_point_triangle
 
 HIST = 6  # history values per contact
 # a triangle whose plane is farther than sqrt(PLANE_SKIP) x the cut-off is not closer than it:

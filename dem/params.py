@@ -19,7 +19,7 @@ from dataclasses import dataclass, field, fields, replace
 
 import numpy as np
 
-from dem.errors import DemInputError
+from robomould.dem.errors import DemInputError
 
 __all__ = ["DemParams", "DT_DEFAULT_FRACTION", "DT_MAX_FRACTION", "effective_moduli", "beta_from_restitution"]
 

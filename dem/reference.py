@@ -66,7 +66,7 @@ def reference_forces(params, state, walls, poses, pair_hist, wall_hist, dt):
     """Forces, torques (n,3), updated histories {(i,j): (6,)}, {(i,tri): (6,)}, wall wrench (6,).
 
     pair_hist/wall_hist: dicts of the histories before the call (missing = zeros)."""
-    from dem.walls import pack_walls
+    from robomould.dem.walls import pack_walls
     c = params.kernel_constants()
     ypp, gpp, bpp, mupp, ypw, gpw, bpw, mur, kcoh, limit, roll = c
     x, v, om, r, m = state.x, state.v, state.omega, state.radius, state.mass

@@ -19,14 +19,14 @@ import math
 
 import numpy as np
 
-from dem.errors import DemInputError
-from dem.kernels import N_CHUNKS, compute_forces, kick_drift, reduce_walls, run_steps
-from dem.motion import WallTrajectory, pose_array
-from dem.neighbours import build_pair_list, build_triangle_bins, build_wall_list, chunk_bounds, chunk_spans
-from dem.params import DemParams
-from dem.state import DemState
-from dem.walls import MeshWall, pack_walls
-from dem.warmup import ensure_cached
+from robomould.dem.errors import DemInputError
+from robomould.dem.kernels import N_CHUNKS, compute_forces, kick_drift, reduce_walls, run_steps
+from robomould.dem.motion import WallTrajectory, pose_array
+from robomould.dem.neighbours import build_pair_list, build_triangle_bins, build_wall_list, chunk_bounds, chunk_spans
+from robomould.dem.params import DemParams
+from robomould.dem.state import DemState
+from robomould.dem.walls import MeshWall, pack_walls
+from robomould.dem.kernel_cache import ensure_cached
 
 __all__ = ["DemSim"]
 
@@ -38,7 +38,7 @@ class DemSim:
         if not isinstance(params, DemParams):
             raise DemInputError(f"params must be a DemParams, got {type(params).__name__}")
         params.validate()
-        ensure_cached()  # run cache-loaded kernels only: freshly compiled ones round differently (dem/warmup.py)
+        ensure_cached()  # run cache-loaded kernels only: freshly compiled ones round differently (dem/kernel_cache.py)
         if isinstance(walls, MeshWall):
             walls = [walls]
         self.params = params
@@ -271,7 +271,7 @@ class DemSim:
     def fill(self, mass: float | None = None, n: int | None = None, fill_fraction: float | None = None,
              wall: int = 0, seed: int | None = None):
         """Place particles inside wall ``wall`` without overlaps (see dem.fill.place_particles)."""
-        from dem.fill import place_particles
+        from robomould.dem.fill import place_particles
         st = place_particles(self, mass=mass, n=n, fill_fraction=fill_fraction, wall=wall, seed=seed)
         self.set_state(st)
         return self
@@ -281,6 +281,6 @@ class DemSim:
         """Run with walls at rest until the kinetic energy per particle falls below
         ke_per_weight x m g d (default DemParams.ke_settled = 1e-6); returns the settled time (s).
         Raises DemInputError if not settled within max_time."""
-        from dem.fill import settle
+        from robomould.dem.fill import settle
         return settle(self, max_time=max_time, check_interval=check_interval, ke_per_weight=ke_per_weight,
                       min_time=min_time)

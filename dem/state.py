@@ -9,7 +9,7 @@ from dataclasses import dataclass, field, fields
 
 import numpy as np
 
-from dem.neighbours import HIST
+from robomould.dem.neighbours import HIST
 
 __all__ = ["DemState"]
 

@@ -17,8 +17,8 @@ from __future__ import annotations
 import numpy as np
 import trimesh
 
-from dem.errors import DemInputError
-from dem.geometry import check_container
+from robomould.dem.errors import DemInputError
+from robomould.dem.geometry import check_container
 
 __all__ = ["MeshWall", "pack_walls"]
 

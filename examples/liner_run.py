@@ -15,14 +15,12 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a source tree too
-
-from fmus.params import start_values  # noqa: E402
-from master.commands.run_cmd import parse_sets  # noqa: E402
-from master.cosim import GaussSeidel, System  # noqa: E402
-from master.observers import MemoryObserver  # noqa: E402
-from master.run import WRENCH_SIGNALS, connect_robomould, ensure_fmus  # noqa: E402
-from master.scenario import Scenario  # noqa: E402
+from robomould.fmus.params import start_values  # noqa: E402
+from robomould.master.cli.run_cmd import parse_sets  # noqa: E402
+from robomould.master.cosim.system import GaussSeidel, System  # noqa: E402
+from robomould.master.cosim.observers import MemoryObserver  # noqa: E402
+from robomould.master.job.run import WRENCH_SIGNALS, connect_robomould, ensure_fmus  # noqa: E402
+from robomould.scenario.schema import Scenario  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -16,14 +16,12 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a source tree too
-
-from fmus.build import build_fmu  # noqa: E402
-from fmus.params import start_values  # noqa: E402
-from master.cosim import Jacobi, System  # noqa: E402
-from master.observers import MemoryObserver  # noqa: E402
-from master.run import connect_robomould  # noqa: E402
-from master.scenario import Scenario  # noqa: E402
+from robomould.fmus.build import build_fmu  # noqa: E402
+from robomould.fmus.params import start_values  # noqa: E402
+from robomould.master.cosim.system import Jacobi, System  # noqa: E402
+from robomould.master.cosim.observers import MemoryObserver  # noqa: E402
+from robomould.master.job.run import connect_robomould  # noqa: E402
+from robomould.scenario.schema import Scenario  # noqa: E402
 
 INTERVALS = [0.004, 0.002, 0.001, 0.0005]
 H_REF = 6.25e-5   # also the robot's internal step: the same robot discretisation in every run
@@ -35,9 +33,9 @@ def main(argv=None) -> int:
     ap.add_argument("--out", default="runs/lumped_load_example", help="folder for the FMUs")
     args = ap.parse_args(argv)
     out = Path(args.out)
-    robot = out / "RobotArm.fmu" if (out / "RobotArm.fmu").is_file() else build_fmu("fmus.robot_arm:RobotArm", out)
+    robot = out / "RobotArm.fmu" if (out / "RobotArm.fmu").is_file() else build_fmu("robomould.fmus.robot_arm:RobotArm", out)
     load = out / "LumpedLoad.fmu" if (out / "LumpedLoad.fmu").is_file() else build_fmu(
-        "fmus.lumped_load:LumpedLoad", out)
+        "robomould.fmus.lumped_load:LumpedLoad", out)
 
     system = System()
     sc = Scenario.load(overrides={"robot.internal_step_s": H_REF})

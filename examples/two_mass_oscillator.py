@@ -14,12 +14,10 @@ from pathlib import Path
 
 import numpy as np
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))  # run from a source tree too
-
-from fmus.build import build_fmu  # noqa: E402
-from fmus.oscillator import exact_solution  # noqa: E402
-from master.cosim import Jacobi, System  # noqa: E402
-from master.observers import HDF5Writer, MemoryObserver  # noqa: E402
+from robomould.fmus.build import build_fmu  # noqa: E402
+from robomould.fmus.oscillator import exact_solution  # noqa: E402
+from robomould.master.cosim.system import Jacobi, System  # noqa: E402
+from robomould.master.cosim.observers import HDF5Writer, MemoryObserver  # noqa: E402
 
 
 def main(argv=None) -> int:
@@ -31,8 +29,8 @@ def main(argv=None) -> int:
     out = Path(args.out)
 
     # 1. the FMUs (built once; any FMI 2.0 CS FMU would do)
-    m1 = build_fmu("fmus.oscillator:Mass1", out / "fmus")
-    m2 = build_fmu("fmus.oscillator:Mass2", out / "fmus")
+    m1 = build_fmu("robomould.fmus.oscillator:Mass1", out / "fmus")
+    m2 = build_fmu("robomould.fmus.oscillator:Mass2", out / "fmus")
 
     # 2. the system: slaves, parameters, connections, the power bond (for interface energy)
     system = System()

@@ -131,7 +131,7 @@ class RobomouldSlave(Fmi2Slave):
                                "robomould's fmus/build.py and cannot be checked; rebuild it")
         info = json.loads(path.read_text())
         if not _BUILDING[0]:
-            from master.provenance import robomould_version
+            from robomould.scenario.provenance import robomould_version
             installed = robomould_version()
             built = info.get("robomould_version")
             if built != installed:

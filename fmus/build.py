@@ -1,6 +1,6 @@
 """Build an FMI 2.0 co-simulation FMU from a robomould slave class (pythonfmu 0.7).
 
-``build_fmu("fmus.oscillator:Mass1", out_dir)`` writes ``out_dir/Mass1.fmu``:
+``build_fmu("robomould.fmus.oscillator:Mass1", out_dir)`` writes ``out_dir/Mass1.fmu``:
 
 1. a one-class module ``robomould_fmu_<name>.py`` is generated — a distinct module name per
    FMU, since pythonfmu imports every FMU's module into the one host interpreter — that
@@ -28,7 +28,7 @@ from datetime import datetime, timezone
 from pathlib import Path
 from xml.etree import ElementTree as ET
 
-from master.errors import UserError
+from robomould.scenario.errors import UserError
 
 __all__ = ["build_fmu", "unit_base", "BASE_UNITS"]
 
@@ -71,7 +71,7 @@ def _load_class(spec: str):
         cls = getattr(mod, cls_name)
     except (ImportError, AttributeError) as e:
         raise UserError(f"slave class {spec!r} not found ({e}); expected 'package.module:ClassName'") from None
-    from fmus.base import RobomouldSlave
+    from robomould.fmus.base import RobomouldSlave
     if not (isinstance(cls, type) and issubclass(cls, RobomouldSlave)):
         raise UserError(f"slave class {spec!r} is not a fmus.base.RobomouldSlave subclass")
     return mod_name, cls_name, cls
@@ -87,9 +87,9 @@ def build_fmu(slave_class_module_path: str, out_dir: str | Path, *, model_name: 
     """
     from pythonfmu import FmuBuilder
 
-    from fmus.base import BUILD_INFO_FILE, building
-    from master.provenance import git_revision
-    from master.provenance import robomould_version as installed_version
+    from robomould.fmus.base import BUILD_INFO_FILE, building
+    from robomould.scenario.provenance import git_revision
+    from robomould.scenario.provenance import robomould_version as installed_version
 
     import pythonfmu.builder
     binaries = Path(pythonfmu.builder.__file__).parent / "resources" / "binaries"

@@ -35,7 +35,7 @@ import math
 
 import numpy as np
 
-from fmus.base import RobomouldSlave
+from robomould.fmus.base import RobomouldSlave
 
 __all__ = ["LumpedLoad", "GRAVITY", "POSE_INPUTS", "DEFAULTS"]
 
@@ -149,7 +149,7 @@ class LumpedLoad(RobomouldSlave):
         """exp(B h) for (e, e', E) with e'' = -(k/m) e - (c/m) e', E' = e (E: the integral of e)."""
         hit = self._phi.get(h)
         if hit is None:
-            from fmus.oscillator import _expm
+            from robomould.fmus.oscillator import _expm
             m, k, c = self._params()
             b = np.array([[0.0, 1.0, 0.0], [-k / m, -c / m, 0.0], [1.0, 0.0, 0.0]])
             if len(self._phi) > 64:

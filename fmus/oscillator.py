@@ -27,7 +27,7 @@ import math
 import numpy as np
 from scipy.linalg import expm
 
-from fmus.base import RobomouldSlave
+from robomould.fmus.base import RobomouldSlave
 
 __all__ = ["Mass1", "Mass2", "exact_solution", "system_matrix", "DEFAULT", "STIFF"]
 
@@ -205,7 +205,7 @@ def build(out_dir, rebuild: bool = False):
     """Build (or reuse) ``Mass1.fmu`` and ``Mass2.fmu`` in out_dir; returns their paths."""
     from pathlib import Path
 
-    from fmus.build import build_fmu
+    from robomould.fmus.build import build_fmu
     out = Path(out_dir)
     paths = []
     for name in ("Mass1", "Mass2"):

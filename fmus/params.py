@@ -24,7 +24,7 @@ from dataclasses import dataclass
 from functools import lru_cache
 from typing import Any, Mapping
 
-from master.scenario import SCHEMA, Scenario, ScenarioError
+from robomould.scenario.schema import SCHEMA, Scenario, ScenarioError
 
 __all__ = ["FmuParam", "fmu_params", "declare_params", "start_values", "scenario_from_values",
            "FMU_SECTIONS", "translate_error"]

@@ -53,8 +53,8 @@ from pathlib import Path
 
 import numpy as np
 
-from fmus.base import RobomouldSlave, StepRefused
-from fmus.params import declare_params, scenario_from_values, translate_error
+from robomould.fmus.base import RobomouldSlave, StepRefused
+from robomould.fmus.params import declare_params, scenario_from_values, translate_error
 
 __all__ = ["PowderDEM", "INTERPOLATIONS", "ring_names", "make_powder_sim"]
 
@@ -67,12 +67,12 @@ QUAT_TOL = 1e-3  # |q| may differ from 1 by this much (host interpolation); reno
 
 
 def ring_names() -> list[str]:
-    from master.thickness import ring_points
+    from robomould.master.analysis.thickness import ring_points
     return [f"ring.contact_{int(round(a)):03d}" for a in ring_points().angle_deg]
 
 
 def _pose_row(p, q, v, w):
-    from dem.motion import pose_array
+    from robomould.dem.motion import pose_array
     return pose_array(np.asarray(p, float), np.asarray(q, float), np.asarray(v, float), np.asarray(w, float))
 
 
@@ -81,7 +81,7 @@ def make_powder_sim(scenario, pose):
     ``pose`` = (p, q), filled (powder.mass_kg, powder.seed) and settled there (walls at rest, at
     least cosim.settle_time_s, then until DemSim.settle's kinetic-energy criterion, at most 10 s
     more); clock and contact maps not yet reset."""
-    from master.dem_setup import make_dem
+    from robomould.scenario.build import make_dem
     p, q = pose
     sim = make_dem(scenario)
     st = sim.get_state()
@@ -116,7 +116,7 @@ class PowderDEM(RobomouldSlave):
                               "(0 = every step)")
         self.real("results.snapshot_interval", causality="parameter", unit="s", start=0.0, lo=0.0, hi=1e6,
                   description="Simulated time between particle snapshots in the results file (0 = none)")
-        from master.thickness import DEFAULT_KERNEL_RADIUS_M
+        from robomould.master.analysis.thickness import DEFAULT_KERNEL_RADIUS_M
         self.real("ring.kernel_radius", causality="parameter", unit="m", start=DEFAULT_KERNEL_RADIUS_M,
                   lo=1e-4, hi=1.0, description="Kernel radius of the wall-contact average at the ring points")
 
@@ -221,7 +221,7 @@ class PowderDEM(RobomouldSlave):
         self._pos = {"steps": 0, "maps": 0, "snaps": 0}
         self._ring_cache = (-1, None)
         self._ring_op = None
-        from master.robot_setup import mould_mesh
+        from robomould.scenario.build import mould_mesh
         self._mesh = mould_mesh(self.scenario)
         self._write_outputs(self.sim.wrench_mean, 0.0)
         self["interface_work"] = 0.0
@@ -248,7 +248,7 @@ class PowderDEM(RobomouldSlave):
     # ------------------------------------------------------------------ step
     def trajectory(self, t, h, inputs):
         """The wall's WallTrajectory over [t, t+h] for these inputs (see module doc)."""
-        from dem.motion import WallTrajectory, quat_log, quat_mul
+        from robomould.dem.motion import WallTrajectory, quat_log, quat_mul
         p, q, v, w, a, al = inputs
         wp, wq, wv, ww = self._wall[:3], self._wall[3:7], self._wall[7:10], self._wall[10:13]
         if self["interpolation"] == "hermite":
@@ -324,7 +324,7 @@ class PowderDEM(RobomouldSlave):
         from scipy.sparse import coo_matrix
         from scipy.spatial import cKDTree
 
-        from master import thickness as th
+        from robomould.master.analysis import thickness as th
         v, f = np.asarray(self._mesh.vertices, float), np.asarray(self._mesh.faces, np.int64)
         tri = v[f]
         area = th._face_areas(tri)
@@ -411,7 +411,7 @@ class PowderDEM(RobomouldSlave):
         return self._h5
 
     def _create(self, f):
-        from master.provenance import provenance_attrs
+        from robomould.scenario.provenance import provenance_attrs
         sim = self.sim
         nf, n = sim.n_faces, sim.state.n
         for k, v in provenance_attrs(self.scenario.to_toml()).items():

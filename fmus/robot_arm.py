@@ -21,8 +21,8 @@ from __future__ import annotations
 
 import numpy as np
 
-from fmus.base import RobomouldSlave
-from fmus.params import declare_params, scenario_from_values, translate_error
+from robomould.fmus.base import RobomouldSlave
+from robomould.fmus.params import declare_params, scenario_from_values, translate_error
 
 __all__ = ["RobotArm", "JOINTS"]
 
@@ -100,7 +100,7 @@ class RobotArm(RobomouldSlave):
             raise ValueError(translate_error(str(e), "RobotArm")) from None
         import warnings
 
-        from master.robot_setup import make_robot
+        from robomould.scenario.build import make_robot
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
             try:

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from robot.errors import RobotInputError
+from robomould.robot.errors import RobotInputError
 
 __all__ = ["Drive", "EXTRA_PHYSICS", "DRIVE_KINDS", "friction_torque", "balancer_torque"]
 
@@ -77,7 +77,7 @@ class Drive:
 
     def gains(self, model, q_lin, elastic: bool = False) -> np.ndarray:
         """(4, 6): rows Kp [N m/rad], Kd or Kv [N m s/rad], Kx [1/s], Ki [N m/rad] per joint."""
-        from robot.dynamics import mass_matrix
+        from robomould.robot.dynamics import mass_matrix
         J = np.diag(mass_matrix(model, q_lin)).copy()
         if elastic:
             J = J + model.motor_inertia

@@ -22,7 +22,7 @@ import math
 import numpy as np
 from numba import njit
 
-from robot.kinematics import fk_kernel, jacobian_kernel, mould_origin_kernel
+from robomould.robot.kinematics import fk_kernel, jacobian_kernel, mould_origin_kernel
 
 __all__ = ["inverse_dynamics", "mass_matrix", "forward_dynamics", "gravity_torque", "energy",
            "rnea_kernel", "crba_kernel", "fd_kernel", "chol_solve"]

@@ -13,8 +13,8 @@ from pathlib import Path
 
 import numpy as np
 
-from robot.errors import RobotInputError
-from robot.payload import Payload, check_wrist_allowances
+from robomould.robot.errors import RobotInputError
+from robomould.robot.payload import Payload, check_wrist_allowances
 
 __all__ = ["RobotModel", "load_model", "DATA_FILE", "with_payload"]
 
@@ -172,7 +172,7 @@ def load_model(payload: Payload | None = None, path: str | Path | None = None, j
     )
     # gear damping from the damping ratio: D = 2 zeta sqrt(K J_red), J_red = Jm Jl / (Jm + Jl),
     # Jl the link-side diagonal inertia at the zero pose
-    from robot.dynamics import mass_matrix
+    from robomould.robot.dynamics import mass_matrix
     jl = np.diag(mass_matrix(model, np.zeros(6)))
     jm = model.motor_inertia
     jred = jm * jl / (jm + jl)

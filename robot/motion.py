@@ -23,7 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from robot.errors import RobotInputError
+from robomould.robot.errors import RobotInputError
 
 __all__ = ["RockRoll", "HoldMotion", "motion_ref"]
 
@@ -162,7 +162,7 @@ class RockRoll:
 
     def check(self, model) -> None:
         """Refuse a motion the robot cannot do; the message names the joint, limit and value."""
-        from robot.kinematics import frames
+        from robomould.robot.kinematics import frames
         home = np.asarray(self.home, dtype=float)
         if home.shape != (6,):
             raise RobotInputError(f"robot.home_pose_deg: expected 6 joint angles, got {home.shape}")

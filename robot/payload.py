@@ -13,7 +13,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from robot.errors import RobotInputError
+from robomould.robot.errors import RobotInputError
 
 __all__ = ["Payload", "RobotPayloadWarning", "shell_payload", "direct_payload", "wrist_loads",
            "check_wrist_allowances"]

@@ -16,11 +16,11 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
-from robot.drives import EXTRA_PHYSICS, Drive, balancer_torque, friction_torque
-from robot.dynamics import fd_kernel, rnea_kernel
-from robot.errors import RobotInputError
-from robot.kinematics import fk_kernel, jacobian_kernel, jdqd_kernel, mould_origin_kernel, rot_to_quat
-from robot.motion import motion_ref
+from robomould.robot.drives import EXTRA_PHYSICS, Drive, balancer_torque, friction_torque
+from robomould.robot.dynamics import fd_kernel, rnea_kernel
+from robomould.robot.errors import RobotInputError
+from robomould.robot.kinematics import fk_kernel, jacobian_kernel, jdqd_kernel, mould_origin_kernel, rot_to_quat
+from robomould.robot.motion import motion_ref
 
 __all__ = ["RobotSim", "SimOptions", "RobotState"]
 
@@ -298,7 +298,7 @@ class RobotSim:
     def reset(self, t0: float = 0.0) -> None:
         """Put the robot on its reference at t0 (with joint elasticity: motor on the reference,
         link deflected by the gear torque that carries it)."""
-        from robot.dynamics import inverse_dynamics
+        from robomould.robot.dynamics import inverse_dynamics
         q, qd, qdd = self.motion.reference(t0)
         x = np.zeros(NX)
         ql = q.copy()

@@ -1,11 +1,11 @@
 """Shared helpers of the DEM tests (not a test module)."""
 import numpy as np
 
-from dem.geometry import box_mesh
-from dem.params import DemParams
-from dem.simulate import DemSim
-from dem.state import DemState
-from dem.walls import MeshWall
+from robomould.dem.geometry import box_mesh
+from robomould.dem.params import DemParams
+from robomould.dem.simulate import DemSim
+from robomould.dem.state import DemState
+from robomould.dem.walls import MeshWall
 
 
 def two_body_sim(params, x, v, omega=None, box=1.0, mu_wall=None):

@@ -7,12 +7,12 @@ import math
 import numpy as np
 import pytest
 
-from dem.drum import DrumCell, DrumProtocol, run_drum
-from master.calibrate import GP, calibrate, parse_fit, read_measured
-from master.cli import main
-from master.drum_study import drum_powder
-from master.errors import UserError
-from master.scenario import Scenario
+from robomould.dem.drum import DrumCell, DrumProtocol, run_drum
+from robomould.master.studies.calibrate import GP, calibrate, parse_fit, read_measured
+from robomould.master.cli.main import main
+from robomould.master.studies.drum import drum_powder
+from robomould.scenario.errors import UserError
+from robomould.scenario.schema import Scenario
 
 
 # ---------------------------------------------------------------- the Gaussian process

@@ -10,10 +10,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from master.cli import main
-from master.compare import compare, compare_run, load_measured, load_run, to_mould_angle
-from master.errors import UserError
-from master.thickness import grid_points, ring_points, write_points_csv
+from robomould.master.cli.main import main
+from robomould.master.analysis.compare import compare, compare_run, load_measured, load_run, to_mould_angle
+from robomould.scenario.errors import UserError
+from robomould.master.analysis.thickness import grid_points, ring_points, write_points_csv
 
 L = 0.80
 
@@ -134,7 +134,7 @@ def test_geometry_comes_from_the_run(run_dir, tmp_path):
     measured point beyond its cylinder."""
     import h5py
 
-    from master.scenario import Scenario
+    from robomould.scenario.schema import Scenario
     sc = Scenario().with_values({"mould.liner_length_m": 0.6})
     with h5py.File(run_dir / "results.h5", "w") as f:
         f.attrs["scenario"] = sc.to_toml()

@@ -4,10 +4,10 @@ import h5py
 import numpy as np
 import pytest
 
-from master.converge import ConvergenceStudy, sampling_interval, study, write_table
-from master.errors import UserError
-from master.scenario import Scenario
-from master.thickness import ring_points, write_points_csv
+from robomould.master.studies.converge import ConvergenceStudy, sampling_interval, study, write_table
+from robomould.scenario.errors import UserError
+from robomould.scenario.schema import Scenario
+from robomould.master.analysis.thickness import ring_points, write_points_csv
 
 P, C, NOISE = 2.0, 4.0e2, 1e-3
 

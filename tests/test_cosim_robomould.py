@@ -15,11 +15,11 @@ import math
 import numpy as np
 import pytest
 
-from fmus.params import start_values
-from master.cosim import Adaptive, Jacobi, System
-from master.observers import MemoryObserver
-from master.run import connect_robomould
-from master.scenario import Scenario
+from robomould.fmus.params import start_values
+from robomould.master.cosim.system import Adaptive, Jacobi, System
+from robomould.master.cosim.observers import MemoryObserver
+from robomould.master.job.run import connect_robomould
+from robomould.scenario.schema import Scenario
 
 TORQUES = ["robot.joint.tau5", "robot.joint.tau6"]
 LOAD_X = [f"load.load.position.{c}" for c in "xyz"]
@@ -27,10 +27,10 @@ LOAD_X = [f"load.load.position.{c}" for c in "xyz"]
 
 @pytest.fixture(scope="module")
 def fmus(tmp_path_factory):
-    from fmus.build import build_fmu
+    from robomould.fmus.build import build_fmu
     out = tmp_path_factory.mktemp("robot_load_fmus")
-    return {"RobotArm": build_fmu("fmus.robot_arm:RobotArm", out),
-            "LumpedLoad": build_fmu("fmus.lumped_load:LumpedLoad", out)}
+    return {"RobotArm": build_fmu("robomould.fmus.robot_arm:RobotArm", out),
+            "LumpedLoad": build_fmu("robomould.fmus.lumped_load:LumpedLoad", out)}
 
 
 def robot_load_system(fmus, scenario: Scenario, load: dict, one_way: bool = False) -> System:
@@ -158,8 +158,8 @@ POWDER_TINY = {"powder.particle_radius_m": 0.03, "powder.mass_kg": 1.0, "powder.
 def powder_study(tmp_path, overrides, intervals, seeds):
     import functools
 
-    from master.converge import plot, study, write_table
-    from master.run import run_scenario
+    from robomould.master.studies.converge import plot, study, write_table
+    from robomould.master.job.run import run_scenario
     sc = Scenario.load(overrides=overrides)
     run = functools.partial(run_scenario, fmu_dir=tmp_path / "fmus")
     res = study(sc, intervals, tmp_path, seeds=seeds, run=run)
@@ -195,8 +195,8 @@ def check_servo_carries_the_powder(run_dir, one_way_dir):
     the run after the servo's first 0.1 s, J5 and J6, within 5 %."""
     import h5py
 
-    from master.robot_setup import make_model
-    from robot.kinematics import jacobian
+    from robomould.scenario.build import make_model
+    from robomould.robot.kinematics import jacobian
     model = make_model(Scenario.from_toml_text((run_dir / "scenario.toml").read_text()), warn=False)
 
     def series(d):
@@ -249,8 +249,8 @@ def test_example_lumped_load_order_runs(tmp_path, capsys):
 
 # --------------------------------------------------------------------------- the load's own physics
 def _load_slave(params, pose):
-    from fmus.lumped_load import LumpedLoad, POSE_INPUTS
-    from master.slave import PythonSlave
+    from robomould.fmus.lumped_load import LumpedLoad, POSE_INPUTS
+    from robomould.master.cosim.slave import PythonSlave
     s = PythonSlave(LumpedLoad, "load")
     s.setup(0.0, dict(params, **dict(zip(POSE_INPUTS, pose))))
     return s

@@ -5,9 +5,9 @@ import math
 import numpy as np
 import pytest
 
-from dem.daor import (DrumView, daor, fit_interface, flow_regimes, froude, render_backlit,
+from robomould.dem.daor import (DrumView, daor, fit_interface, flow_regimes, froude, render_backlit,
                       save_interface_image)
-from dem.errors import DemInputError
+from robomould.dem.errors import DemInputError
 
 R = 0.041        # GranuDrum cell radius (82 mm diameter)
 PIX = 0.2e-3     # 0.2 mm pixels

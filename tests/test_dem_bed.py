@@ -3,10 +3,10 @@ filling places the requested mass without overlaps."""
 import numpy as np
 import pytest
 
-from dem.geometry import box_mesh
-from dem.params import DemParams
-from dem.simulate import DemSim
-from dem.walls import MeshWall
+from robomould.dem.geometry import box_mesh
+from robomould.dem.params import DemParams
+from robomould.dem.simulate import DemSim
+from robomould.dem.walls import MeshWall
 
 
 @pytest.fixture(scope="module")

@@ -5,11 +5,11 @@ import math
 import numpy as np
 import pytest
 
-from dem.geometry import box_mesh
-from dem.params import DemParams
-from dem.simulate import DemSim
-from dem.state import DemState
-from dem.walls import MeshWall
+from robomould.dem.geometry import box_mesh
+from robomould.dem.params import DemParams
+from robomould.dem.simulate import DemSim
+from robomould.dem.state import DemState
+from robomould.dem.walls import MeshWall
 
 L = 0.12
 

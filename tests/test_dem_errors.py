@@ -3,12 +3,12 @@ import numpy as np
 import pytest
 import trimesh
 
-from dem.errors import DemInputError
-from dem.geometry import box_mesh
-from dem.params import DemParams
-from dem.simulate import DemSim
-from dem.state import DemState
-from dem.walls import MeshWall
+from robomould.dem.errors import DemInputError
+from robomould.dem.geometry import box_mesh
+from robomould.dem.params import DemParams
+from robomould.dem.simulate import DemSim
+from robomould.dem.state import DemState
+from robomould.dem.walls import MeshWall
 
 
 def test_negative_radius():
@@ -52,7 +52,7 @@ def test_particles_that_cannot_fit():
 
 def test_snapshots_hdf5_and_vtk(tmp_path):
     import h5py
-    from dem.output import write_hdf5_snapshot, write_vtk
+    from robomould.dem.output import write_hdf5_snapshot, write_vtk
     p = DemParams.from_material()
     st = DemState.from_particles([[0, 0, 0], [0.03, 0, 0]], p.radius, p.density)
     sim = DemSim(p, [MeshWall(box_mesh([0.2, 0.2, 0.2]))], st)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 from scipy.integrate import solve_ivp
 
-from dem.params import DemParams, beta_from_restitution, effective_moduli
+from robomould.dem.params import DemParams, beta_from_restitution, effective_moduli
 from tests.dem_helpers import two_body_sim
 
 ALUMINA = dict(youngs_modulus=3.8e11, poisson_ratio=0.23, density=4000.0)

@@ -3,13 +3,13 @@ moving box with a convex cube obstacle inside (faces, concave and convex edges, 
 import numpy as np
 import trimesh
 
-from dem.geometry import box_mesh
-from dem.motion import pose_array, quat_exp
-from dem.params import DemParams
-from dem.reference import reference_forces
-from dem.simulate import DemSim
-from dem.state import DemState
-from dem.walls import MeshWall
+from robomould.dem.geometry import box_mesh
+from robomould.dem.motion import pose_array, quat_exp
+from robomould.dem.params import DemParams
+from robomould.dem.reference import reference_forces
+from robomould.dem.simulate import DemSim
+from robomould.dem.state import DemState
+from robomould.dem.walls import MeshWall
 
 
 def test_kernels_match_reference():
@@ -39,7 +39,7 @@ def test_kernels_match_reference():
     wh = {(i, int(s0.wtri[k])): s0.whist[k].copy() for i in range(n) for k in range(s0.wstart[i], s0.wstart[i + 1])}
     dt = p.time_step()
     sim._forces(poses, dt)
-    from dem.kernels import kick_drift, reduce_walls
+    from robomould.dem.kernels import kick_drift, reduce_walls
     st = sim.state
     kick_drift(st.x, st.v, st.omega, st.force, st.torque, st.mass, st.inertia, sim._fbuf, sim._tbuf,
                np.zeros(3), 0.0, 0.0, st.x_ref, poses, poses, sim._disp2, True)

@@ -5,7 +5,7 @@ Found 2026-12-15: the force pass is compiled with fastmath licences (FMA contrac
 and numba's freshly compiled kernels and the same kernels loaded from its cache round differently
 (numba issue #10617 reports the same split for parallel=True code), so the first run after an
 install left this very sequence at step 143 and every later run differed from it.  Since then
-``DemSim`` fills the cache from a child process first (dem/warmup.py) and only ever runs
+``DemSim`` fills the cache from a child process first (dem/kernel_cache.py) and only ever runs
 cache-loaded kernels.  With the warm-up switched off (ROBOMOULD_DEM_WARMUP=1 in the environment,
 the child's own flag) this test fails; without the "contract" licence it passes either way, at
 about 13 % of the force pass's speed.
@@ -22,9 +22,9 @@ ROOT = Path(__file__).resolve().parents[1]
 # the default liner's bed: fill with the scenario's seed, then single steps (the sequence that diverged)
 SCRIPT = r"""
 import hashlib, numpy as np
-from master.scenario import Scenario
-from master.dem_setup import make_dem
-from fmus.powder_dem import _pose_row
+from robomould.scenario.schema import Scenario
+from robomould.scenario.build import make_dem
+from robomould.fmus.powder_dem import _pose_row
 sc = Scenario.load(None, {})
 sim = make_dem(sc)
 st = sim.get_state()

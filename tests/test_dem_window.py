@@ -3,7 +3,7 @@ sub-step's force time, and the contact counts of each force pass (issue #3 outpu
 import numpy as np
 import pytest
 
-from dem.params import DemParams
+from robomould.dem.params import DemParams
 from tests.dem_helpers import two_body_sim
 from tests.test_dem_impact import ALUMINA, RIGID, hertz_peak_and_duration
 

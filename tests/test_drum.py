@@ -6,9 +6,9 @@ import math
 import numpy as np
 import pytest
 
-from dem.drum import DrumCell, DrumProtocol, drum_particle_count, is_stationary, run_drum
-from dem.errors import DemInputError
-from dem.params import DemParams
+from robomould.dem.drum import DrumCell, DrumProtocol, drum_particle_count, is_stationary, run_drum
+from robomould.dem.errors import DemInputError
+from robomould.dem.params import DemParams
 
 
 # ---------------------------------------------------------------- steady-state detection

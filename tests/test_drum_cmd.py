@@ -6,11 +6,11 @@ import math
 import numpy as np
 import pytest
 
-from dem.daor import froude
-from master.cli import main
-from master.drum_study import match_froude_rpm, mould_froude, rpm_for_froude
-from master.robot_setup import make_motion
-from master.scenario import Scenario
+from robomould.dem.daor import froude
+from robomould.master.cli.main import main
+from robomould.master.studies.drum import match_froude_rpm, mould_froude, rpm_for_froude
+from robomould.scenario.build import make_motion
+from robomould.scenario.schema import Scenario
 
 TINY = ["--diameter-mm", "35", "--width-mm", "8", "--mu-wall", "0.5", "--segments", "48", "--snapshots", "5",
         "--interval-s", "0.06", "--probe-interval-s", "0.04", "--window", "5", "--max-spinup-s", "1.5",

@@ -8,10 +8,10 @@ import pytest
 from fmpy import read_model_description, simulate_fmu
 from fmpy.validation import validate_fmu
 
-from fmus import oscillator
-from fmus.build import build_fmu, unit_base
-from master.errors import UserError
-from master.slave import FMUError, FMUSlave, StepDiscarded
+from robomould.fmus import oscillator
+from robomould.fmus.build import build_fmu, unit_base
+from robomould.scenario.errors import UserError
+from robomould.master.cosim.slave import FMUError, FMUSlave, StepDiscarded
 
 
 @pytest.fixture(scope="session")
@@ -124,7 +124,7 @@ def test_get_set_and_serialized_state_round_trip_bit_identical(fmus):
 
 
 def test_version_mismatch_is_refused_with_a_log_message(fmus, tmp_path):
-    old = build_fmu("fmus.oscillator:Mass1", tmp_path, model_name="Mass1Old", robomould_version="0.0.0-old")
+    old = build_fmu("robomould.fmus.oscillator:Mass1", tmp_path, model_name="Mass1Old", robomould_version="0.0.0-old")
     s = FMUSlave(old, "old_m1")
     with pytest.raises(FMUError, match=r"built with robomould 0.0.0-old but robomould .* is installed"):
         s.setup(0.0)

@@ -12,8 +12,8 @@ from libcosimpy.CosimLogging import CosimLogLevel, log_output_level  # noqa: E40
 from libcosimpy.CosimObserver import CosimObserver  # noqa: E402
 from libcosimpy.CosimSlave import CosimLocalSlave  # noqa: E402
 
-from master.commands.build_fmus_cmd import build_fmus  # noqa: E402
-from master.slave import FMUSlave  # noqa: E402
+from robomould.master.cli.build_fmus_cmd import build_fmus  # noqa: E402
+from robomould.master.cosim.slave import FMUSlave  # noqa: E402
 
 from tests.test_fmu_powder import OUT as DEM_OUT, TINY, POSE_IN, at_rest  # noqa: E402
 
@@ -84,7 +84,7 @@ def _libcosim_coupled(robot_fmu, other_fmu, robot_start, other_start, series, st
     ((0 = robot | 1 = other, name), ...) at the first n communication points from t0 on."""
     from libcosimpy.CosimEnums import CosimVariableType
 
-    from master.run import MOULD_SIGNALS, WRENCH_SIGNALS
+    from robomould.master.job.run import MOULD_SIGNALS, WRENCH_SIGNALS
     ex = CosimExecution.from_step_size(step_size=step_ns)
     idx = [ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path=str(p), instance_name=f"lc_{i}"))
            for i, p in enumerate((robot_fmu, other_fmu))]
@@ -117,9 +117,9 @@ def _libcosim_coupled(robot_fmu, other_fmu, robot_start, other_start, series, st
 def _ours_coupled(robot_fmu, other_fmu, robot_start, other_start, series, step_ns, n, **run_kw):
     """The same with our master: Jacobi, outputs read straight after each step (libcosim's
     fixed-step algorithm), initial values propagated (libcosim does it inside initialisation mode)."""
-    from master.cosim import Jacobi, System
-    from master.observers import MemoryObserver
-    from master.run import connect_robomould
+    from robomould.master.cosim.system import Jacobi, System
+    from robomould.master.cosim.observers import MemoryObserver
+    from robomould.master.job.run import connect_robomould
     s = System()
     s.add_fmu("robot", robot_fmu, robot_start, logging_on=False)
     s.add_fmu("other", other_fmu, other_start)
@@ -134,8 +134,8 @@ def _ours_coupled(robot_fmu, other_fmu, robot_start, other_start, series, step_n
 def test_robot_arm_outputs_its_initial_state_in_initialisation_mode(fmus):
     """Initial unknowns are computed in initialisation mode: what libcosim reads there to
     propagate initial values is the pose the robot really starts in, not the declared start."""
-    from fmus.params import start_values
-    from master.scenario import Scenario
+    from robomould.fmus.params import start_values
+    from robomould.scenario.schema import Scenario
     start = start_values(Scenario.load(overrides={"motion.rocking_angle_deg": 70.0}), "RobotArm")
     s = FMUSlave(fmus["RobotArm"], "robot_init")
     s.enter_init(0.0, start)
@@ -151,11 +151,11 @@ def test_robot_arm_outputs_its_initial_state_in_initialisation_mode(fmus):
 def test_robot_and_lumped_load_same_under_libcosim_and_our_jacobi(tmp_path):
     """A short coupled robomould run (RobotArm + LumpedLoad, 2 ms, 0.2 s): libcosim and our
     Jacobi agree to round-off; the position signals bit for bit."""
-    from fmus.build import build_fmu
-    from fmus.params import start_values
-    from master.scenario import Scenario
-    robot = build_fmu("fmus.robot_arm:RobotArm", tmp_path)
-    load = build_fmu("fmus.lumped_load:LumpedLoad", tmp_path)
+    from robomould.fmus.build import build_fmu
+    from robomould.fmus.params import start_values
+    from robomould.scenario.schema import Scenario
+    robot = build_fmu("robomould.fmus.robot_arm:RobotArm", tmp_path)
+    load = build_fmu("robomould.fmus.lumped_load:LumpedLoad", tmp_path)
     rs = start_values(Scenario.load(), "RobotArm")
     ls = {"load.initial_offset.x": 0.03, "load.initial_offset.z": 0.02}
     series = [(0, "joint.tau5"), (0, "joint.tau6"), (0, "mould.position.z"), (1, "load.position.x"),
@@ -166,7 +166,7 @@ def test_robot_and_lumped_load_same_under_libcosim_and_our_jacobi(tmp_path):
     rel = np.max(np.abs(ours - theirs), axis=0) / scale
     print("libcosim vs ours, max relative difference per signal:", rel)
     assert rel.max() < 1e-13
-    from fmus.lumped_load import DEFAULTS
+    from robomould.fmus.lumped_load import DEFAULTS
     # starts at rest on its spring, 20 mm above its static sag: F_z = -m g + k 0.02
     assert theirs[0, 5] == pytest.approx(-5.0 * 9.81 + DEFAULTS["load.stiffness"] * 0.02, rel=1e-12)
     assert np.ptp(theirs[:, 3]) > 1e-3                                 # and swings
@@ -183,9 +183,9 @@ def test_robot_and_powder_same_under_libcosim_and_our_jacobi(fmus, tmp_path):
     powder's to 1e-9 relative.  The DEM outputs are bit-identical for the first 8 steps and
     then differ by ~1e-11 N (2e-12 relative) for a reason not found (not the inputs, which are
     bit-identical; not threads); a granular flow amplifies any such difference over time."""
-    from fmus.params import start_values
-    from master.run import INTERPOLATION
-    from master.scenario import Scenario
+    from robomould.fmus.params import start_values
+    from robomould.master.job.run import INTERPOLATION
+    from robomould.scenario.schema import Scenario
     rs = start_values(Scenario.load(), "RobotArm")
     ps = dict(TINY, interpolation=INTERPOLATION["jacobi"])
     series = [(0, "joint.tau5"), (0, "joint.tau6"), (0, "mould.position.z"), (1, "wrench.force.x"),

@@ -12,9 +12,9 @@ import pytest
 
 fmpy = pytest.importorskip("fmpy")
 
-from dem.motion import WallTrajectory, quat_mul  # noqa: E402
-from master.commands.build_fmus_cmd import build_fmus  # noqa: E402
-from master.slave import FMUError, FMUSlave, StepDiscarded  # noqa: E402
+from robomould.dem.motion import WallTrajectory, quat_mul  # noqa: E402
+from robomould.master.cli.build_fmus_cmd import build_fmus  # noqa: E402
+from robomould.master.cosim.slave import FMUError, FMUSlave, StepDiscarded  # noqa: E402
 
 R_P, RHO, G = 0.03, 916.0, 9.81
 H = 5e-3
@@ -163,16 +163,16 @@ def test_simulate_fmu_with_prescribed_rolling_motion(fmu, tmp_path):
         assert np.all(np.diff(f["wall_contact/face_impulse"][:].sum(axis=1)) >= 0)  # accumulated
 
 
-@pytest.mark.filterwarnings("ignore::master.thickness.ThicknessResolutionWarning")
+@pytest.mark.filterwarnings("ignore::robomould.master.analysis.thickness.ThicknessResolutionWarning")
 def test_outputs_equal_dem_called_directly(fmu):
     """Hermite mode under a rolling mould: wrench, energy, contacts and ring values equal those of
     DemSim built and stepped directly (same fill, settle, trajectories), to the last bit."""
-    from dem.geometry import liner_mesh
-    from dem.motion import pose_array
-    from dem.params import DemParams
-    from dem.simulate import DemSim
-    from dem.walls import MeshWall
-    from master.thickness import relative_thickness, ring_points
+    from robomould.dem.geometry import liner_mesh
+    from robomould.dem.motion import pose_array
+    from robomould.dem.params import DemParams
+    from robomould.dem.simulate import DemSim
+    from robomould.dem.walls import MeshWall
+    from robomould.master.analysis.thickness import relative_thickness, ring_points
 
     s = FMUSlave(fmu, "dem")
     s.setup(0.0, start(rolling(0.0), interpolation="hermite"))
@@ -273,7 +273,7 @@ def test_wall_path_is_continuous_whatever_the_inputs():
     """No jump reaches the particles: the path starts on the wall's own pose and twist; with
     constant acceleration it ends on the extrapolated inputs and is the constant-acceleration
     path itself when there is no offset; with Hermite it ends on the inputs."""
-    from fmus.powder_dem import PowderDEM
+    from robomould.fmus.powder_dem import PowderDEM
     slave = PowderDEM(instance_name="traj")
     t, h = 0.3, 0.004
     st = rolling(t)

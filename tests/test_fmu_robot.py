@@ -11,10 +11,10 @@ import pytest
 
 fmpy = pytest.importorskip("fmpy")
 
-from master.commands.build_fmus_cmd import build_fmus  # noqa: E402
-from master.errors import UserError  # noqa: E402
-from master.scenario import Scenario  # noqa: E402
-from master.slave import FMUError, FMUSlave, StepDiscarded  # noqa: E402
+from robomould.master.cli.build_fmus_cmd import build_fmus  # noqa: E402
+from robomould.scenario.errors import UserError  # noqa: E402
+from robomould.scenario.schema import Scenario  # noqa: E402
+from robomould.master.cosim.slave import FMUError, FMUSlave, StepDiscarded  # noqa: E402
 
 H = 0.01
 WRENCH = np.array([40.0, -25.0, -60.0, 3.0, -2.0, 5.0])   # N, N m: large enough to move the joints
@@ -62,7 +62,7 @@ def test_valid_fmi_with_units(fmu):
 def test_simulate_fmu_standalone_zero_wrench_equals_robotsim(fmu):
     """fmpy.simulate_fmu runs the FMU alone (zero wrench); its outputs are those of RobotSim
     stepped directly with the same communication steps, to the last bit."""
-    from master.robot_setup import make_robot
+    from robomould.scenario.build import make_robot
     names = ["joint.q5", "joint.q6", "joint.tau5", "mould.position.z", "interface_work"]
     res = fmpy.simulate_fmu(str(fmu), stop_time=0.2, step_size=H, output_interval=H, output=names)
     sim = make_robot(Scenario(), warn=False)
@@ -81,7 +81,7 @@ def test_simulate_fmu_standalone_zero_wrench_equals_robotsim(fmu):
 def test_outputs_equal_robotsim_under_wrench_and_are_consistent(fmu):
     """With a constant wrench: FMU == RobotSim for every output (component order included);
     the twist is the derivative of the pose; the work is the integral of F.v + T.w."""
-    from master.robot_setup import make_robot
+    from robomould.scenario.build import make_robot
     n = 30
     s, rows = _run_slave(fmu, n, WRENCH)
     s.terminate()
@@ -185,8 +185,8 @@ def test_bad_parameter_is_an_error_naming_it(fmu):
 
 
 def test_version_mismatch_refused(tmp_path):
-    from fmus.build import build_fmu
-    path = build_fmu("fmus.robot_arm:RobotArm", tmp_path, model_name="RobotArm", robomould_version="0.0.0-other")
+    from robomould.fmus.build import build_fmu
+    path = build_fmu("robomould.fmus.robot_arm:RobotArm", tmp_path, model_name="RobotArm", robomould_version="0.0.0-other")
     s = FMUSlave(path, "robot")
     with pytest.raises(UserError) as e:
         s.setup(0.0, {})

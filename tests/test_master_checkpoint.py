@@ -6,10 +6,10 @@ import h5py
 import numpy as np
 import pytest
 
-from fmus import oscillator
-from fmus.oscillator import DEFAULT
-from master.cosim import Adaptive, Jacobi, System
-from master.observers import HDF5Writer, MemoryObserver
+from robomould.fmus import oscillator
+from robomould.fmus.oscillator import DEFAULT
+from robomould.master.cosim.system import Adaptive, Jacobi, System
+from robomould.master.cosim.observers import HDF5Writer, MemoryObserver
 
 
 @pytest.fixture(scope="module")
@@ -71,7 +71,7 @@ def test_resume_reproduces_the_uninterrupted_run(fmus, tmp_path, interval):
 
 
 def test_resume_refuses_a_foreign_state(fmus):
-    from master.errors import UserError
+    from robomould.scenario.errors import UserError
     bad = {"tick": 0, "slaves": {"other": b""}, "coupling": {}, "controller": None}
     with pytest.raises(UserError, match="resume state holds slaves"):
         system(fmus).run("jacobi", 0.01, 0.1, observers=[MemoryObserver(["m1.x1"])], resume_state=bad)

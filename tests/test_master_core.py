@@ -4,12 +4,12 @@ import h5py
 import numpy as np
 import pytest
 
-from fmus import oscillator
-from fmus.oscillator import Mass1, Mass2
-from master.cosim import Adaptive, GaussSeidel, Jacobi, System
-from master.errors import UserError
-from master.observers import HDF5Writer, MemoryObserver
-from master.ticks import exact_ticks, ticks_grid, to_seconds, to_ticks
+from robomould.fmus import oscillator
+from robomould.fmus.oscillator import Mass1, Mass2
+from robomould.master.cosim.system import Adaptive, GaussSeidel, Jacobi, System
+from robomould.scenario.errors import UserError
+from robomould.master.cosim.observers import HDF5Writer, MemoryObserver
+from robomould.scenario.ticks import exact_ticks, ticks_grid, to_seconds, to_ticks
 
 
 @pytest.fixture(scope="session")
@@ -115,8 +115,8 @@ def test_bad_system_descriptions_are_clear_errors():
 
 
 def test_scheme_from_scenario_maps_every_algorithm():
-    from master.cosim import Iterative, scheme_from_scenario
-    from master.scenario import Scenario
+    from robomould.master.cosim.system import Iterative, scheme_from_scenario
+    from robomould.scenario.schema import Scenario
     alg, ival = scheme_from_scenario(Scenario().cosim)
     assert isinstance(alg, Jacobi) and alg.extrapolation == "zoh" and ival.interval == 2e-3
     sc = Scenario({"cosim": {"algorithm": "gauss_seidel_powder_first", "extrapolation": "linear",
@@ -146,7 +146,7 @@ def test_initialisation_propagates_the_sources_initial_outputs(fmus, propagate):
 
 
 def test_calls_after_terminate_are_refused_not_a_crash(fmus):
-    from master.slave import FMUError, FMUSlave
+    from robomould.master.cosim.slave import FMUError, FMUSlave
     s = FMUSlave(fmus[0], "m1")
     s.setup(0.0, {})
     s.terminate()

@@ -3,11 +3,11 @@ split into two FMUs (force-displacement), against the exact monolithic solution.
 import numpy as np
 import pytest
 
-from fmus import oscillator
-from fmus.oscillator import DEFAULT, STIFF, exact_solution
-from master.cosim import Adaptive, GaussSeidel, Iterative, Jacobi, System
-from master.observers import MemoryObserver
-from master.slave import StepDiscarded
+from robomould.fmus import oscillator
+from robomould.fmus.oscillator import DEFAULT, STIFF, exact_solution
+from robomould.master.cosim.system import Adaptive, GaussSeidel, Iterative, Jacobi, System
+from robomould.master.cosim.observers import MemoryObserver
+from robomould.master.cosim.slave import StepDiscarded
 
 INTERVALS = [1 / 100, 1 / 200, 1 / 400, 1 / 800]
 

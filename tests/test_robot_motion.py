@@ -7,11 +7,11 @@ import warnings
 import numpy as np
 import pytest
 
-from master.cli import main as cli_main
-from master.robot_setup import make_model, make_motion, make_robot
-from master.scenario import Scenario, ScenarioError
-from robot.errors import RobotInputError
-from robot.motion import RockRoll
+from robomould.master.cli.main import main as cli_main
+from robomould.scenario.build import make_model, make_motion, make_robot
+from robomould.scenario.schema import Scenario, ScenarioError
+from robomould.robot.errors import RobotInputError
+from robomould.robot.motion import RockRoll
 
 
 @pytest.fixture(scope="module")
@@ -128,7 +128,7 @@ def test_malformed_scenario_file_gives_clear_error(tmp_path, capsys, text, patte
 
 
 def test_bad_mould_inertia_and_wrench_are_refused(model):
-    from robot.payload import direct_payload
+    from robomould.robot.payload import direct_payload
     with pytest.raises(RobotInputError, match=r"mould.inertia_kgm2 = \[1.0, 1.0, 5.0\]: violates the triangle"):
         direct_payload(80.0, [1.0, 1.0, 5.0], 0.75)
     with warnings.catch_warnings():

@@ -8,16 +8,16 @@ import warnings
 import numpy as np
 import pytest
 
-from dem.geometry import liner_mesh
-from master.robot_setup import make_model, make_robot
-from master.scenario import Scenario
-from robot import dynamics as D
-from robot import kinematics as K
-from robot.drives import Drive
-from robot.model import load_model
-from robot.motion import HoldMotion, RockRoll
-from robot.payload import RobotPayloadWarning, direct_payload, shell_payload, wrist_loads
-from robot.simulate import RobotSim, SimOptions
+from robomould.dem.geometry import liner_mesh
+from robomould.scenario.build import make_model, make_robot
+from robomould.scenario.schema import Scenario
+from robomould.robot import dynamics as D
+from robomould.robot import kinematics as K
+from robomould.robot.drives import Drive
+from robomould.robot.model import load_model
+from robomould.robot.motion import HoldMotion, RockRoll
+from robomould.robot.payload import RobotPayloadWarning, direct_payload, shell_payload, wrist_loads
+from robomould.robot.simulate import RobotSim, SimOptions
 
 G = 9.81
 

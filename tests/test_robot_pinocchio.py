@@ -8,12 +8,12 @@ import pytest
 
 pin = pytest.importorskip("pinocchio")
 
-from master.cli import main as cli_main
-from master.h5series import read_series
-from master.robot_setup import make_model
-from master.scenario import Scenario
-from robot import dynamics as D
-from robot import kinematics as K
+from robomould.master.cli.main import main as cli_main
+from robomould.scenario.h5series import read_series
+from robomould.scenario.build import make_model
+from robomould.scenario.schema import Scenario
+from robomould.robot import dynamics as D
+from robomould.robot import kinematics as K
 
 
 @pytest.fixture(scope="module")
@@ -25,7 +25,7 @@ def model():
 
 @pytest.fixture(scope="module")
 def pin_model(tmp_path_factory):
-    path = tmp_path_factory.mktemp("urdf") / "robot.urdf"
+    path = tmp_path_factory.mktemp("urdf") / "robomould.robot.urdf"
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")
         assert cli_main(["export-urdf", str(path)]) == 0

@@ -6,7 +6,7 @@ import h5py
 import numpy as np
 import pytest
 
-from master.scenario import Scenario
+from robomould.scenario.schema import Scenario
 
 # a nearly level mould (4 deg full swing) so the short run's bed lies along the whole cylinder
 TINY = {"powder.mass_kg": 1.0, "motion.rocking_angle_deg": 4.0, "cosim.end_time_s": 0.06, "cosim.settle_time_s": 0.2,
@@ -15,7 +15,7 @@ TINY = {"powder.mass_kg": 1.0, "motion.rocking_angle_deg": 4.0, "cosim.end_time_
 
 @pytest.fixture(scope="module")
 def fmu_dir(tmp_path_factory):
-    from master.run import ensure_fmus
+    from robomould.master.job.run import ensure_fmus
     d = tmp_path_factory.mktemp("run_fmus")
     ensure_fmus(d)
     return d
@@ -23,7 +23,7 @@ def fmu_dir(tmp_path_factory):
 
 @pytest.fixture(scope="module")
 def tiny_run(tmp_path_factory, fmu_dir):
-    from master.run import run_scenario
+    from robomould.master.job.run import run_scenario
     out = tmp_path_factory.mktemp("tiny_run")
     run_scenario(Scenario.load(overrides=TINY), out, progress=False, fmu_dir=fmu_dir)
     return out
@@ -66,7 +66,7 @@ def test_thickness_tables_on_the_documented_points(tiny_run):
 
 
 def test_killed_run_resumes_to_the_same_result(tiny_run, tmp_path, fmu_dir):
-    from master import run as run_mod
+    from robomould.master import run as run_mod
 
     class Killed(Exception):
         pass
@@ -92,7 +92,7 @@ def test_killed_run_resumes_to_the_same_result(tiny_run, tmp_path, fmu_dir):
 
 
 def test_resume_without_checkpoint_is_a_clear_error(tmp_path, fmu_dir):
-    from master.errors import UserError
-    from master.run import run_scenario
+    from robomould.scenario.errors import UserError
+    from robomould.master.job.run import run_scenario
     with pytest.raises(UserError, match="no checkpoint"):
         run_scenario(Scenario.load(overrides=TINY), tmp_path, resume=True, progress=False, fmu_dir=fmu_dir)

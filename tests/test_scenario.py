@@ -3,7 +3,7 @@ import math
 
 import pytest
 
-from master.scenario import SCHEMA, Scenario, ScenarioError, parse_value
+from robomould.scenario.schema import SCHEMA, Scenario, ScenarioError, parse_value
 
 
 def write(tmp_path, text):
@@ -96,7 +96,7 @@ def test_scenarios_are_immutable():
 def test_docs_list_every_key_as_the_schema_does():
     from pathlib import Path
 
-    from master.scenario import schema_markdown
+    from robomould.scenario.schema import schema_markdown
     doc = Path(__file__).resolve().parent.parent / "docs" / "scenario.md"
     assert doc.read_text().strip() == schema_markdown().strip(), \
-        "docs/scenario.md is stale: python -m master.scenario > docs/scenario.md"
+        "docs/scenario.md is stale: python -m robomould.scenario.schema > docs/scenario.md"

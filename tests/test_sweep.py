@@ -20,10 +20,10 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from master.cli import main
-from master.errors import UserError
-from master.scenario import Scenario, ScenarioError
-from master.sweep import parse_set, plan_sweep, run_key, run_sweep
+from robomould.master.cli.main import main
+from robomould.scenario.errors import UserError
+from robomould.scenario.schema import Scenario, ScenarioError
+from robomould.master.studies.sweep import parse_set, plan_sweep, run_key, run_sweep
 
 REPO = Path(__file__).resolve().parents[1]
 FAIL_AT = 66.0
@@ -34,8 +34,8 @@ def thick_side_deg(rocking_angle_deg: float) -> float:
 
 
 def light_run(scenario, out_dir):
-    from master.robot_setup import mould_mesh
-    from master.thickness import ThicknessResolutionWarning, thickness_tables, write_points_csv
+    from robomould.scenario.build import mould_mesh
+    from robomould.master.analysis.thickness import ThicknessResolutionWarning, thickness_tables, write_points_csv
     out = Path(out_dir)
     with open(out / "calls.txt", "a") as fh:
         fh.write(f"{os.getpid()}\n")
@@ -99,7 +99,7 @@ def test_local_cluster_sweep_failure_retry_resume_and_measured(tmp_path, capsys)
     meas = tmp_path / "measured"
     meas.mkdir()
     # a part measured from its mark at the field's thick side for angle 40 -> right zones
-    from master.thickness import grid_points
+    from robomould.master.analysis.thickness import grid_points
     g = grid_points(0.80)
     t = 3.0 * (1 + 0.3 * np.cos(np.radians(g.angle_deg - thick_side_deg(40.0))))
     (meas / "rocking_angle_deg=40.csv").write_text(
@@ -159,8 +159,8 @@ def test_real_cosimulation_sweep_on_two_workers(tmp_path):
     import h5py
     from distributed import Client, LocalCluster
 
-    from fmus import oscillator
-    from master.slave import FMUSlave
+    from robomould.fmus import oscillator
+    from robomould.master.cosim.slave import FMUSlave
     # an FMU loaded in this process puts its resources/ (with a binary-less copy of pythonfmu)
     # on sys.path, which spawned workers inherit: their FMU builds must not pick that copy up
     s = FMUSlave(oscillator.build(tmp_path / "osc")[0], "m1")
@@ -268,7 +268,7 @@ def test_unreachable_scheduler_and_bad_keys_are_clear(tmp_path, capsys):
 def test_measured_index_matches_settings(tmp_path):
     """index.csv maps a two-key setting to its file (with its own offset/mirror); files are
     validated before anything runs."""
-    from master.sweep import load_measured_dir
+    from robomould.master.studies.sweep import load_measured_dir
     base = Scenario()
     specs = plan_sweep(base, [parse_set("motion.rocking_angle_deg=40,80"), parse_set("motion.periods=1,2")], seeds=2)
     d = tmp_path / "m"

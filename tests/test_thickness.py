@@ -15,9 +15,9 @@ import numpy as np
 import pytest
 import trimesh
 
-from dem.geometry import liner_mesh
-from master.errors import UserError
-from master.thickness import (Points, ThicknessResolutionWarning, _sub_centroids, grid_points,
+from robomould.dem.geometry import liner_mesh
+from robomould.scenario.errors import UserError
+from robomould.master.analysis.thickness import (Points, ThicknessResolutionWarning, _sub_centroids, grid_points,
                               profile_zones, read_points_csv, relative_thickness, ring_points,
                               thickness_metrics, thickness_tables, write_points_csv)
 

@@ -139,7 +139,7 @@ def lattice_fill(case: DrumCase) -> np.ndarray:
 
 def write_stl(case: DrumCase, path: Path) -> Path:
     """The drum mesh of :func:`dem.geometry.drum_mesh` as ASCII STL (metres, inward normals)."""
-    from dem.geometry import drum_mesh
+    from robomould.dem.geometry import drum_mesh
     mesh = drum_mesh(case.diameter_m, case.width_m, case.segments)
     lines = ["solid drum"]
     for tri, n in zip(mesh.triangles, mesh.face_normals):

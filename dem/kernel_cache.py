@@ -1,0 +1,79 @@
+"""Fill numba's cache of the DEM kernels from a separate process, so that every simulation runs
+cache-loaded code.
+
+Why: the force pass is compiled with fastmath licences, FMA contraction among them (about 13 %
+of its speed on this project's machine).  numba's freshly compiled code and the same functions
+loaded from its cache then round differently (numba issue #10617 reports the same split for
+parallel code), so a process that compiled the kernels did not make the run that every later
+process, loading them, makes: a seed did not give one run.  Runs that load the kernels agree
+bit for bit whichever program filled the cache (checked with the bench drum filling it for the
+default liner's sequence).
+
+:func:`ensure_cached` (called by ``DemSim`` once per process, before any kernel runs) looks up
+numba's cache index of the fastmath kernels; when it is empty or stale (the source changed) it
+runs dem/warmup.py in a child process -- a small drum that calls every kernel with the argument
+types ``DemSim`` uses -- and waits for it; this process then loads the kernels from the cache.  Where no
+Python executable can run it (an FMU inside a host program that embeds Python) or the cache is
+not writable, the process compiles as before (tests/test_dem_reproducible.py checks the path).
+"""
+from __future__ import annotations
+
+import logging
+import os
+import subprocess
+import sys
+from pathlib import Path
+
+log = logging.getLogger("robomould.dem")
+_ENV_FLAG = "ROBOMOULD_DEM_WARMUP"
+_checked = False
+
+
+def _fastmath_kernels():
+    from robomould.dem import kernels
+    return [kernels.compute_forces, kernels.run_steps]
+
+
+def _in_cache(dispatcher) -> bool:
+    """True when numba's cache index of ``dispatcher`` holds an entry for the current source (True
+    too where numba offers no cache index to look at: nothing then can be done about it)."""
+    try:
+        cache_file = dispatcher._cache._cache_file
+    except AttributeError:  # caching off (NullCache) or a numba without this layout
+        return True
+    try:
+        return bool(cache_file._load_index())
+    except Exception:  # unreadable index: numba itself will recompile
+        return False
+
+
+def ensure_cached(timeout_s: float = 1800.0) -> bool:
+    """Fill numba's cache from a child process if the fastmath kernels are not in it yet (once per
+    process).  Returns True when the kernels are (now) in the cache."""
+    global _checked
+    if _checked or os.environ.get(_ENV_FLAG):
+        return True
+    _checked = True
+    kernels = _fastmath_kernels()
+    if all(_in_cache(k) for k in kernels):
+        return True
+    exe = sys.executable
+    if not exe or not Path(exe).name.lower().startswith(("python", "pypy")):
+        log.info("DEM kernels not cached and no Python executable to compile them apart (%r)", exe)
+        return False
+    # the child imports this very source tree as robomould.dem, not another installed copy: the
+    # namespace robomould is pointed at the folder that holds dem/ (a tree or site-packages)
+    root = str(Path(__file__).resolve().parents[1])
+    child = ("import sys, types; ns = types.ModuleType('robomould'); ns.__path__ = [sys.argv[1]]; "
+             "sys.modules['robomould'] = ns; from robomould.dem.warmup import exercise; exercise()")
+    env = dict(os.environ, **{_ENV_FLAG: "1"})
+    try:
+        proc = subprocess.run([exe, "-c", child, root], env=env, cwd=root, capture_output=True, text=True,
+                              timeout=timeout_s)
+    except (OSError, subprocess.SubprocessError) as e:
+        log.info("DEM kernel warm-up process failed to run: %s", e)
+        return False
+    if proc.returncode != 0:
+        log.info("DEM kernel warm-up process failed (rc %s): %s", proc.returncode, proc.stderr[-2000:])
+        return False
+    return all(_in_cache(k) for k in kernels)

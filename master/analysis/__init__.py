@@ -1,0 +1,1 @@
+"""Analysis of results: thickness tables and metrics, measured vs simulated, pictures."""

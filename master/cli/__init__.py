@@ -1,0 +1,1 @@
+"""The command line: ``main`` (robomould) and one module per command."""

@@ -1,0 +1,43 @@
+"""robomould run: the main job (robot + powder co-simulation of a scenario)."""
+from __future__ import annotations
+
+from pathlib import Path
+
+HELP = "run the robot-powder co-simulation of a scenario (the main job)"
+DESCRIPTION = (
+    "Build the RobotArm and PowderDEM FMUs if needed, couple them (mould pose/twist/acceleration to the "
+    "powder, the powder wrench back to the robot) and run the scenario: by default the 82 L liner, rocking "
+    "angle 50 deg (full swing), 2 rotations per half-rock at 8 rpm, one period (30 s) from a settled bed of "
+    "5 kg HDPE, Jacobi coupling every 2 ms. Writes results.h5, thickness.csv (240-point grid), ring.csv "
+    "(36-point mid-section ring), pictures and timing.json into --out; checkpoints let --resume continue "
+    "a killed run.")
+
+
+def add_arguments(p) -> None:
+    p.add_argument("scenario", nargs="?", default=None, help="scenario TOML file (default: built-in defaults)")
+    p.add_argument("--out", default="runs/default", help="output directory")
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help="override a scenario key, e.g. --set motion.rocking_angle_deg=70 (repeatable)")
+    p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
+    p.add_argument("--one-way", action="store_true", help="the robot ignores the powder wrench (comparison)")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+
+
+def parse_sets(items) -> dict[str, str]:
+    from robomould.scenario.errors import UserError
+    out = {}
+    for it in items:
+        key, sep, value = it.partition("=")
+        if not sep or not key:
+            raise UserError(f"--set {it!r}: expected KEY=VALUE, e.g. motion.rocking_angle_deg=70")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def run(args) -> int:
+    from robomould.master.job.run import run_scenario
+    from robomould.scenario.schema import Scenario
+    sc = Scenario.load(args.scenario, parse_sets(args.set))
+    out = run_scenario(sc, Path(args.out), resume=args.resume, progress=not args.quiet, one_way=args.one_way)
+    print(f"results in {out}: results.h5, thickness.csv, ring.csv, *.png")
+    return 0

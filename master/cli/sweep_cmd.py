@@ -1,0 +1,53 @@
+"""robomould sweep: a parameter study, one full run per Dask worker process."""
+from __future__ import annotations
+
+import argparse
+
+HELP = "run the product of scenario values (--set KEY=V1,V2,...) on Dask workers; writes sweep.csv and figures"
+DESCRIPTION = (
+    "Run every combination of the --set values (dotted scenario keys), each a full co-simulation in its own "
+    "Dask worker process with single-threaded numba: on a LocalCluster with one worker per core, or on an "
+    "existing cluster (--scheduler tcp://HOST:PORT; start it with 'dask scheduler' and "
+    "'dask worker tcp://HOST:PORT --nthreads 1').  Writes DIR/runs/run-<key>/ per run, DIR/sweep.csv (one row "
+    "per run: parameters, status, metrics), DIR/sweep_summary.csv (with --seeds: mean and std per setting), "
+    "DIR/sweep_heatmaps.png and DIR/sweep_rings.png.  A failed run is retried once and reported; re-running "
+    "skips finished runs (keyed by scenario hash and robomould version).  See docs/studies.md.")
+
+
+def add_arguments(p: argparse.ArgumentParser) -> None:
+    p.add_argument("scenario", nargs="?", default=None, help="base scenario TOML file (default: built-in defaults)")
+    p.add_argument("--set", action="append", required=True, metavar="KEY=V1,V2,...",
+                   help="a swept key and its values, e.g. motion.rocking_angle_deg=40,50,70,80 (repeatable: product)")
+    p.add_argument("--seeds", type=int, default=None, metavar="N",
+                   help="repeat every setting with N seeds (powder.seed = base seed + 0..N-1); metrics get a spread")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="existing Dask scheduler, tcp://HOST:PORT (default: a LocalCluster on this machine)")
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="LocalCluster workers (default: one per core)")
+    p.add_argument("--connect-timeout-s", type=float, default=5.0, help="time to reach --scheduler [s]")
+    p.add_argument("--measured", default=None, metavar="DIR",
+                   help="folder of measured thickness CSVs, one per setting (see docs/studies.md): adds cmp_* metrics")
+    p.add_argument("--angle-offset", type=float, default=0.0, metavar="DEG",
+                   help="angle about z_M of the measured parts' mark [deg] (with --measured)")
+    p.add_argument("--mirror", action="store_true", help="measured scans ran the other way round (with --measured)")
+    p.add_argument("--run-function", default="robomould.master.job.run:run_scenario", metavar="MODULE:FUNCTION",
+                   help="function(scenario, run_dir) doing one run (importable on the workers)")
+    p.add_argument("--out", required=True, metavar="DIR", help="sweep folder (created; re-use it to resume)")
+
+
+def run(args: argparse.Namespace) -> int:
+    from robomould.scenario.errors import UserError
+    from robomould.scenario.schema import Scenario
+    from robomould.master.studies.sweep import parse_set, run_sweep
+    if args.workers is not None and args.workers < 1:
+        raise UserError(f"--workers = {args.workers}: expected an integer >= 1")
+    sets = [parse_set(s) for s in args.set]
+    base = Scenario.load(args.scenario)
+    res = run_sweep(base, sets, args.out, seeds=args.seeds, scheduler=args.scheduler, n_workers=args.workers,
+                    run_fn=args.run_function, measured_dir=args.measured, angle_offset_deg=args.angle_offset,
+                    mirror=args.mirror, connect_timeout_s=args.connect_timeout_s)
+    n = len(res.outcomes)
+    print(f"{n - len(res.failed)} of {n} runs complete; results in {res.csv_path}")
+    for o in res.failed:
+        print(f"  failed: run {o.spec.index} ({o.spec.label()}): {o.error}")
+    return 1 if res.failed else 0

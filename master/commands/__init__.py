@@ -1,1 +1,0 @@
-"""One module per CLI command (see master/cli.py)."""

@@ -1,0 +1,1 @@
+"""The generic co-simulation core: slaves, connections, coupling schemes, observers, the System."""

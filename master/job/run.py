@@ -1,0 +1,364 @@
+"""The main job: run the robomould co-simulation of a scenario and write its results.
+
+``run_scenario(scenario, out_dir)`` builds the two FMUs (if needed), couples RobotArm and
+PowderDEM through fmpy with the scenario's scheme and interval, records the time series
+through an HDF5 observer (flushed as it goes), checkpoints the FMU states, and finally turns
+the powder's wall-contact map into relative wall thickness (``thickness.csv`` on the
+240-point grid, ``ring.csv`` on the mid-section ring) and pictures.
+
+Files in ``out_dir`` (see docs/master.md):
+  results.h5     time series (names shared with ``robomould robot``), interface works and
+                 their residual, the final wall-contact map with the mould mesh, a link to
+                 the DEM stream, the scenario, versions and git revision as attributes
+  powder.h5      the PowderDEM FMU's own stream (per-step wrench, wall-contact maps)
+  checkpoint.pkl the FMU states at the last checkpoint (for ``--resume``)
+  thickness.csv, ring.csv, *.png, timing.json
+"""
+from __future__ import annotations
+
+import json
+import os
+import pickle
+import sys
+import time
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from robomould.scenario.errors import UserError
+from robomould.scenario.schema import Scenario
+
+XYZ = ("x", "y", "z")
+WXYZ = ("w", "x", "y", "z")
+FMU_NAMES = ("RobotArm", "PowderDEM")
+
+#: mould kinematics RobotArm -> PowderDEM (same names on both sides)
+MOULD_SIGNALS = ([f"mould.position.{c}" for c in XYZ] + [f"mould.quaternion.{c}" for c in WXYZ]
+                 + [f"mould.velocity.{c}" for c in XYZ] + [f"mould.angular_velocity.{c}" for c in XYZ]
+                 + [f"mould.acceleration.{c}" for c in XYZ] + [f"mould.angular_acceleration.{c}" for c in XYZ])
+#: wrench PowderDEM -> RobotArm (the step mean: the impulse the powder really gave)
+WRENCH_SIGNALS = [f"wrench.force.{c}" for c in XYZ] + [f"wrench.torque.{c}" for c in XYZ]
+TWIST_SIGNALS = [f"mould.velocity.{c}" for c in XYZ] + [f"mould.angular_velocity.{c}" for c in XYZ]
+
+#: PowderDEM wall interpolation that matches each scheme (docs/master.md)
+INTERPOLATION = {"jacobi": "constant_acceleration", "gauss_seidel_powder_first": "constant_acceleration",
+                 "gauss_seidel_robot_first": "hermite", "iterative": "hermite"}
+
+
+def series_layout() -> tuple[dict[str, list[str]], dict[str, str]]:
+    """results.h5 dataset -> the variables it stacks, and dataset -> frame."""
+    j = range(1, 7)
+    layout = {
+        "robot/q": [f"robot.joint.q{i}" for i in j],
+        "robot/qd": [f"robot.joint.qd{i}" for i in j],
+        "robot/qdd": [f"robot.joint.qdd{i}" for i in j],
+        "robot/tau": [f"robot.joint.tau{i}" for i in j],
+        "robot/q_ref": [f"robot.motion.reference.q{i}" for i in j],
+        "mould/position": [f"robot.mould.position.{c}" for c in XYZ],
+        "mould/quaternion": [f"robot.mould.quaternion.{c}" for c in WXYZ],
+        "mould/twist": [f"robot.{s}" for s in TWIST_SIGNALS],
+        "mould/acceleration": [f"robot.mould.acceleration.{c}" for c in XYZ]
+                              + [f"robot.mould.angular_acceleration.{c}" for c in XYZ],
+        "powder/wrench": [f"powder.{s}" for s in WRENCH_SIGNALS],
+        "powder/wrench_end": [f"powder.wrench_end.force.{c}" for c in XYZ]
+                             + [f"powder.wrench_end.torque.{c}" for c in XYZ],
+        "powder/kinetic_energy": ["powder.kinetic_energy"],
+        "powder/contacts": ["powder.contacts.particle_particle", "powder.contacts.particle_wall"],
+        "powder/kinetic_energy_mean": ["powder.kinetic_energy_mean"],
+        "powder/contacts_mean": ["powder.contacts_mean.particle_particle", "powder.contacts_mean.particle_wall"],
+        "interface/work_robot": ["robot.interface_work"],
+        "interface/work_powder": ["powder.interface_work"],
+        "interface/energy_residual_step": ["master.energy_residual"],
+        "master/interval": ["master.interval"],
+    }
+    frames = {k: "world" for k in ("mould/position", "mould/quaternion", "mould/twist", "mould/acceleration",
+                                   "powder/wrench", "powder/wrench_end")}
+    frames.update({k: "joint" for k in layout if k.startswith("robot/")})
+    return layout, frames
+
+
+# ------------------------------------------------------------------------------ FMUs
+def ensure_fmus(fmu_dir: str | Path) -> dict[str, Path]:
+    """RobotArm.fmu and PowderDEM.fmu in ``fmu_dir``, built when missing or built by another version."""
+    import robomould.fmus as fmus
+    from fmpy import read_model_description
+
+    from robomould.fmus.build import build_fmu
+    from robomould.scenario.provenance import robomould_version
+    fmu_dir = Path(fmu_dir)
+    # the adapters' variable lists live in the modelDescription: rebuild when they may have changed
+    newest_source = max(p.stat().st_mtime for p in Path(fmus.__file__).parent.glob("*.py"))
+    out = {}
+    specs = {"RobotArm": "robomould.fmus.robot_arm:RobotArm", "PowderDEM": "robomould.fmus.powder_dem:PowderDEM"}
+    for name, spec in specs.items():
+        path = fmu_dir / f"{name}.fmu"
+        stale = (not path.is_file() or path.stat().st_mtime < newest_source
+                 or read_model_description(str(path)).version != robomould_version())
+        if stale:
+            path = build_fmu(spec, fmu_dir)
+        out[name] = Path(path)
+    return out
+
+
+def algorithm_for(sc: Scenario):
+    from robomould.master.cosim.coupling import GaussSeidel, Iterative, Jacobi
+    name, ex = sc.cosim.algorithm, sc.cosim.extrapolation
+    if name == "jacobi":
+        return Jacobi(extrapolation=ex)
+    if name == "gauss_seidel_robot_first":
+        return GaussSeidel(order=["robot", "powder"], extrapolation=ex)
+    if name == "gauss_seidel_powder_first":
+        return GaussSeidel(order=["powder", "robot"], extrapolation=ex)
+    return Iterative(extrapolation=ex)
+
+
+def interval_for(sc: Scenario):
+    from robomould.master.cosim.coupling import Adaptive
+    c = sc.cosim
+    if not c.adaptive:
+        return c.coupling_interval_s
+    return Adaptive(initial=c.coupling_interval_s, tolerance=c.adaptive_tolerance_j, h_min=c.min_interval_s,
+                    h_max=c.max_interval_s)
+
+
+def build_system(sc: Scenario, fmus: dict[str, Path], powder_file: str | Path, *, one_way: bool = False):
+    """The robomould System: both FMUs with the scenario's parameters, all connections and the
+    power bond.  ``one_way``: the robot ignores the wrench (for comparison studies)."""
+    from robomould.fmus.params import start_values
+    from robomould.master.cosim.system import System
+    system = System()
+    rp = start_values(sc, "RobotArm")
+    pp = start_values(sc, "PowderDEM")
+    pp["interpolation"] = INTERPOLATION[sc.cosim.algorithm]
+    pp["results.file"] = str(powder_file)
+    # cumulative wall-contact maps about every second, the last one exactly at the end time
+    end = sc.end_time_s()
+    pp["results.map_interval"] = end / max(1, round(end / 1.0))
+    system.add_fmu("robot", fmus["RobotArm"], parameters=rp)
+    system.add_fmu("powder", fmus["PowderDEM"], parameters=pp)
+    connect_robomould(system, one_way=one_way)
+    return system
+
+
+def connect_robomould(system, robot: str = "robot", powder: str = "powder", *, one_way: bool = False) -> None:
+    """Wire a RobotArm and a PowderDEM slave of ``system``: the mould's pose, twist and
+    acceleration to the powder, the powder's step-mean wrench back to the robot (unless
+    ``one_way``), and the power bond with both interface works (the energy residual)."""
+    for s in MOULD_SIGNALS:
+        system.connect(f"{robot}.{s}", f"{powder}.{s}")
+    if not one_way:
+        for s in WRENCH_SIGNALS:   # the step mean (the impulse the powder gave): extrapolated as such
+            system.connect(f"{powder}.{s}", f"{robot}.{s}", mean=True)
+    system.power_bond(flow_out=[f"{robot}.{s}" for s in TWIST_SIGNALS],
+                      effort_in=[f"{robot}.{s}" for s in WRENCH_SIGNALS],
+                      effort_out=[f"{powder}.{s}" for s in WRENCH_SIGNALS],
+                      flow_in=[f"{powder}.{s}" for s in TWIST_SIGNALS],
+                      work=(f"{robot}.interface_work", f"{powder}.interface_work"))
+
+
+# ------------------------------------------------------------------------------ progress
+class Progress:
+    """One status line on stderr: simulated time, wall time, ETA (at most 2 updates a second)."""
+
+    def __init__(self, enabled: bool = True, stream=sys.stderr):
+        self.enabled, self.stream = enabled, stream
+        self.t_wall0 = time.perf_counter()
+        self._last = 0.0
+        self._t_start = None
+
+    def __call__(self, t: float, t_end: float) -> None:
+        if not self.enabled:
+            return
+        now = time.perf_counter()
+        if self._t_start is None:
+            self._t_start = t
+        if now - self._last < 0.5 and t < t_end:
+            return
+        self._last = now
+        wall = now - self.t_wall0
+        done = (t - self._t_start) / max(t_end - self._t_start, 1e-12)
+        eta = wall * (1 - done) / done if done > 0 else float("nan")
+        bar = "#" * int(30 * done) + "-" * (30 - int(30 * done))
+        self.stream.write(f"\r[{bar}] sim {t:8.3f}/{t_end:.3f} s  wall {wall:7.1f} s  ETA {eta:7.1f} s")
+        if t >= t_end:
+            self.stream.write("\n")
+        self.stream.flush()
+
+
+# ------------------------------------------------------------------------------ the run
+@dataclass
+class RunSummary:
+    out_dir: Path
+    wall_s: float
+    timing: dict
+    steps: int
+
+
+def run_scenario(scenario: Scenario, out_dir: str | Path, *, resume: bool = False, progress: bool = True,
+                 fmu_dir: str | Path | None = None, one_way: bool = False) -> Path:
+    """Run the co-simulation of ``scenario`` into ``out_dir``; returns ``out_dir``.
+
+    ``resume``: continue a killed run from ``out_dir/checkpoint.pkl`` (same scenario required)
+    to the same result as an uninterrupted run."""
+    from robomould.master.cosim.observers import HDF5Writer
+    from robomould.scenario.provenance import provenance_attrs
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    ckpt_path = out / "checkpoint.pkl"
+    resume_state = None
+    if resume:
+        if not ckpt_path.is_file():
+            raise UserError(f"--resume: no checkpoint in {str(out)!r} (expected {ckpt_path.name}); run without "
+                            "--resume to start afresh")
+        with open(ckpt_path, "rb") as f:
+            resume_state = pickle.load(f)
+        if resume_state["scenario"] != scenario.to_toml():
+            raise UserError(f"--resume: the scenario differs from the one of the checkpoint in {str(out)!r}")
+    (out / "scenario.toml").write_text(scenario.to_toml())
+    fmus = ensure_fmus(fmu_dir or out / "fmus")
+    system = build_system(scenario, fmus, (out / "powder.h5").resolve(), one_way=one_way)
+    layout, frames = series_layout()
+    writer = HDF5Writer(out / "results.h5", layout, interval=scenario.cosim.output_interval_s, frames=frames,
+                        scenario_toml=scenario.to_toml())
+    ckpt = Checkpointer(ckpt_path, scenario, writer)
+    end = scenario.end_time_s()
+    t0 = time.perf_counter()
+    result = system.run(algorithm_for(scenario), interval_for(scenario), end, observers=[writer],
+                        progress=Progress(progress), checkpoint=ckpt, checkpoint_interval=
+                        scenario.cosim.checkpoint_interval_s, resume_state=resume_state and resume_state["master"])
+    wall = time.perf_counter() - t0
+    timing = time_breakdown(result, wall)
+    (out / "timing.json").write_text(json.dumps(timing, indent=2))
+    finish_results(scenario, out)
+    if progress:
+        print(format_timing(timing), file=sys.stderr)
+    return out
+
+
+class Checkpointer:
+    """Writes the master's checkpoint (FMU states + master state) atomically after flushing results."""
+
+    def __init__(self, path: Path, scenario: Scenario, writer):
+        self.path, self.scenario, self.writer = path, scenario, writer
+
+    def __call__(self, master_state: dict) -> None:
+        self.writer.flush()
+        tmp = self.path.with_suffix(".tmp")
+        with open(tmp, "wb") as f:
+            pickle.dump({"scenario": self.scenario.to_toml(), "master": master_state}, f)
+        os.replace(tmp, self.path)
+
+
+def time_breakdown(result, wall_s: float) -> dict:
+    """Where the run's time went: initialisation (FMU instantiation, bed fill and settle), the
+    stepping loop -- the two FMUs' doStep and the rest (FMI calls, master, observers, checkpoints),
+    whose share of the loop is ``overhead_fraction`` -- and ``setup_finish_s``, the one-time rest
+    (results file and provenance at the start, final flush and FMU termination at the end)."""
+    st = result.stats.slave_time_s
+    robot, powder = st.get("robot", 0.0), st.get("powder", 0.0)
+    init = result.stats.init_s
+    loop = result.stats.loop_s or max(wall_s - init, 1e-12)
+    rest = max(loop - robot - powder, 0.0)
+    return {"wall_s": wall_s, "init_s": init, "loop_s": loop, "setup_finish_s": max(wall_s - init - loop, 0.0),
+            "robot_s": robot, "dem_s": powder, "fmi_master_overhead_s": rest,
+            "overhead_fraction": rest / max(loop, 1e-12), "steps": result.stats.steps}
+
+
+def format_timing(t: dict) -> str:
+    w = t["wall_s"] or 1.0
+    return (f"time: {t['wall_s']:.1f} s wall, {t['init_s']:.1f} s of it initialisation (fill + settle), "
+            f"then {t['steps']} steps — robot {t['robot_s']:.1f} s "
+            f"({100 * t['robot_s'] / w:.0f} %), DEM {t['dem_s']:.1f} s ({100 * t['dem_s'] / w:.0f} %), "
+            f"FMI/master {t['fmi_master_overhead_s']:.1f} s ({100 * t['overhead_fraction']:.1f} % of the stepping); "
+            f"results file set-up and finish {t.get('setup_finish_s', 0.0):.2f} s")
+
+
+# ------------------------------------------------------------------------------ post-processing
+def finish_results(sc: Scenario, out: Path) -> None:
+    """Wall-contact map into results.h5, thickness tables and pictures."""
+    import h5py
+
+    from robomould.master.analysis.thickness import thickness_tables, write_points_csv
+    with h5py.File(out / "powder.h5", "r") as p:
+        verts = p["mesh/vertices"][()]
+        faces = p["mesh/faces"][()]
+        area = p["mesh/face_area"][()]
+        if p["wall_contact/time"].shape[0] == 0:
+            raise UserError("the run recorded no wall-contact map (end time shorter than the map interval?)")
+        imp = p["wall_contact/face_impulse"][-1]
+        ctime = p["wall_contact/face_contact_time"][-1]
+    with h5py.File(out / "results.h5", "r+") as f:
+        if "wall_contact" in f:
+            del f["wall_contact"]
+        g = f.create_group("wall_contact")
+        for name, data, unit, shape, frame, doc in (
+                ("vertices", verts, "m", "(nv, 3)", "M", "mould mesh vertices"),
+                ("faces", faces, "-", "(nf, 3)", "-", "vertex indices per face (normals into the powder)"),
+                ("face_area", area, "m^2", "(nf,)", "-", "face areas"),
+                ("face_impulse", imp, "N s", "(nf,)", "M (mesh faces)", "compressive normal impulse per face"),
+                ("face_contact_time", ctime, "s", "(nf,)", "M (mesh faces)", "compressive contact time per face")):
+            d = g.create_dataset(name, data=data)
+            d.attrs.update(unit=unit, shape=shape, frame=frame, description=doc)
+        if "powder_stream" not in f:
+            f["powder_stream"] = h5py.ExternalLink("powder.h5", "/")
+    if sc.mould.geometry != "liner":
+        return  # the measurement grid is defined on the liner's cylinder
+    try:
+        tables = thickness_tables((verts, faces), face_impulse=imp, face_contact_time=ctime,
+                                  radius_m=sc.mould.liner_radius_m, length_m=sc.mould.liner_length_m)
+    except UserError as e:  # e.g. a short run whose bed never reached the measured zone
+        print(f"robomould run: warning: no thickness tables: {e}", file=sys.stderr)
+        tables = None
+    else:
+        write_points_csv(out / "thickness.csv", *tables["grid"])
+        write_points_csv(out / "ring.csv", *tables["ring"])
+    make_pictures(sc, out, tables)
+
+
+def make_pictures(sc: Scenario, out: Path, tables) -> None:
+    import h5py
+    import matplotlib
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from robomould.master.analysis import plots
+    from robomould.master.analysis.thickness import circumference_profile
+    if tables is not None:
+        gp, gv = tables["grid"]
+        rp, rv = tables["ring"]
+        plots.heatmap_grid_figure([(f"rocking angle {sc.motion.rocking_angle_deg:g} deg", gp, gv)],
+                                  out / "thickness_heatmap.png", suptitle="relative wall thickness (unwrapped)")
+        ang, prof = circumference_profile(rp, rv)
+        plots.profiles_figure([(ang, prof, "simulation")], out / "ring_profile.png",
+                              title="mid-section ring: relative wall thickness")
+    from robomould.scenario.build import make_model
+    tau_max = make_model(sc, warn=False).tau_max  # the limits only (the run already warned about the payload)
+    with h5py.File(out / "results.h5", "r") as f:
+        t = f["time"][()]
+        tau = f["robot/tau"][()]
+        wr, wp = f["interface/work_robot"][()], f["interface/work_powder"][()]
+        tw, wrench = f["mould/twist"][()], f["powder/wrench"][()]
+    fig, axes = plt.subplots(3, 2, figsize=(10, 8), sharex=True)
+    for i, ax in enumerate(axes.flat):
+        ax.plot(t, tau[:, i], lw=0.8)
+        for s in (-1, 1):
+            ax.axhline(s * tau_max[i], color="r", ls="--", lw=0.8)
+        ax.set_title(f"J{i + 1}: |tau| max {np.abs(tau[:, i]).max():.0f} of {tau_max[i]:.0f} N m", fontsize=9)
+        ax.set_ylabel("N m")
+    for ax in axes[-1]:
+        ax.set_xlabel("time [s]")
+    fig.tight_layout()
+    plots.save(fig, out / "joint_torques.png")
+    fig, (a1, a2) = plt.subplots(2, 1, figsize=(8, 6), sharex=True)
+    power = np.einsum("ij,ij->i", wrench, tw)
+    a1.plot(t, power, lw=0.8)
+    a1.set_ylabel("F.v + T.w into robot [W]")
+    a1.set_title("interface power")
+    a2.plot(t, wr + wp, lw=0.8)
+    a2.set_ylabel("energy residual [J]")
+    a2.set_xlabel("time [s]")
+    a2.set_title("interface energy residual: work into robot + work into powder")
+    fig.tight_layout()
+    plots.save(fig, out / "interface_energy.png")

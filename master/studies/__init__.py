@@ -1,0 +1,1 @@
+"""Studies made of many runs: sweeps, convergence, the GranuDrum and calibration (Dask)."""

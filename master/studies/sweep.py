@@ -1,0 +1,631 @@
+"""Parameter sweeps on Dask distributed: the product of scenario values, one run per worker process.
+
+Each run is one call ``run_fn(scenario, run_dir) -> Path`` (default
+``master.run.run_scenario``, the full co-simulation) inside a Dask worker process; the
+worker's numba thread count is set to 1 (``NUMBA_NUM_THREADS`` in the worker environment
+and ``numba.set_num_threads``), so N single-threaded workers use N cores.  Runs go to a
+``dask.distributed.LocalCluster`` (one worker per core, ``processes=True``,
+``threads_per_worker=1``) or, with ``scheduler="tcp://HOST:PORT"``, to an existing cluster.
+
+Identity and resume: a run is keyed by sha256(scenario.digest() + robomould version)[:16]
+and lives in ``OUT/runs/run-<key>/``; its ``done.json`` (written last, atomically) marks it
+complete, so re-running a sweep skips finished runs and an interrupted sweep resumes (a run
+cut off mid-way continues from its checkpoint when the run function takes ``resume``).
+A failed run is reported with its parameters and error, retried once, and the others go
+on.  ``OUT/sweep.csv`` is rewritten (atomically) after every finished run, so nothing
+computed is lost when the sweep stops.
+
+Metrics of a run (``master.thickness.thickness_metrics``): coefficient of variation and
+min/max ratio of relative thickness over the 240-point grid, and the thickest / thinnest
+angle and thick side of the mid-section ring.  With measurements, the comparison metrics of
+``master.compare`` are added with the prefix ``cmp_``.
+"""
+from __future__ import annotations
+
+import csv
+import hashlib
+import importlib
+import importlib.util
+import itertools
+import json
+import math
+import os
+import sys
+import time
+import traceback
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Sequence
+
+import numpy as np
+
+from robomould.scenario.errors import UserError
+from robomould.scenario.schema import Scenario, ScenarioError, parse_value
+
+__all__ = ["DEFAULT_RUN_FN", "parse_set", "RunSpec", "plan_sweep", "run_key", "execute_run", "RunOutcome",
+           "SweepResult", "run_sweep", "summarise", "MeasuredSet", "load_measured_dir"]
+
+DEFAULT_RUN_FN = "robomould.master.job.run:run_scenario"
+SEED_KEY = "powder.seed"
+RUN_CHECKPOINT = "checkpoint.pkl"  # written by master.run.run_scenario; resumed with resume=True
+ANGLE_METRICS = ("thickest_angle_deg", "thinnest_angle_deg", "thick_side_deg", "cmp_best_offset_deg",
+                 "cmp_measured_thick_side_deg", "cmp_simulated_thick_side_deg")
+CMP_FIELDS = ("rms_diff", "correlation", "swapped", "side_offset_deg", "measured_thick_side_deg",
+              "simulated_thick_side_deg", "best_offset_deg", "best_mirror", "best_correlation")
+THREAD_ENV = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
+
+
+# --- planning -----------------------------------------------------------------------------
+
+def _split_top_level(text: str) -> list[str]:
+    """Split on commas outside brackets and quotes (so list values like [1, 2] survive)."""
+    out, depth, quote, cur = [], 0, None, []
+    for ch in text:
+        if quote:
+            quote = None if ch == quote else quote
+        elif ch in "\"'":
+            quote = ch
+        elif ch in "[{":
+            depth += 1
+        elif ch in "]}":
+            depth -= 1
+        elif ch == "," and depth == 0:
+            out.append("".join(cur))
+            cur = []
+            continue
+        cur.append(ch)
+    out.append("".join(cur))
+    return [t.strip() for t in out]
+
+
+def parse_set(text: str) -> tuple[str, list[Any]]:
+    """``KEY=V1,V2,...`` -> (key, validated values).  Unknown keys and bad values raise
+    :class:`ScenarioError` naming them."""
+    key, sep, vals = text.partition("=")
+    key = key.strip()
+    if not sep or not key:
+        raise UserError(f"--set {text!r}: expected KEY=V1,V2,... (e.g. motion.rocking_angle_deg=40,50,70,80)")
+    tokens = _split_top_level(vals)
+    if any(t == "" for t in tokens):
+        raise UserError(f"--set {text!r}: empty value in the list")
+    values = [parse_value(key, t) for t in tokens]
+    return key, values
+
+
+@dataclass(frozen=True)
+class RunSpec:
+    """One run of a sweep: its swept values, full scenario and resume key."""
+
+    index: int
+    params: dict
+    scenario_toml: str
+    key: str
+
+    @property
+    def dir_name(self) -> str:
+        return f"run-{self.key}"
+
+    def label(self) -> str:
+        return ", ".join(f"{k}={_fmt(v)}" for k, v in self.params.items())
+
+
+def _hashable(v):
+    return tuple(v) if isinstance(v, list) else v
+
+
+def _fmt(v) -> str:
+    return json.dumps(v) if isinstance(v, (list, bool)) else str(v)
+
+
+def run_key(scenario: Scenario, version: str | None = None) -> str:
+    """Resume key of a run: hash of the scenario's digest and the robomould version."""
+    if version is None:
+        from robomould.scenario.provenance import robomould_version
+        version = robomould_version()
+    return hashlib.sha256(f"{scenario.digest()}|{version}".encode()).hexdigest()[:16]
+
+
+def plan_sweep(base: Scenario, sets: Sequence[tuple[str, list]], seeds: int | None = None) -> list[RunSpec]:
+    """The product of the given values (first key varies slowest); with ``seeds`` = N each
+    setting is repeated with powder.seed = base seed + 0..N-1."""
+    keys = [k for k, _ in sets]
+    dup = {k for k in keys if keys.count(k) > 1}
+    if dup:
+        raise UserError(f"--set given twice for {', '.join(sorted(dup))}; give all values in one --set KEY=V1,V2")
+    if seeds is not None:
+        if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
+            raise UserError(f"--seeds = {seeds!r}: expected an integer >= 1")
+        if SEED_KEY in keys:
+            raise UserError(f"--seeds and --set {SEED_KEY}=... both choose the seeds; use one of them")
+    axes = [vals for _, vals in sets]
+    seed_vals = [base.powder.seed + k for k in range(seeds)] if seeds else [None]
+    specs, seen = [], {}
+    for combo in itertools.product(*axes):
+        for seed in seed_vals:
+            params = dict(zip(keys, combo))
+            if seed is not None:
+                params[SEED_KEY] = seed
+            sc = base.with_values(params)
+            key = run_key(sc)
+            if key in seen:
+                raise UserError(f"sweep settings {seen[key]} and {params} give the same scenario")
+            seen[key] = params
+            specs.append(RunSpec(len(specs), params, sc.to_toml(), key))
+    return specs
+
+
+# --- one run, in a worker -------------------------------------------------------------------
+
+def _resolve(run_fn):
+    if callable(run_fn):
+        return run_fn
+    mod, _, name = str(run_fn).partition(":")
+    return getattr(importlib.import_module(mod), name)
+
+
+def _parameters(fn) -> set:
+    import inspect
+    try:
+        return set(inspect.signature(fn).parameters)
+    except (TypeError, ValueError):
+        return set()
+
+
+def _set_threads(n: int) -> None:
+    for var in THREAD_ENV:
+        os.environ[var] = os.environ.get(var, str(n)) if var == "NUMBA_NUM_THREADS" else str(n)
+    try:
+        import numba
+        numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
+    except ImportError:  # pragma: no cover - numba is a core dependency
+        pass
+
+
+def _write_json(path: Path, data: dict) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
+    tmp.replace(path)
+
+
+def run_metrics(run_dir: str | Path) -> dict[str, float]:
+    """Uniformity metrics from RUN_DIR/thickness.csv and ring.csv."""
+    from robomould.master.analysis.thickness import read_points_csv, thickness_metrics
+    d = Path(run_dir)
+    for name in ("thickness.csv", "ring.csv"):
+        if not (d / name).is_file():
+            raise UserError(f"run folder {d} has no {name}: the run function did not write it")
+    # a wall zone the powder never touched has relative thickness 0 (a hole in the part): valid
+    _, g = read_points_csv(d / "thickness.csv", "relative_thickness", positive="zero")
+    rp, r = read_points_csv(d / "ring.csv", "relative_thickness", positive="zero")
+    return thickness_metrics(g, rp, r)
+
+
+def _drop_fmu_resource_paths() -> None:
+    """Remove FMU resource folders from sys.path.  pythonfmu's host wrapper puts an FMU's
+    ``resources/`` (which bundles a copy of pythonfmu without its binaries) at the front of
+    sys.path when it loads the FMU, and a spawned worker inherits the parent's sys.path: the
+    worker would then import that copy and build FMUs without binaries."""
+    for p in list(sys.path):
+        if p and os.path.isfile(os.path.join(p, "slavemodule.txt")):
+            sys.path.remove(p)
+
+
+def execute_run(run_fn, scenario_toml: str, run_dir: str, key: str, threads: int = 1) -> dict:
+    """Run one scenario into ``run_dir`` (in a worker): set the thread count, call the run
+    function, compute the metrics and write ``done.json`` last.  Never raises for a failed
+    run: returns {"ok": False, "error": ..., "traceback": ...} so the error travels intact."""
+    import platform
+    t0 = time.perf_counter()
+    info = {"host": platform.node(), "pid": os.getpid()}
+    try:
+        _drop_fmu_resource_paths()
+        _set_threads(threads)
+        d = Path(run_dir)
+        d.mkdir(parents=True, exist_ok=True)
+        (d / "done.json").unlink(missing_ok=True)
+        sc = Scenario.from_toml_text(scenario_toml, f"sweep run {key}")
+        (d / "scenario.toml").write_text(scenario_toml)
+        fn = _resolve(run_fn)
+        # a worker has no terminal: silence the run's own progress bar where it has one
+        params = _parameters(fn)
+        kwargs = {"progress": False} if "progress" in params else {}
+        # an interrupted run continues from its checkpoint where the run function can
+        if "resume" in params and (d / RUN_CHECKPOINT).is_file():
+            kwargs["resume"] = True
+        fn(sc, d, **kwargs)
+        import numba
+        info["numba_threads"] = numba.get_num_threads()
+        metrics = run_metrics(d)
+        wall = time.perf_counter() - t0
+        from robomould.scenario.provenance import robomould_version
+        _write_json(d / "done.json", {"key": key, "robomould_version": robomould_version(), "metrics": metrics,
+                                      "wall_s": wall, **info})
+        return {"ok": True, "metrics": metrics, "wall_s": wall, **info}
+    except BaseException as e:  # a run's failure must not take the worker or the sweep down
+        if isinstance(e, (KeyboardInterrupt, SystemExit)):
+            raise
+        return {"ok": False, "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc(),
+                "wall_s": time.perf_counter() - t0, **info}
+
+
+# --- measurements ---------------------------------------------------------------------------
+
+@dataclass(frozen=True)
+class MeasuredSet:
+    """Measured files of a sweep: setting (swept values without the seed) -> (file, offset, mirror)."""
+
+    keys: tuple
+    files: dict
+
+    def lookup(self, spec: RunSpec):
+        return self.files.get(tuple((k, _hashable(spec.params[k])) for k in self.keys))
+
+
+def load_measured_dir(folder: str | Path, specs: Sequence[RunSpec], base: Scenario, seeded: bool,
+                      angle_offset_deg: float = 0.0, mirror: bool = False) -> MeasuredSet:
+    """Match one measured CSV to each setting and validate every file before any run starts.
+
+    ``folder/index.csv`` (columns: the swept keys, ``file``, optional ``angle_offset_deg`` and
+    ``mirror``) maps settings to files; without it, a one-key sweep matches files whose stem
+    (or the part after its last '=') parses to a swept value, e.g. ``40.csv`` or
+    ``rocking_angle_deg=40.csv``."""
+    from robomould.master.analysis.compare import load_measured
+    d = Path(folder)
+    if not d.is_dir():
+        raise UserError(f"--measured {str(d)!r}: not a folder")
+    keys = [k for k in specs[0].params if not (seeded and k == SEED_KEY)]
+    settings = {}
+    for s in specs:
+        settings.setdefault(tuple((k, _hashable(s.params[k])) for k in keys), s)
+    files: dict = {}
+    index = d / "index.csv"
+    if index.is_file():
+        with open(index, newline="") as fh:
+            rows = list(csv.DictReader(fh))
+        cols = set(rows[0]) if rows else set()
+        missing = [c for c in keys + ["file"] if c not in cols]
+        if missing:
+            raise UserError(f"{index}: lacks column(s) {', '.join(missing)}; expected the swept keys and 'file'")
+        for n, row in enumerate(rows, start=2):
+            try:
+                setting = tuple((k, _hashable(parse_value(k, row[k]))) for k in keys)
+            except ScenarioError as e:
+                raise UserError(f"{index}: line {n}: {e}") from None
+            off = float(row.get("angle_offset_deg") or angle_offset_deg)
+            mir = str(row.get("mirror") or mirror).strip().lower() in ("1", "true", "yes")
+            files[setting] = (d / row["file"].strip(), off, mir)
+    else:
+        if len(keys) != 1:
+            raise UserError(f"--measured {str(d)!r}: a sweep over {len(keys)} keys needs {d}/index.csv "
+                            f"(columns {', '.join(keys)}, file)")
+        k = keys[0]
+        for p in sorted(d.glob("*.csv")):
+            token = p.stem.rpartition("=")[2]
+            try:
+                v = parse_value(k, token)
+            except ScenarioError:
+                continue
+            files[((k, _hashable(v)),)] = (p, angle_offset_deg, mirror)
+    matched = {s: f for s, f in files.items() if s in settings}
+    if not matched:
+        raise UserError(f"--measured {str(d)!r}: no file matches any setting of the sweep "
+                        f"({', '.join(settings[s].label() for s in list(settings)[:4])} ...)")
+    for s, (p, _, _) in matched.items():
+        sc = Scenario.from_toml_text(settings[s].scenario_toml)
+        load_measured(p, sc.mould.liner_length_m)  # validate now: errors name the file and line
+    return MeasuredSet(tuple(keys), matched)
+
+
+# --- the sweep ------------------------------------------------------------------------------
+
+@dataclass
+class RunOutcome:
+    spec: RunSpec
+    status: str = "pending"  # done | skipped | failed | pending
+    metrics: dict = field(default_factory=dict)
+    error: str = ""
+    attempts: int = 0
+    wall_s: float = float("nan")
+    host: str = ""
+
+
+@dataclass
+class SweepResult:
+    out_dir: Path
+    outcomes: list
+    csv_path: Path
+    summary_path: Path | None
+    figures: list
+
+    @property
+    def failed(self) -> list:
+        return [o for o in self.outcomes if o.status == "failed"]
+
+
+class _Progress:
+    """A one-line progress bar over runs on stderr (one line per update when not a terminal)."""
+
+    def __init__(self, total: int, enabled: bool = True, stream=None):
+        self.total, self.enabled = total, enabled
+        self.stream = stream or sys.stderr
+        self.t0 = time.perf_counter()
+        self.tty = getattr(self.stream, "isatty", lambda: False)()
+
+    def update(self, done: int, skipped: int, failed: int, note: str = "") -> None:
+        if not self.enabled:
+            return
+        n = done + skipped + failed
+        el = time.perf_counter() - self.t0
+        computed = done + failed
+        rate = el / computed if computed else float("nan")
+        eta = rate * (self.total - n) if computed else float("nan")
+        w = 30
+        fill = int(w * n / max(self.total, 1))
+        eta_txt = f"{eta:.0f} s" if math.isfinite(eta) else "?"
+        line = (f"[{'#' * fill}{'.' * (w - fill)}] {n}/{self.total} runs ({done} done, {skipped} skipped, "
+                f"{failed} failed) elapsed {el:.0f} s, ETA {eta_txt}")
+        if note:
+            self.stream.write(("\r\033[K" if self.tty else "") + note + "\n")
+        self.stream.write(("\r\033[K" + line) if self.tty else line + "\n")
+        self.stream.flush()
+
+    def close(self) -> None:
+        if self.enabled and self.tty:
+            self.stream.write("\n")
+
+
+def _connect(scheduler: str | None, n_workers: int | None, timeout_s: float, worker_wait_s: float):
+    from distributed import Client, LocalCluster
+    if scheduler:
+        if "://" not in scheduler:
+            raise UserError(f"--scheduler {scheduler!r}: expected an address like tcp://HOST:PORT")
+        try:
+            client = Client(scheduler, timeout=timeout_s)
+        except (OSError, TimeoutError) as e:
+            raise UserError(f"cannot reach the Dask scheduler at {scheduler} within {timeout_s:g} s ({e}); "
+                            "start one with 'dask scheduler' and workers with 'dask worker ADDRESS --nthreads 1'"
+                            ) from None
+        try:
+            client.wait_for_workers(1, timeout=worker_wait_s)
+        except (OSError, TimeoutError):
+            client.close()
+            raise UserError(f"the Dask scheduler at {scheduler} has no worker after {worker_wait_s:g} s; start "
+                            f"one with 'dask worker {scheduler} --nthreads 1'") from None
+        return client, None
+    import logging
+    n = n_workers or os.cpu_count() or 1
+    env = {var: "1" for var in THREAD_ENV}
+    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
+                           silence_logs=logging.ERROR, env=env)
+    return Client(cluster), cluster
+
+
+def _row(o: RunOutcome, keys: list[str], metric_cols: list[str], out_dir: Path) -> dict:
+    r = {"run": o.spec.index, "status": o.status}
+    for k in keys:
+        r[k] = _fmt(o.spec.params.get(k, ""))
+    for m in metric_cols:
+        v = o.metrics.get(m, "")
+        r[m] = f"{v:.6g}" if isinstance(v, float) else v
+    r.update({"attempts": o.attempts, "wall_s": f"{o.wall_s:.3f}" if math.isfinite(o.wall_s) else "",
+              "host": o.host, "run_dir": str(Path("runs") / o.spec.dir_name), "error": o.error})
+    return r
+
+
+def _write_csv(path: Path, rows: list[dict]) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.DictWriter(fh, fieldnames=list(rows[0]) if rows else ["run"])
+        w.writeheader()
+        w.writerows(rows)
+    tmp.replace(path)
+
+
+def _metric_cols(outcomes) -> list[str]:
+    cols = []
+    for o in outcomes:
+        for m in o.metrics:
+            if m not in cols:
+                cols.append(m)
+    return cols
+
+
+def run_sweep(base: Scenario, sets: Sequence[tuple[str, list]], out_dir: str | Path, *,
+              seeds: int | None = None, scheduler: str | None = None, client=None, n_workers: int | None = None,
+              run_fn: Callable | str = DEFAULT_RUN_FN, measured_dir: str | Path | None = None,
+              angle_offset_deg: float = 0.0, mirror: bool = False, retries: int = 1, progress: bool = True,
+              connect_timeout_s: float = 5.0, worker_wait_s: float = 60.0, figures: bool = True) -> SweepResult:
+    """Run the sweep (see the module docstring) and write OUT/sweep.csv, OUT/sweep_summary.csv
+    (mean and spread per setting when seeded) and the figures.  ``client``: an existing
+    ``distributed.Client`` to use instead of ``scheduler`` / a LocalCluster."""
+    out = Path(out_dir)
+    specs = plan_sweep(base, sets, seeds)
+    seeded = seeds is not None
+    measured = (load_measured_dir(measured_dir, specs, base, seeded, angle_offset_deg, mirror)
+                if measured_dir is not None else None)
+    if isinstance(run_fn, str):
+        mod = run_fn.partition(":")[0]
+        if importlib.util.find_spec(mod) is None:
+            raise UserError(f"run function {run_fn!r}: module {mod!r} is not available in this installation")
+    out.mkdir(parents=True, exist_ok=True)
+    (out / "runs").mkdir(exist_ok=True)
+    (out / "sweep.toml").write_text(base.to_toml())
+    keys = list(specs[0].params)
+    from robomould.scenario.provenance import robomould_version
+    version = robomould_version()
+
+    outcomes = [RunOutcome(s) for s in specs]
+    todo = []
+    for o in outcomes:
+        done = out / "runs" / o.spec.dir_name / "done.json"
+        if done.is_file():
+            try:
+                info = json.loads(done.read_text())
+                if info.get("key") == o.spec.key and info.get("robomould_version") == version:
+                    o.status, o.metrics = "skipped", dict(info["metrics"])
+                    o.wall_s, o.host = float(info.get("wall_s", math.nan)), str(info.get("host", ""))
+                    continue
+            except (ValueError, KeyError):
+                pass  # a damaged marker: run again
+        todo.append(o)
+
+    bar = _Progress(len(outcomes), progress)
+
+    def add_compare(o: RunOutcome) -> None:
+        if measured is None or o.status not in ("done", "skipped"):
+            return
+        hit = measured.lookup(o.spec)
+        if hit is None:
+            return
+        from robomould.master.analysis.compare import compare_run
+        p, off, mir = hit
+        try:
+            c, _ = compare_run(out / "runs" / o.spec.dir_name, p, out / "runs" / o.spec.dir_name / "compare", off, mir)
+        except UserError as e:
+            o.error = f"compare with {p.name}: {e}"
+            return
+        cd = c.as_dict()
+        o.metrics.update({f"cmp_{k}": cd[k] for k in CMP_FIELDS})
+        o.metrics["cmp_file"] = p.name
+
+    def flush() -> None:
+        cols = _metric_cols(outcomes)
+        _write_csv(out / "sweep.csv", [_row(o, keys, cols, out) for o in outcomes])
+
+    def counts():
+        return (sum(o.status == "done" for o in outcomes), sum(o.status == "skipped" for o in outcomes),
+                sum(o.status == "failed" for o in outcomes))
+
+    for o in outcomes:
+        if o.status == "skipped":
+            add_compare(o)
+    flush()
+    bar.update(*counts(), note=f"{len(outcomes) - len(todo)} of {len(outcomes)} runs already complete in {out}"
+               if len(todo) < len(outcomes) else "")
+
+    cluster = None
+    own_client = client is None
+    if todo:
+        if own_client:
+            client, cluster = _connect(scheduler, n_workers, connect_timeout_s, worker_wait_s)
+        from distributed import as_completed
+        try:
+            fut_of, futures = {}, []
+            for o in todo:
+                o.attempts = 1
+                f = _submit(client, run_fn, o, out)
+                fut_of[f.key] = o
+                futures.append(f)
+            ac = as_completed(futures)
+            for fut in ac:
+                o = fut_of[fut.key]
+                try:
+                    res = fut.result()
+                except Exception as e:  # the worker died or the cluster went away
+                    res = {"ok": False, "error": f"{type(e).__name__}: {e}", "wall_s": math.nan, "host": ""}
+                fut.release()
+                if res.get("ok"):
+                    o.status, o.metrics, o.wall_s, o.host, o.error = "done", res["metrics"], res["wall_s"], \
+                        res["host"], ""
+                    add_compare(o)
+                    note = ""
+                else:
+                    o.error = res["error"]
+                    if o.attempts <= retries:
+                        note = f"run {o.spec.index} ({o.spec.label()}) failed: {o.error}; retrying"
+                        o.attempts += 1
+                        f2 = _submit(client, run_fn, o, out)
+                        fut_of[f2.key] = o
+                        ac.add(f2)
+                        bar.update(*counts(), note=note)
+                        continue
+                    o.status, o.wall_s, o.host = "failed", res.get("wall_s", math.nan), res.get("host", "")
+                    note = f"run {o.spec.index} ({o.spec.label()}) FAILED after {o.attempts} attempts: {o.error}"
+                flush()
+                bar.update(*counts(), note=note)
+        finally:
+            flush()
+            bar.close()
+            if own_client:
+                client.close()
+                if cluster is not None:
+                    cluster.close()
+    else:
+        bar.close()
+
+    summary = summarise(outcomes, keys, seeded, out / "sweep_summary.csv") if seeded else None
+    figs = make_figures(outcomes, keys, seeded, out) if figures else []
+    return SweepResult(out, outcomes, out / "sweep.csv", summary, figs)
+
+
+def _submit(client, run_fn, o: RunOutcome, out: Path):
+    return client.submit(execute_run, run_fn, o.spec.scenario_toml, str((out / "runs" / o.spec.dir_name).resolve()),
+                         o.spec.key, 1, key=f"robomould-run-{o.spec.key}-try{o.attempts}", pure=False)
+
+
+# --- summaries and figures ------------------------------------------------------------------
+
+def _circ_stats(deg: np.ndarray) -> tuple[float, float]:
+    z = np.exp(1j * np.radians(deg))
+    m = z.mean()
+    r = min(abs(m), 1.0)
+    std = math.degrees(math.sqrt(-2.0 * math.log(r))) if r > 0 else float("inf")
+    return float(np.mod(np.degrees(np.angle(m)), 360.0)), std
+
+
+def _groups(outcomes, keys, seeded):
+    groups: dict = {}
+    for o in outcomes:
+        if o.status not in ("done", "skipped"):
+            continue
+        g = tuple((k, _hashable(o.spec.params[k])) for k in keys if not (seeded and k == SEED_KEY))
+        groups.setdefault(g, []).append(o)
+    return groups
+
+
+def summarise(outcomes, keys, seeded: bool, path: Path) -> Path:
+    """Per setting: number of finished seeds and mean / std (circular for angles, in deg) of
+    every numeric metric, to OUT/sweep_summary.csv."""
+    rows = []
+    for g, os_ in _groups(outcomes, keys, seeded).items():
+        row = {k: _fmt(v) for k, v in g}
+        row["n_seeds"] = len(os_)
+        for m in _metric_cols(os_):
+            vals = [o.metrics.get(m) for o in os_]
+            if not all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in vals):
+                continue
+            x = np.asarray(vals, float)
+            if m in ANGLE_METRICS:
+                mean, std = _circ_stats(x)
+            else:
+                mean, std = float(x.mean()), float(x.std(ddof=1)) if x.size > 1 else float("nan")
+            row[f"{m}_mean"] = f"{mean:.6g}"
+            row[f"{m}_std"] = f"{std:.6g}"
+        rows.append(row)
+    _write_csv(path, rows)
+    return path
+
+
+def make_figures(outcomes, keys, seeded: bool, out: Path) -> list[Path]:
+    """sweep_heatmaps.png (unwrapped heatmaps per setting, seeds averaged; the paper's Figure 7)
+    and sweep_rings.png (mid-section profiles overlaid, +- std over seeds; its Figure 8)."""
+    from robomould.master.analysis import plots
+    from robomould.master.analysis.thickness import read_points_csv
+    panels, curves = [], []
+    for g, os_ in _groups(outcomes, keys, seeded).items():
+        title = ", ".join(f"{k.rpartition('.')[2]}={_fmt(v)}" for k, v in g) or "base"
+        grids, rings = [], []
+        for o in os_:
+            d = out / "runs" / o.spec.dir_name
+            gp, gv = read_points_csv(d / "thickness.csv", "relative_thickness")
+            rp, rv = read_points_csv(d / "ring.csv", "relative_thickness")
+            grids.append(gv)
+            rings.append(rv)
+        n = f" ({len(os_)} seeds)" if seeded else ""
+        panels.append((title + n, gp, np.mean(grids, axis=0)))
+        curves.append((rp.angle_deg, np.mean(rings, axis=0), title,
+                       np.std(rings, axis=0, ddof=1) if len(rings) > 1 else None))
+    if not panels:
+        return []
+    return [plots.heatmap_grid_figure(panels, out / "sweep_heatmaps.png", suptitle="relative wall thickness"),
+            plots.profiles_figure(curves, out / "sweep_rings.png", title="mid-section circumference profile")]

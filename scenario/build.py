@@ -1,0 +1,98 @@
+"""Scenario -> engine objects: the robot simulation and the DEM powder model of a scenario.
+
+Unit conversion (deg/rpm -> SI) happens here and nowhere else.  ``make_robot`` gives the
+RobotSim of the scenario's robot, mould and motion; ``make_dem`` the DemSim of its powder in
+the (empty) mould: wall = the scenario's [mould] geometry (built-in liner or mould.mesh_path,
+frame M) with particle-wall friction powder.mu_pw, material and options from [powder].  The
+caller places the wall, fills with powder.mass_kg and settles (fmus/powder_dem.py).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from robomould.dem.params import DemParams
+from robomould.dem.simulate import DemSim
+from robomould.dem.walls import MeshWall
+from robomould.robot.drives import Drive
+from robomould.robot.model import RobotModel, load_model
+from robomould.robot.motion import RockRoll
+from robomould.robot.payload import Payload, direct_payload, shell_payload
+from robomould.robot.simulate import RobotSim, SimOptions
+
+from robomould.scenario.schema import Scenario
+
+__all__ = ["make_robot", "make_model", "make_payload", "make_motion", "make_options", "mould_mesh", "make_dem",
+           "dem_params", "home_q"]
+
+
+def mould_mesh(scenario: Scenario):
+    """The mould mesh in frame M: the built-in liner or mould.mesh_path."""
+    from robomould.dem.geometry import liner_mesh, load_mesh
+    m = scenario.mould
+    if m.geometry == "mesh":
+        return load_mesh(m.mesh_path)
+    return liner_mesh(m.liner_radius_m, m.liner_length_m, m.mesh_segments)
+
+
+def make_payload(scenario: Scenario) -> Payload:
+    m = scenario.mould
+    if m.inertia_kgm2:
+        return direct_payload(m.mass_kg, m.inertia_kgm2, m.flange_offset_m)
+    return shell_payload(mould_mesh(scenario), m.mass_kg, m.flange_offset_m)
+
+
+def make_model(scenario: Scenario, warn: bool = True) -> RobotModel:
+    return load_model(make_payload(scenario), j6_unlimited=scenario.robot.j6_unlimited, warn=warn)
+
+
+def make_motion(scenario: Scenario) -> RockRoll:
+    mo = scenario.motion
+    return RockRoll(home=tuple(math.radians(v) for v in scenario.robot.home_pose_deg),
+                    rocking_angle=math.radians(mo.rocking_angle_deg),
+                    rotations_per_half_rock=float(mo.rotations_per_half_rock),
+                    roll_speed=mo.roll_speed_rpm * 2.0 * math.pi / 60.0,
+                    alternate=bool(mo.alternate), periods=float(mo.periods), blend_time=float(mo.blend_time_s))
+
+
+def make_drive(scenario: Scenario) -> Drive:
+    r = scenario.robot
+    return Drive(r.drive, r.drive_bandwidth_hz, r.drive_damping_ratio)
+
+
+def make_options(scenario: Scenario) -> SimOptions:
+    r = scenario.robot
+    return SimOptions(internal_step_s=r.internal_step_s, extra_physics=tuple(r.extra_physics),
+                      sensor_delay_s=r.sensor_delay_s)
+
+
+def make_robot(scenario: Scenario, warn: bool = True) -> RobotSim:
+    """RobotSim for the scenario's robot, mould and motion, reset to its reference at t = 0.
+    Raises RobotInputError (infeasible motion: joint, limit, value named)."""
+    model = make_model(scenario, warn=warn)
+    return RobotSim(model, make_motion(scenario), make_drive(scenario), make_options(scenario))
+
+
+def home_q(scenario: Scenario) -> np.ndarray:
+    return np.radians(np.asarray(scenario.robot.home_pose_deg, dtype=float))
+
+
+def dem_params(scenario) -> DemParams:
+    pw = scenario.powder
+    dt = None if pw.time_step_s == "auto" else float(pw.time_step_s)
+    return DemParams.from_material(
+        radius=pw.particle_radius_m, density=pw.density_kg_m3, youngs_modulus=pw.youngs_modulus_pa,
+        poisson_ratio=pw.poisson_ratio, restitution=pw.restitution, mu_pp=pw.mu_pp, mu_pw=pw.mu_pw,
+        radius_spread=pw.radius_spread, rolling_model=pw.rolling_model, rolling_friction=pw.rolling_friction,
+        cohesion_model=pw.cohesion_model, cohesion_energy_density=pw.cohesion_energy_density,
+        limit_force=pw.limit_force, dt=dt)
+
+
+def make_dem(scenario) -> DemSim:
+    params = dem_params(scenario)
+    sim = DemSim(params, [MeshWall(mould_mesh(scenario), mu=scenario.powder.mu_pw, name="mould")])
+    st = sim.get_state()
+    st.seed = int(scenario.powder.seed)
+    sim.set_state(st)
+    return sim

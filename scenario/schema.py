@@ -1,0 +1,426 @@
+"""Scenario: the one configuration object, from TOML and CLI to the FMU parameters.
+
+A scenario has sections ``robot``, ``mould``, ``motion``, ``powder`` and ``cosim``.
+Every key is declared once below with its default, unit, allowed range and meaning;
+an unknown key, a wrong type or an out-of-range value raises :class:`ScenarioError`
+naming the key, the value and the allowed range.  Values are stored in the units
+their names say (``_deg``, ``_rpm``, ``_m``, ``_kg`` ...); conversion to SI happens
+where the models are built, never here.
+
+The names are a public interface (scripts, sweeps, other tools use them): do not
+rename a key, add new ones.
+"""
+from __future__ import annotations
+
+import hashlib
+import math
+import tomllib
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Mapping
+
+import tomli_w
+
+__all__ = ["Field", "Scenario", "ScenarioError", "SCHEMA", "parse_value"]
+
+
+class ScenarioError(ValueError):
+    """A scenario key is unknown, mistyped or out of range (message names it)."""
+
+
+@dataclass(frozen=True)
+class Field:
+    """Declaration of one scenario key.
+
+    kind: "float", "int", "bool", "str", "floats" (list of floats), "strs" (list of names),
+    or "float_or_auto" (a float, or the string "auto").
+    lo/hi: inclusive bounds unless lo_open/hi_open; for lists they bound each element.
+    choices: allowed strings for "str" / allowed names for "strs".
+    length: exact list length for "floats" (None = any).
+    """
+
+    default: Any
+    kind: str
+    unit: str
+    doc: str
+    lo: float | None = None
+    hi: float | None = None
+    lo_open: bool = False
+    hi_open: bool = False
+    choices: tuple[str, ...] | None = None
+    length: int | None = None
+
+    def range_text(self) -> str:
+        if self.choices is not None:
+            return "one of " + ", ".join(repr(c) for c in self.choices)
+        lo = "-inf" if self.lo is None else repr(self.lo)
+        hi = "inf" if self.hi is None else repr(self.hi)
+        txt = ("(" if self.lo_open else "[") + lo + ", " + hi + (")" if self.hi_open else "]")
+        if self.kind == "float_or_auto":
+            txt = "'auto' or " + txt
+        if self.length is not None:
+            txt = f"{self.length} values each in {txt}"
+        return txt
+
+    def _check_number(self, key: str, x: Any, whole: Any) -> float:
+        if isinstance(x, bool) or not isinstance(x, (int, float)):
+            raise ScenarioError(f"{key} = {whole!r}: expected a number in {self.unit}, allowed {self.range_text()}")
+        x = float(x)
+        if not math.isfinite(x):
+            raise ScenarioError(f"{key} = {whole!r}: not finite; allowed {self.range_text()}")
+        bad = False
+        if self.lo is not None and (x < self.lo or (self.lo_open and x == self.lo)):
+            bad = True
+        if self.hi is not None and (x > self.hi or (self.hi_open and x == self.hi)):
+            bad = True
+        if bad:
+            raise ScenarioError(f"{key} = {whole!r} {self.unit}: out of range, allowed {self.range_text()}")
+        return x
+
+    def validate(self, key: str, value: Any) -> Any:
+        k = self.kind
+        if k == "float":
+            return self._check_number(key, value, value)
+        if k == "float_or_auto":
+            if value == "auto":
+                return "auto"
+            return self._check_number(key, value, value)
+        if k == "int":
+            if isinstance(value, bool) or not isinstance(value, int):
+                if isinstance(value, float) and value.is_integer():
+                    value = int(value)
+                else:
+                    raise ScenarioError(f"{key} = {value!r}: expected an integer, allowed {self.range_text()}")
+            self._check_number(key, value, value)
+            return int(value)
+        if k == "bool":
+            if not isinstance(value, bool):
+                raise ScenarioError(f"{key} = {value!r}: expected true or false")
+            return value
+        if k == "str":
+            if not isinstance(value, str):
+                raise ScenarioError(f"{key} = {value!r}: expected a string")
+            if self.choices is not None and value not in self.choices:
+                raise ScenarioError(f"{key} = {value!r}: unknown option, allowed {self.range_text()}")
+            return value
+        if k == "floats":
+            if not isinstance(value, (list, tuple)):
+                raise ScenarioError(f"{key} = {value!r}: expected a list of numbers, allowed {self.range_text()}")
+            if self.length is not None and len(value) != self.length:
+                raise ScenarioError(f"{key} = {value!r}: expected {self.length} values, got {len(value)}")
+            return [self._check_number(key, v, value) for v in value]
+        if k == "strs":
+            if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
+                raise ScenarioError(f"{key} = {value!r}: expected a list of names, allowed {self.range_text()}")
+            for v in value:
+                if self.choices is not None and v not in self.choices:
+                    raise ScenarioError(f"{key}: unknown option {v!r}, allowed {self.range_text()}")
+            return list(value)
+        raise AssertionError(f"bad field kind {k}")
+
+
+F = Field
+INF = math.inf
+
+# --- the schema -----------------------------------------------------------------------
+# Each section is its own block; keep new keys inside the section they belong to.
+
+ROBOT = {
+    "home_pose_deg": F([0.0, 0.0, 0.0, 0.0, 0.0, 0.0], "floats", "deg",
+                       "Joint angles J1..J6 of the home pose (our joint coordinates, see docs/conventions.md); "
+                       "the mould axis must be horizontal there. Axis 5 rocks symmetrically about it.",
+                       lo=-360.0, hi=360.0, length=6),
+    "drive": F("pd_feedforward", "str", "-", "Servo structure of every joint.",
+               choices=("pd_feedforward", "cascade")),
+    "drive_bandwidth_hz": F(8.0, "float", "Hz", "Closed-loop bandwidth of the joint servos.",
+                            lo=0.1, hi=200.0),
+    "drive_damping_ratio": F(1.0, "float", "-", "Damping ratio of the joint servo loops.",
+                             lo=0.05, hi=10.0),
+    "extra_physics": F([], "strs", "-",
+                       "Switchable extra physics, off by default: joint_friction (Coulomb + viscous), "
+                       "joint_elasticity (gear spring-damper between motor and link), gravity_balancer "
+                       "(J2 spring), sensor_delay.",
+                       choices=("joint_friction", "joint_elasticity", "gravity_balancer", "sensor_delay")),
+    "sensor_delay_s": F(0.002, "float", "s", "Measurement delay of the joint sensors (with extra_physics "
+                        "'sensor_delay').", lo=0.0, hi=0.1),
+    "internal_step_s": F(5e-4, "float", "s", "Step of the robot's own integrator.", lo=1e-6, hi=1e-2),
+    "j6_unlimited": F(False, "bool", "-", "true: J6 has no position limit (slip rings), needed for a "
+                      "continuous roll (motion.alternate = false); false: the datasheet +-360 deg."),
+}
+
+MOULD = {
+    "mass_kg": F(80.0, "float", "kg", "Mass of mould and frame (rigid payload on the flange).",
+                 lo=0.0, hi=1000.0, lo_open=True),
+    "flange_offset_m": F(0.75, "float", "m", "Distance from the flange to M's origin (the liner centre) "
+                         "along the J6 axis.", lo=0.0, hi=3.0),
+    "geometry": F("liner", "str", "-", "Mould shape: the built-in hydrogen-tank liner or a user mesh.",
+                  choices=("liner", "mesh")),
+    "mesh_path": F("", "str", "-", "STL/OBJ/PLY mesh in frame M (metres) when geometry = 'mesh'."),
+    "liner_radius_m": F(0.16, "float", "m", "Inner radius of the liner's cylinder and domes.",
+                        lo=0.01, hi=2.0),
+    "liner_length_m": F(0.80, "float", "m", "Length of the liner's cylindrical part (domes excluded).",
+                        lo=0.0, hi=10.0),
+    "mesh_segments": F(48, "int", "-", "Triangles around the circumference of the built-in liner mesh.",
+                       lo=8, hi=512),
+    "inertia_kgm2": F([], "floats", "kg m^2", "Principal inertia (Ixx, Iyy, Izz about M's origin, M axes); "
+                      "empty = thin shell of mass_kg over the mould mesh.", lo=0.0, hi=1e4),
+}
+
+MOTION = {
+    "rocking_angle_deg": F(50.0, "float", "deg", "FULL swing of axis 5 between its two outermost "
+                           "positions (symmetric about the home pose: +-half of it).",
+                           lo=0.0, hi=300.0, lo_open=True),
+    "rotations_per_half_rock": F(2.0, "float", "-", "Turns of axis 6 while axis 5 goes from one outermost "
+                                 "position to the other.", lo=0.0, hi=100.0, lo_open=True),
+    "roll_speed_rpm": F(8.0, "float", "rpm", "Mean roll speed of axis 6 over a half-rock (half-rock time = "
+                        "rotations_per_half_rock / speed); the cruise between the smooth reversals is slightly "
+                        "higher, see docs/robot.md.", lo=0.0, hi=100.0, lo_open=True),
+    "alternate": F(True, "bool", "-", "true: axis 6 turns back on the way back; false: keeps turning "
+                   "(needs an unlimited J6, as with slip rings)."),
+    "periods": F(1.0, "float", "-", "Number of full rock periods (there and back).", lo=0.0, hi=1000.0,
+                 lo_open=True),
+    "blend_time_s": F(1.0, "float", "s", "Duration of each smooth (half-sine, continuous acceleration) "
+                      "reversal of axes 5 and 6, centred on the outermost positions; at most a half-rock.",
+                      lo=0.0, hi=60.0, lo_open=True),
+}
+
+POWDER = {
+    "mass_kg": F(5.0, "float", "kg", "Powder mass in the mould.", lo=0.0, hi=1000.0, lo_open=True),
+    "particle_radius_m": F(0.01, "float", "m", "Sphere radius (mean, for a size distribution).",
+                           lo=1e-5, hi=0.1),
+    "radius_spread": F(0.0, "float", "-", "Relative half-width of a uniform radius distribution "
+                       "(0 = monodisperse).", lo=0.0, hi=0.5),
+    "density_kg_m3": F(916.0, "float", "kg/m^3", "Particle material density (HDPE).", lo=1.0, hi=20000.0),
+    "youngs_modulus_pa": F(5e6, "float", "Pa", "Young's modulus (soft, so the step is not microseconds).",
+                           lo=1e3, hi=1e12),
+    "poisson_ratio": F(0.3, "float", "-", "Poisson's ratio.", lo=0.0, hi=0.5, hi_open=True),
+    "restitution": F(0.5, "float", "-", "Coefficient of restitution (particle-particle and particle-wall).",
+                     lo=0.0, hi=1.0, lo_open=True),
+    "mu_pp": F(0.8, "float", "-", "Sliding friction particle-particle (the paper's mu_s-s).", lo=0.0, hi=10.0),
+    "mu_pw": F(0.3, "float", "-", "Sliding friction particle-mould wall (the paper's mu_s-b).",
+               lo=0.0, hi=10.0),
+    "rolling_model": F("off", "str", "-", "Rolling resistance model: off, or LIGGGHTS' epsd2.",
+                       choices=("off", "epsd2")),
+    "rolling_friction": F(0.0, "float", "-", "Rolling resistance coefficient mu_r (with rolling_model = "
+                          "'epsd2').", lo=0.0, hi=1.0),
+    "cohesion_model": F("off", "str", "-", "Cohesion model: off, or LIGGGHTS' sjkr.", choices=("off", "sjkr")),
+    "cohesion_energy_density": F(0.0, "float", "J/m^3", "Cohesion energy density k (with cohesion_model = "
+                                 "'sjkr').", lo=0.0, hi=1e8),
+    "limit_force": F(False, "bool", "-", "true: normal force limited at zero (LIGGGHTS limitForce on); "
+                     "false: may turn tensile near separation (LIGGGHTS default)."),
+    "time_step_s": F("auto", "float_or_auto", "s", "DEM time step; 'auto' = a fixed fraction of the "
+                     "Rayleigh time.", lo=0.0, hi=1e-2, lo_open=True),
+    "seed": F(1, "int", "-", "Random seed for filling (same seed, same run).", lo=0, hi=2**31 - 1),
+    "threads": F(1, "int", "-", "numba threads for the DEM kernels (capped at the cores numba sees). Default "
+                 "1: for the default bed of ~1300 particles on a busy 2-core machine two threads ran 9x "
+                 "slower than one (32 vs 3.5 ms per 2 ms step, docs/performance.md); raise it for large "
+                 "beds on idle cores.", lo=1, hi=1024),
+}
+
+COSIM = {
+    "coupling_interval_s": F(2e-3, "float", "s", "Communication step between the FMUs (fixed scheme; "
+                             "initial step for the adaptive one).", lo=1e-6, hi=1.0),
+    "end_time_s": F("auto", "float_or_auto", "s", "End time; 'auto' = motion.periods full periods.",
+                    lo=0.0, hi=1e6, lo_open=True),
+    "algorithm": F("jacobi", "str", "-", "Coupling scheme.",
+                   choices=("jacobi", "gauss_seidel_robot_first", "gauss_seidel_powder_first",
+                            "iterative")),
+    "extrapolation": F("zoh", "str", "-", "Input approximation of every connection: zero-order hold or "
+                       "linear extrapolation.", choices=("zoh", "linear")),
+    "adaptive": F(False, "bool", "-", "Adapt the interval to the interface energy residual."),
+    "adaptive_tolerance_j": F(1e-3, "float", "J", "Target interface energy residual per step.",
+                              lo=0.0, hi=1e6, lo_open=True),
+    "min_interval_s": F(1e-4, "float", "s", "Smallest interval of the adaptive scheme.", lo=1e-6, hi=1.0),
+    "max_interval_s": F(1e-2, "float", "s", "Largest interval of the adaptive scheme.", lo=1e-6, hi=1.0),
+    "output_interval_s": F(0.01, "float", "s", "Sampling interval of recorded results.", lo=1e-6, hi=10.0),
+    "checkpoint_interval_s": F(5.0, "float", "s", "Simulated time between FMU-state checkpoints.",
+                               lo=0.0, hi=1e6, lo_open=True),
+    "settle_time_s": F(1.0, "float", "s", "Bed settling time before the motion starts.", lo=0.0, hi=100.0),
+    "max_iterations": F(20, "int", "-", "Iterative scheme: most iterations per step (rollback with FMU "
+                        "states) before the step counts as not converged.", lo=1, hi=1000),
+    "iteration_rtol": F(1e-6, "float", "-", "Iterative scheme: relative change of every exchanged value "
+                        "below which a step has converged.", lo=1e-15, hi=1.0, lo_open=False),
+    "iteration_atol": F(1e-9, "float", "-", "Iterative scheme: absolute change (in each value's SI unit) "
+                        "below which a step has converged.", lo=0.0, hi=1e6),
+}
+
+SCHEMA: dict[str, dict[str, Field]] = {
+    "robot": ROBOT, "mould": MOULD, "motion": MOTION, "powder": POWDER, "cosim": COSIM,
+}
+
+
+def parse_value(key: str, text: str) -> Any:
+    """Parse a CLI string for ``key`` (e.g. from ``--set key=value``) with TOML syntax rules."""
+    field = _field(key)
+    try:
+        value = tomllib.loads(f"v = {text}")["v"]
+    except tomllib.TOMLDecodeError:
+        value = text  # bare word: a string option
+    return field.validate(key, value)
+
+
+def _field(key: str) -> Field:
+    sec, _, name = key.partition(".")
+    if sec not in SCHEMA:
+        raise ScenarioError(f"unknown scenario section {sec!r} in key {key!r}; sections: {', '.join(SCHEMA)}")
+    if name not in SCHEMA[sec]:
+        raise ScenarioError(f"unknown scenario key {key!r}; keys of [{sec}]: {', '.join(SCHEMA[sec])}")
+    return SCHEMA[sec][name]
+
+
+class _Section:
+    __slots__ = ("_name", "_values")
+
+    def __init__(self, name: str, values: dict[str, Any]):
+        object.__setattr__(self, "_name", name)
+        object.__setattr__(self, "_values", values)
+
+    def __getattr__(self, item: str) -> Any:
+        try:
+            return self._values[item]
+        except KeyError:
+            raise AttributeError(f"scenario has no key {self._name}.{item}") from None
+
+    def __setattr__(self, key, value):
+        raise AttributeError("scenarios are immutable; use Scenario.with_values()")
+
+    def as_dict(self) -> dict[str, Any]:
+        return dict(self._values)
+
+
+class Scenario:
+    """Immutable, validated scenario.  ``sc.motion.rocking_angle_deg`` or ``sc["motion.rocking_angle_deg"]``."""
+
+    def __init__(self, data: Mapping[str, Mapping[str, Any]] | None = None, source: str = "<defaults>"):
+        data = dict(data or {})
+        values: dict[str, dict[str, Any]] = {}
+        for sec in data:
+            if sec not in SCHEMA:
+                raise ScenarioError(f"unknown scenario section [{sec}] in {source}; sections: {', '.join(SCHEMA)}")
+            if not isinstance(data[sec], Mapping):
+                raise ScenarioError(f"[{sec}] in {source} must be a table")
+        for sec, fields in SCHEMA.items():
+            given = dict(data.get(sec, {}))
+            for name in given:
+                if name not in fields:
+                    raise ScenarioError(f"unknown scenario key {sec}.{name} in {source}; "
+                                        f"keys of [{sec}]: {', '.join(fields)}")
+            values[sec] = {name: f.validate(f"{sec}.{name}", given.get(name, f.default))
+                           for name, f in fields.items()}
+        self._values = values
+        self.source = source
+        for sec in SCHEMA:
+            setattr(self, sec, _Section(sec, values[sec]))
+        self._check_consistency()
+
+    def _check_consistency(self) -> None:
+        c = self._values["cosim"]
+        if c["min_interval_s"] > c["max_interval_s"]:
+            raise ScenarioError(f"cosim.min_interval_s = {c['min_interval_s']} exceeds cosim.max_interval_s = "
+                                f"{c['max_interval_s']}")
+        m = self._values["mould"]
+        if m["geometry"] == "mesh" and not m["mesh_path"]:
+            raise ScenarioError("mould.geometry = 'mesh' needs mould.mesh_path")
+        if m["inertia_kgm2"] and len(m["inertia_kgm2"]) != 3:
+            raise ScenarioError(f"mould.inertia_kgm2 = {m['inertia_kgm2']!r}: expected 3 values or an empty list")
+
+    # --- construction ---------------------------------------------------------------
+    @classmethod
+    def load(cls, path: str | Path | None = None, overrides: Mapping[str, Any] | None = None) -> "Scenario":
+        """Read a TOML scenario (None = all defaults) and apply dotted-key overrides."""
+        data: dict[str, dict[str, Any]] = {}
+        source = "<defaults>"
+        if path is not None:
+            p = Path(path)
+            if not p.is_file():
+                raise ScenarioError(f"scenario file {str(p)!r} does not exist")
+            try:
+                data = tomllib.loads(p.read_text())
+            except tomllib.TOMLDecodeError as e:
+                raise ScenarioError(f"scenario file {str(p)!r} is not valid TOML: {e}") from None
+            source = str(p)
+        sc = cls(data, source)
+        return sc.with_values(overrides) if overrides else sc
+
+    @classmethod
+    def from_toml_text(cls, text: str, source: str = "<text>") -> "Scenario":
+        try:
+            return cls(tomllib.loads(text), source)
+        except tomllib.TOMLDecodeError as e:
+            raise ScenarioError(f"scenario {source} is not valid TOML: {e}") from None
+
+    def with_values(self, overrides: Mapping[str, Any]) -> "Scenario":
+        """A new scenario with dotted keys replaced (values validated, strings parsed as TOML)."""
+        data = {sec: dict(v) for sec, v in self._values.items()}
+        for key, value in overrides.items():
+            _field(key)
+            if isinstance(value, str):
+                value = parse_value(key, value)
+            sec, _, name = key.partition(".")
+            data[sec][name] = value
+        return Scenario(data, self.source + " + overrides")
+
+    # --- access and identity ----------------------------------------------------------
+    def __getitem__(self, key: str) -> Any:
+        _field(key)
+        sec, _, name = key.partition(".")
+        return self._values[sec][name]
+
+    def as_dict(self) -> dict[str, dict[str, Any]]:
+        return {sec: dict(v) for sec, v in self._values.items()}
+
+    def to_toml(self) -> str:
+        return tomli_w.dumps(self.as_dict())
+
+    def digest(self) -> str:
+        """Stable hash of every value (the sweep's key for a finished run)."""
+        return hashlib.sha256(self.to_toml().encode()).hexdigest()[:16]
+
+    def __eq__(self, other: object) -> bool:
+        return isinstance(other, Scenario) and self._values == other._values
+
+    def __repr__(self) -> str:
+        return f"Scenario(source={self.source!r}, digest={self.digest()})"
+
+    # --- derived quantities used by several parts --------------------------------------
+    def half_rock_time_s(self) -> float:
+        """Time for axis 5 to go from one outermost position to the other."""
+        m = self._values["motion"]
+        return m["rotations_per_half_rock"] / (m["roll_speed_rpm"] / 60.0)
+
+    def end_time_s(self) -> float:
+        c = self._values["cosim"]["end_time_s"]
+        if c != "auto":
+            return float(c)
+        return 2.0 * self.half_rock_time_s() * self._values["motion"]["periods"]
+
+
+def describe_schema(section: str | None = None) -> str:
+    """Human-readable key list (for --help and docs)."""
+    lines = []
+    for sec, fields in SCHEMA.items():
+        if section and sec != section:
+            continue
+        lines.append(f"[{sec}]")
+        for name, f in fields.items():
+            lines.append(f"  {name} = {f.default!r}  [{f.unit}] {f.range_text()}\n      {f.doc}")
+    return "\n".join(lines)
+
+
+def schema_markdown() -> str:
+    """docs/scenario.md: every key with default, unit, range and meaning (generated)."""
+    out = ["# Scenario keys", "",
+           "Generated from `scenario/schema.py` by `python -m robomould.scenario.schema > docs/scenario.md`; a test "
+           "checks it is current. Units as in the key's name or the unit column; ranges inclusive unless "
+           "written with a parenthesis.", ""]
+    for sec, fields in SCHEMA.items():
+        out += [f"## [{sec}]", "", "| key | default | unit | allowed | meaning |", "|---|---|---|---|---|"]
+        for name, f in fields.items():
+            doc = f.doc.replace("|", "/")
+            out.append(f"| `{sec}.{name}` | `{f.default!r}` | {f.unit} | {f.range_text()} | {doc} |")
+        out.append("")
+    return "\n".join(out)
+
+
+if __name__ == "__main__":
+    print(schema_markdown())
