@@ -66,7 +66,7 @@ def test_thickness_tables_on_the_documented_points(tiny_run):
 
 
 def test_killed_run_resumes_to_the_same_result(tiny_run, tmp_path, fmu_dir):
-    from robomould.master import run as run_mod
+    from robomould.master.job import run as run_mod
 
     class Killed(Exception):
         pass
