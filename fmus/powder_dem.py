@@ -467,7 +467,9 @@ class PowderDEM(RobomouldSlave):
     def model_state(self):
         if self.sim is None:
             return None
-        self._write_step_rows()  # the saved row counts then describe the file itself
+        self._write_step_rows()  # the saved row counts then describe the file itself,
+        if self._h5 is not None:  # on disk: a checkpoint must survive a kill of the host
+            self._h5.flush()
         sim = self.sim
         return {"dem": sim.get_state(), "wrench_end": sim.wall_wrench_end.copy(),
                 "wrench_mean": sim.wall_wrench_mean.copy(), "n_contacts": tuple(sim.n_contacts),

@@ -8,6 +8,7 @@ loads a file back as a dict of arrays.
 """
 from __future__ import annotations
 
+import os
 import time as _time
 from pathlib import Path
 from typing import Mapping
@@ -133,3 +134,26 @@ def read_series(path: str | Path) -> dict[str, np.ndarray]:
         f.visititems(visit)
         out["_attrs"] = dict(f.attrs)
     return out
+
+
+def open_for_append(path: str | Path) -> h5py.File:
+    """Open a results file to continue it (``r+``), also after its writer was killed.
+
+    A file written in SWMR mode keeps its "open for write" consistency flag when the writer dies
+    without closing it (SIGKILL, power loss); HDF5 then refuses every ordinary open.  What the
+    writer flushed is intact and readable in SWMR-read mode: it is copied, datasets and attributes,
+    into a fresh file that replaces the old one, which is then opened for appending."""
+    path = Path(path)
+    try:
+        return h5py.File(path, "r+", libver="latest")
+    except OSError as e:
+        if "already open for write" not in str(e):
+            raise
+    tmp = path.with_name(path.name + ".recover")
+    with h5py.File(path, "r", swmr=True) as src, h5py.File(tmp, "w", libver="latest") as dst:
+        for k, v in src.attrs.items():
+            dst.attrs[k] = v
+        for name in src:
+            src.copy(src[name], dst, name=name)
+    os.replace(tmp, path)
+    return h5py.File(path, "r+", libver="latest")

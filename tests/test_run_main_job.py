@@ -1,6 +1,11 @@
 """The main job end to end on a tiny scenario: both FMUs built and coupled through fmpy,
 results written as documented, a killed run resumed to the same result."""
 import csv
+import json
+import os
+import signal
+import subprocess
+import sys
 
 import h5py
 import numpy as np
@@ -89,6 +94,40 @@ def test_killed_run_resumes_to_the_same_result(tiny_run, tmp_path, fmu_dir):
     with h5py.File(tiny_run / "results.h5", "r") as a, h5py.File(tmp_path / "results.h5", "r") as b:
         for k in ("time_ticks", "robot/q", "robot/tau", "powder/wrench", "wall_contact/face_impulse"):
             np.testing.assert_array_equal(a[k][()], b[k][()], err_msg=k)
+
+
+# A child process that runs TINY and kills itself with SIGKILL once it has simulated past
+# 0.045 s: after the checkpoint at 0.03 s, before the end at 0.06 s.  SIGKILL runs no Python
+# clean-up (no finally, no atexit, no file close): what survives is what was flushed.
+_KILLER = """
+import os, signal, sys, json
+from robomould.master.job import run as run_mod
+from robomould.scenario.schema import Scenario
+def die(self, t, t_end):
+    if t > 0.045:
+        os.kill(os.getpid(), signal.SIGKILL)
+run_mod.Progress.__call__ = die
+run_mod.run_scenario(Scenario.load(overrides=json.loads(sys.argv[1])), sys.argv[2], progress=True,
+                     fmu_dir=sys.argv[3])
+"""
+
+
+def test_sigkilled_run_keeps_its_checkpoint_and_resumes_to_the_same_result(tiny_run, tmp_path, fmu_dir):
+    from robomould.master.cli.main import main
+    out = tmp_path / "killed"
+    proc = subprocess.run([sys.executable, "-c", _KILLER, json.dumps(TINY), str(out), str(fmu_dir)],
+                          capture_output=True, text=True, timeout=600)
+    assert proc.returncode == -signal.SIGKILL, proc.stderr[-2000:]
+    assert not (out / "timing.json").exists()  # it really died before the end
+    # readable after the kill (SWMR read: the writer never closed it), rows to the checkpoint kept
+    with h5py.File(out / "results.h5", "r", swmr=True) as f:
+        assert f["time"].shape[0] >= 4 and f["time"][3] == pytest.approx(0.03)
+    assert main(["run", str(out / "scenario.toml"), "--out", str(out), "--resume"]) == 0
+    with h5py.File(tiny_run / "results.h5", "r") as a, h5py.File(out / "results.h5", "r") as b:
+        for k in ("time_ticks", "robot/q", "robot/tau", "powder/wrench", "wall_contact/face_impulse"):
+            np.testing.assert_array_equal(a[k][()], b[k][()], err_msg=k)
+    for name in ("thickness.csv", "ring.csv"):
+        assert (tiny_run / name).read_text() == (out / name).read_text()
 
 
 def test_resume_without_checkpoint_is_a_clear_error(tmp_path, fmu_dir):

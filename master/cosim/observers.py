@@ -160,7 +160,8 @@ class HDF5Writer(Observer):
         import h5py
         if not self.path.is_file():
             raise UserError(f"resume: results file {str(self.path)!r} does not exist")
-        f = h5py.File(self.path, "r+", libver="latest")
+        from robomould.scenario.h5series import open_for_append
+        f = open_for_append(self.path)  # also after a writer killed in SWMR mode
         g = f[self.group]
         ticks = g["time_ticks"][()]
         keep = int(np.searchsorted(ticks, info.t0_tick, side="right"))
