@@ -2,7 +2,7 @@
 
 Packages, bottom to top (each may import those below it and itself, never one above):
 
-    robomould.robot, robomould.dem     engines: import nothing of ours (and not each other)
+    robomould.robot, .dem, .thermal    engines: import nothing of ours (and not each other)
     robomould.scenario                 schema, scenario -> engine builders, shared results format
     robomould.fmus                     FMU adapters over the engines
     robomould.master                   the master: imports all
@@ -21,19 +21,22 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-FOLDERS = {"robot": "robomould.robot", "dem": "robomould.dem", "scenario": "robomould.scenario",
+FOLDERS = {"robot": "robomould.robot", "dem": "robomould.dem", "thermal": "robomould.thermal",
+           "scenario": "robomould.scenario",
            "fmus": "robomould.fmus", "master": "robomould.master"}
 
 #: package -> the packages of ours it may import (itself always)
 ALLOWED: dict[str, set[str]] = {
     "robomould.robot": set(),
     "robomould.dem": set(),
-    "robomould.scenario": {"robomould.robot", "robomould.dem"},
-    "robomould.fmus": {"robomould.robot", "robomould.dem", "robomould.scenario"},
-    "robomould.master": {"robomould.robot", "robomould.dem", "robomould.scenario", "robomould.fmus"},
+    "robomould.thermal": set(),
+    "robomould.scenario": {"robomould.robot", "robomould.dem", "robomould.thermal"},
+    "robomould.fmus": {"robomould.robot", "robomould.dem", "robomould.thermal", "robomould.scenario"},
+    "robomould.master": {"robomould.robot", "robomould.dem", "robomould.thermal", "robomould.scenario",
+                         "robomould.fmus"},
 }
 MASTER_ROOMS = ["cosim", "analysis", "job", "studies", "cli"]  # bottom to top
-OLD_ROOTS = ("robot", "dem", "scenario", "fmus", "master")
+OLD_ROOTS = ("robot", "dem", "thermal", "scenario", "fmus", "master")
 
 
 def _module_of(path: Path, root: Path) -> tuple[str, bool]:

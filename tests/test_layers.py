@@ -1,0 +1,54 @@
+"""The dependency direction (tests/import_layers.py): engines import nothing of ours, the FMU
+adapters never import the master, master's rooms point one way -- and the check itself catches
+an import planted against the direction."""
+import shutil
+from pathlib import Path
+
+import pytest
+
+from import_layers import FOLDERS, violations
+
+ROOT = Path(__file__).resolve().parents[1]
+
+
+def test_the_tree_imports_in_one_direction():
+    assert violations(ROOT) == []
+
+
+@pytest.fixture
+def tree_copy(tmp_path):
+    for folder in FOLDERS:
+        shutil.copytree(ROOT / folder, tmp_path / folder, ignore=shutil.ignore_patterns("__pycache__"))
+    return tmp_path
+
+
+def _plant(root: Path, rel: str, line: str) -> None:
+    p = root / rel
+    p.write_text(p.read_text() + "\n\ndef _planted():\n    " + line + "\n")
+
+
+@pytest.mark.parametrize("rel, line, rule", [
+    ("dem/contact.py", "from robomould.master.job.run import run_scenario", "robomould.dem may import nothing"),
+    ("dem/walls.py", "import robomould.robot.kinematics", "robomould.dem may import nothing"),
+    ("robot/model.py", "from robomould.scenario.schema import Scenario", "robomould.robot may import nothing"),
+    ("thermal/wall.py", "from robomould.dem.geometry import liner_mesh", "robomould.thermal may import nothing"),
+    ("scenario/build.py", "from robomould.fmus.params import start_values", "robomould.scenario may import"),
+    ("fmus/robot_arm.py", "from robomould.master.analysis import thickness", "robomould.fmus may import"),
+    ("fmus/base.py", "from ..master.cosim import slave", "robomould.fmus may import"),
+    ("master/cosim/slave.py", "from robomould.master.job.run import run_scenario", "master/cosim may not"),
+    ("master/analysis/plots.py", "from ..studies import sweep", "master/analysis may not"),
+    ("master/job/run.py", "import dem.simulate", "old global name"),
+])
+def test_a_planted_upward_import_is_caught(tree_copy, rel, line, rule):
+    before = violations(tree_copy)
+    _plant(tree_copy, rel, line)
+    new = [v for v in violations(tree_copy) if v not in before]
+    assert len(new) == 1 and new[0].startswith(rel + ":") and rule in new[0], new
+
+
+def test_allowed_imports_are_not_flagged(tree_copy):
+    before = violations(tree_copy)
+    _plant(tree_copy, "fmus/robot_arm.py", "from robomould.scenario.build import make_robot")
+    _plant(tree_copy, "master/cli/main.py", "from robomould.master.studies import sweep")
+    _plant(tree_copy, "dem/walls.py", "from . import geometry")
+    assert violations(tree_copy) == before
