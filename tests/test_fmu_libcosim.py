@@ -184,10 +184,11 @@ def test_robot_and_powder_same_under_libcosim_and_our_jacobi(fmus, tmp_path):
     then differ by ~1e-11 N (2e-12 relative) for a reason not found (not the inputs, which are
     bit-identical; not threads); a granular flow amplifies any such difference over time."""
     from robomould.fmus.params import start_values
-    from robomould.master.job.run import INTERPOLATION
+    from robomould.master.cosim import Jacobi
+    from robomould.master.job.run import powder_interpolation
     from robomould.scenario.schema import Scenario
     rs = start_values(Scenario.load(), "RobotArm")
-    ps = dict(TINY, interpolation=INTERPOLATION["jacobi"])
+    ps = dict(TINY, interpolation=powder_interpolation(Jacobi()))
     series = [(0, "joint.tau5"), (0, "joint.tau6"), (0, "mould.position.z"), (1, "wrench.force.x"),
               (1, "wrench.force.z"), (1, "wrench.torque.z"), (1, "kinetic_energy")]
     theirs = _libcosim_coupled(fmus["RobotArm"], fmus["PowderDEM"], rs,

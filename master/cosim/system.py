@@ -1,7 +1,6 @@
 """The Python API for master scripts: couple any FMUs in a few lines.
 
-    from robomould.master.cosim.system import System, Jacobi, Adaptive
-    from robomould.master.cosim.observers import MemoryObserver
+    from robomould.master.cosim import System, Jacobi, Adaptive, MemoryObserver
 
     sys = System()
     sys.add_fmu("m1", "out/Mass1.fmu", parameters={"k1": 39.48})
@@ -12,8 +11,9 @@
     obs = MemoryObserver(["m1.x1", "m2.x2"])
     result = sys.run(Jacobi(extrapolation="linear"), interval=1e-3, end=1.0, observers=[obs])
 
-``algorithm``: :class:`Jacobi`, :class:`GaussSeidel` (``order=[...]``), :class:`Iterative`,
-or the strings "jacobi", "gauss_seidel" (order of ``add_*``), "iterative".
+``algorithm``: a scheme object (:class:`Jacobi`, :class:`GaussSeidel` (``order=[...]``),
+:class:`Iterative`, ...) or a name registered in ``master.cosim.schemes.SCHEMES`` ("jacobi",
+"gauss_seidel" (order of ``add_*``), "iterative", ...).
 ``interval``: seconds (fixed), or :class:`Adaptive` (needs ``power_bond``s).
 A :class:`System` is a description: every ``run`` instantiates fresh slaves, so one
 system can be run with several schemes and intervals (convergence studies).
@@ -29,11 +29,13 @@ from typing import Any, Callable, Mapping, Sequence
 
 import numpy as np
 
-from robomould.master.cosim.coupling import (Adaptive, Connection, Coupling, Fixed, GaussSeidel, Iterative, Jacobi,
-                               PIController, PowerBond, StepStats, make_interval)
-from robomould.scenario.errors import UserError
+from robomould.master.cosim.connections import Connection, PowerBond
+from robomould.master.cosim.from_scenario import scheme_from_scenario
+from robomould.master.cosim.intervals import Adaptive, Fixed, PIController, make_interval
 from robomould.master.cosim.observers import Observer, RunInfo
+from robomould.master.cosim.schemes import GaussSeidel, Iterative, Jacobi, Scheme, StepStats, make_scheme
 from robomould.master.cosim.slave import FMUSlave, PythonSlave, Slave
+from robomould.scenario.errors import UserError
 from robomould.scenario.ticks import exact_ticks, to_seconds, to_ticks
 
 __all__ = ["System", "RunResult", "Jacobi", "GaussSeidel", "Iterative", "Adaptive", "Fixed", "scheme_from_scenario"]
@@ -137,21 +139,6 @@ class System:
         self.bonds.append(PowerBond(a, fo, ei, b, eo, fi, wa, wb))
 
     # ---------------------------------------------------------------- running
-    def _algorithm(self, algorithm, extrapolation):
-        if isinstance(algorithm, str):
-            kw = {} if extrapolation is None else {"extrapolation": extrapolation}
-            if algorithm == "jacobi":
-                return Jacobi(**kw)
-            if algorithm == "gauss_seidel":
-                return GaussSeidel(order=list(self._factories), **kw)
-            if algorithm == "iterative":
-                return Iterative(**kw)
-            raise UserError(f"algorithm = {algorithm!r}: allowed 'jacobi', 'gauss_seidel', 'iterative' "
-                            "or a Jacobi/GaussSeidel/Iterative object")
-        if extrapolation is not None:
-            raise UserError("give extrapolation inside the algorithm object, not both")
-        return algorithm
-
     def _check(self, slaves: dict[str, Slave]) -> None:
         for c in self.connections:
             for s in (c.src, c.dst):
@@ -183,7 +170,7 @@ class System:
         ``propagate_initial_values``: connected inputs get their sources' initial outputs before
         the destination leaves initialisation mode (see ``_initialise``); False initialises every
         slave on its inputs' start values, as libcosim's fixed-step execution does."""
-        alg = self._algorithm(algorithm, extrapolation)
+        alg = make_scheme(algorithm, **({} if extrapolation is None else {"extrapolation": extrapolation}))
         ival = make_interval(interval)
         t0, t_end = to_ticks(start, "start"), to_ticks(end, "end")
         if t_end <= t0:
@@ -213,7 +200,7 @@ class System:
                 slaves[name] = factory()
             self._check(slaves)
             self._initialise(slaves, to_seconds(t0), propagate_initial_values)
-            coupling = Coupling(slaves, self.connections, alg, self.bonds)
+            coupling = alg.start(slaves, self.connections, self.bonds)
             coupling.initialize()
             init_s = _time.perf_counter() - wall0
             if resume_state is not None:
@@ -242,11 +229,9 @@ class System:
                     for k in sample.values():
                         nxt = (t // k + 1) * k
                         h = min(h, nxt - t)
-                coupling.step(t, h)
+                res = coupling.step(t, h)
                 t += h
-                res = coupling.energy_residual(to_seconds(h)) if coupling.bonds else []
-                resid = float(sum(res)) if res else 0.0
-                coupling.stats.residuals.append(resid)
+                resid = coupling.stats.residuals[-1]
                 if ctrl is not None:
                     ctrl.next(max((abs(r) for r in res), default=0.0))
                 master_vals = None
@@ -303,7 +288,7 @@ class System:
             pending.remove(name)
 
     @staticmethod
-    def _snapshot(t: int, slaves: dict[str, Slave], coupling: Coupling, ctrl) -> dict:
+    def _snapshot(t: int, slaves: dict[str, Slave], coupling: Scheme, ctrl) -> dict:
         states = {}
         for name, sl in slaves.items():
             st = sl.get_state()
@@ -315,7 +300,7 @@ class System:
                 "controller": None if ctrl is None else (ctrl.h, ctrl.err_prev)}
 
     @staticmethod
-    def _restore(state: dict, slaves: dict[str, Slave], coupling: Coupling, ctrl, t_end: int) -> int:
+    def _restore(state: dict, slaves: dict[str, Slave], coupling: Scheme, ctrl, t_end: int) -> int:
         if set(state.get("slaves", {})) != set(slaves):
             raise UserError(f"resume state holds slaves {sorted(state.get('slaves', {}))}, the system has "
                             f"{sorted(slaves)}")
@@ -373,36 +358,3 @@ class System:
                 out[i] = float(sl.get_value(v))
             return out
         return read
-
-
-def scheme_from_scenario(cosim, robot: str = "robot", powder: str = "powder"):
-    """(algorithm, interval) for a scenario's ``[cosim]`` section (a Scenario section or dict).
-
-    ``algorithm`` names map to: jacobi -> Jacobi; gauss_seidel_robot_first ->
-    GaussSeidel([robot, powder]); gauss_seidel_powder_first -> GaussSeidel([powder, robot]);
-    iterative -> Iterative(max_iterations, iteration_rtol/atol).  ``adaptive = true`` gives
-    Adaptive(coupling_interval_s, adaptive_tolerance_j, min/max_interval_s), else the fixed
-    coupling_interval_s.  The slave names are the System's names of the two FMUs.
-    """
-    c = cosim.as_dict() if hasattr(cosim, "as_dict") else dict(cosim)
-    ext = c.get("extrapolation", "zoh")
-    name = c.get("algorithm", "jacobi")
-    if name == "jacobi":
-        alg = Jacobi(extrapolation=ext)
-    elif name == "gauss_seidel_robot_first":
-        alg = GaussSeidel([robot, powder], extrapolation=ext)
-    elif name == "gauss_seidel_powder_first":
-        alg = GaussSeidel([powder, robot], extrapolation=ext)
-    elif name == "iterative":
-        alg = Iterative(extrapolation=ext, max_iterations=int(c.get("max_iterations", 20)),
-                        rtol=float(c.get("iteration_rtol", 1e-6)), atol=float(c.get("iteration_atol", 1e-9)))
-    else:
-        raise UserError(f"cosim.algorithm = {name!r}: allowed jacobi, gauss_seidel_robot_first, "
-                        "gauss_seidel_powder_first, iterative")
-    h = float(c.get("coupling_interval_s", 2e-3))
-    if c.get("adaptive", False):
-        interval = Adaptive(initial=h, tolerance=float(c["adaptive_tolerance_j"]), h_min=float(c["min_interval_s"]),
-                            h_max=float(c["max_interval_s"]))
-    else:
-        interval = Fixed(h)
-    return alg, interval

@@ -41,11 +41,6 @@ MOULD_SIGNALS = ([f"mould.position.{c}" for c in XYZ] + [f"mould.quaternion.{c}"
 WRENCH_SIGNALS = [f"wrench.force.{c}" for c in XYZ] + [f"wrench.torque.{c}" for c in XYZ]
 TWIST_SIGNALS = [f"mould.velocity.{c}" for c in XYZ] + [f"mould.angular_velocity.{c}" for c in XYZ]
 
-#: PowderDEM wall interpolation that matches each scheme (docs/master.md)
-INTERPOLATION = {"jacobi": "constant_acceleration", "gauss_seidel_powder_first": "constant_acceleration",
-                 "gauss_seidel_robot_first": "hermite", "iterative": "hermite"}
-
-
 def series_layout() -> tuple[dict[str, list[str]], dict[str, str]]:
     """results.h5 dataset -> the variables it stacks, and dataset -> frame."""
     j = range(1, 7)
@@ -101,36 +96,25 @@ def ensure_fmus(fmu_dir: str | Path) -> dict[str, Path]:
     return out
 
 
-def algorithm_for(sc: Scenario):
-    from robomould.master.cosim.coupling import GaussSeidel, Iterative, Jacobi
-    name, ex = sc.cosim.algorithm, sc.cosim.extrapolation
-    if name == "jacobi":
-        return Jacobi(extrapolation=ex)
-    if name == "gauss_seidel_robot_first":
-        return GaussSeidel(order=["robot", "powder"], extrapolation=ex)
-    if name == "gauss_seidel_powder_first":
-        return GaussSeidel(order=["powder", "robot"], extrapolation=ex)
-    return Iterative(extrapolation=ex)
-
-
-def interval_for(sc: Scenario):
-    from robomould.master.cosim.coupling import Adaptive
-    c = sc.cosim
-    if not c.adaptive:
-        return c.coupling_interval_s
-    return Adaptive(initial=c.coupling_interval_s, tolerance=c.adaptive_tolerance_j, h_min=c.min_interval_s,
-                    h_max=c.max_interval_s)
+def powder_interpolation(scheme, robot: str = "robot", powder: str = "powder") -> str:
+    """PowderDEM's wall interpolation that matches ``scheme``: "hermite" where the powder's
+    inputs are the robot's end-of-step values (the end pose and twist are known: Gauss-Seidel
+    robot first, iterative), "constant_acceleration" where they are extrapolated from the step
+    start (Jacobi, Gauss-Seidel powder first)."""
+    return "hermite" if scheme.inputs_at_step_end(powder, [robot]) else "constant_acceleration"
 
 
 def build_system(sc: Scenario, fmus: dict[str, Path], powder_file: str | Path, *, one_way: bool = False):
-    """The robomould System: both FMUs with the scenario's parameters, all connections and the
-    power bond.  ``one_way``: the robot ignores the wrench (for comparison studies)."""
+    """The robomould System, its coupling scheme and interval (the scenario's, through
+    ``scheme_from_scenario``): both FMUs with the scenario's parameters, all connections and
+    the power bond.  ``one_way``: the robot ignores the wrench (for comparison studies)."""
     from robomould.fmus.params import start_values
-    from robomould.master.cosim.system import System
+    from robomould.master.cosim import System, scheme_from_scenario
+    scheme, interval = scheme_from_scenario(sc.cosim, robot="robot", powder="powder")
     system = System()
     rp = start_values(sc, "RobotArm")
     pp = start_values(sc, "PowderDEM")
-    pp["interpolation"] = INTERPOLATION[sc.cosim.algorithm]
+    pp["interpolation"] = powder_interpolation(scheme)
     pp["results.file"] = str(powder_file)
     # cumulative wall-contact maps about every second, the last one exactly at the end time
     end = sc.end_time_s()
@@ -138,7 +122,7 @@ def build_system(sc: Scenario, fmus: dict[str, Path], powder_file: str | Path, *
     system.add_fmu("robot", fmus["RobotArm"], parameters=rp)
     system.add_fmu("powder", fmus["PowderDEM"], parameters=pp)
     connect_robomould(system, one_way=one_way)
-    return system
+    return system, scheme, interval
 
 
 def connect_robomould(system, robot: str = "robot", powder: str = "powder", *, one_way: bool = False) -> None:
@@ -218,14 +202,14 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, resume: bool = Fals
             raise UserError(f"--resume: the scenario differs from the one of the checkpoint in {str(out)!r}")
     (out / "scenario.toml").write_text(scenario.to_toml())
     fmus = ensure_fmus(fmu_dir or out / "fmus")
-    system = build_system(scenario, fmus, (out / "powder.h5").resolve(), one_way=one_way)
+    system, scheme, interval = build_system(scenario, fmus, (out / "powder.h5").resolve(), one_way=one_way)
     layout, frames = series_layout()
     writer = HDF5Writer(out / "results.h5", layout, interval=scenario.cosim.output_interval_s, frames=frames,
                         scenario_toml=scenario.to_toml())
     ckpt = Checkpointer(ckpt_path, scenario, writer)
     end = scenario.end_time_s()
     t0 = time.perf_counter()
-    result = system.run(algorithm_for(scenario), interval_for(scenario), end, observers=[writer],
+    result = system.run(scheme, interval, end, observers=[writer],
                         progress=Progress(progress), checkpoint=ckpt, checkpoint_interval=
                         scenario.cosim.checkpoint_interval_s, resume_state=resume_state and resume_state["master"])
     wall = time.perf_counter() - t0
