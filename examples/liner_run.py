@@ -17,8 +17,7 @@ import numpy as np
 
 from robomould.fmus.params import start_values  # noqa: E402
 from robomould.master.cli.run_cmd import parse_sets  # noqa: E402
-from robomould.master.cosim.system import GaussSeidel, System  # noqa: E402
-from robomould.master.cosim.observers import MemoryObserver  # noqa: E402
+from robomould.master.cosim import GaussSeidel, MemoryObserver, System  # noqa: E402
 from robomould.master.job.run import WRENCH_SIGNALS, connect_robomould, ensure_fmus  # noqa: E402
 from robomould.scenario.schema import Scenario  # noqa: E402
 

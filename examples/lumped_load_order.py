@@ -18,8 +18,7 @@ import numpy as np
 
 from robomould.fmus.build import build_fmu  # noqa: E402
 from robomould.fmus.params import start_values  # noqa: E402
-from robomould.master.cosim.system import Jacobi, System  # noqa: E402
-from robomould.master.cosim.observers import MemoryObserver  # noqa: E402
+from robomould.master.cosim import Jacobi, MemoryObserver, System  # noqa: E402
 from robomould.master.job.run import connect_robomould  # noqa: E402
 from robomould.scenario.schema import Scenario  # noqa: E402
 

@@ -16,8 +16,7 @@ import numpy as np
 
 from robomould.fmus.build import build_fmu  # noqa: E402
 from robomould.fmus.oscillator import exact_solution  # noqa: E402
-from robomould.master.cosim.system import Jacobi, System  # noqa: E402
-from robomould.master.cosim.observers import HDF5Writer, MemoryObserver  # noqa: E402
+from robomould.master.cosim import HDF5Writer, Jacobi, MemoryObserver, System  # noqa: E402
 
 
 def main(argv=None) -> int:

@@ -230,3 +230,14 @@ def test_new_scheme_has_the_order_its_connections_give(linear_first):
     c, _ = errors(s, LinearFirstGaussSeidel(order), 0.01)
     d, _ = errors(oscillator_system(approx_fc="linear"), GaussSeidel(order), 0.01)
     assert np.array_equal(c, d)
+
+
+def test_saved_master_state_names_no_module_of_ours():
+    """The master state in a checkpoint is plain Python and numpy: moving a class between
+    modules cannot make a saved checkpoint unreadable."""
+    import pickle
+    saved = []
+    oscillator_system(bond=True).run(Iterative(extrapolation="linear"), interval=0.01, end=0.1,
+                                     checkpoint=lambda st: saved.append(st), checkpoint_interval=0.05)
+    assert saved and b"robomould" not in pickle.dumps(saved[-1]["coupling"])
+    assert saved[-1]["coupling"]["stats"]["steps"] == 5
