@@ -88,7 +88,8 @@ def test_scenario_defaults_are_the_schemas():
     assert Iterative() == alg and Jacobi().extrapolation == cosim["extrapolation"].default
     alg, ival = scheme_from_scenario({"adaptive": True})
     assert type(alg) is Jacobi
-    assert ival == Adaptive(initial=cosim["coupling_interval_s"].default, tolerance=cosim["adaptive_tolerance_j"].default,
+    assert ival == Adaptive(initial=cosim["coupling_interval_s"].default,
+                            tolerance=cosim["adaptive_tolerance_j"].default,
                             h_min=cosim["min_interval_s"].default, h_max=cosim["max_interval_s"].default)
 
 

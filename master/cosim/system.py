@@ -21,7 +21,6 @@ See docs/master.md.
 """
 from __future__ import annotations
 
-import math
 import time as _time
 from dataclasses import dataclass
 from pathlib import Path
