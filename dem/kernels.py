@@ -372,13 +372,16 @@ def run_steps(k0, check_first, poses, x, v, om, f, tq, radius, mass, inertia, ps
               whist, wreg, wd2, wq, verts, tri_v, tri_n, tri_wall, tri_mu, tri_edges, edge_tris, edge_owner,
               vert_owner, vt_start, vt_idx, const, dt, bounds, span, fbuf, tbuf, wbuf, fimp, fflag, ftouch, ncnt, gvec,
               x_ref,
-              poses_ref, disp2, skin2, face_impulse, face_time, wrench_step, wsum, wins):
+              poses_ref, disp2, skin2, face_impulse, face_time, wrench_step, wsum, wins, wwork):
     """Sub-steps k0, k0+1, ... of one advance (poses (n_sub, n_walls, 18) at every sub-step time),
     each: forces at poses[k], wall reduction, wsum += wrench, kick/drift to the next sub-step
     (the last one only half-kicks).  All in compiled code: no Python per step.
 
     wins (3,) accumulates the window sums of the kinetic energy at the synchronised velocities
     of each sub-step's force time, and of the particle-particle and particle-wall contact counts.
+    wwork (n_walls,) accumulates each wall's work sum_k (F_k . v_k + T_k . omega_k) dt: the
+    wrench of sub-step k (on the wall, about its M origin) times the wall twist of the same
+    pose (columns 12:18 of poses[k]), i.e. the rectangle rule at the force times.
 
     Stops before step k when the lists need a rebuild (some particle moved more than skin/2
     since the last build, disp2 from the preceding kick_drift) and returns k; returns n_sub
@@ -401,6 +404,11 @@ def run_steps(k0, check_first, poses, x, v, om, f, tq, radius, mass, inertia, ps
         for w in range(wsum.shape[0]):
             for d in range(6):
                 wsum[w, d] += wrench_step[w, d]
+        for w in range(pk.shape[0]):  # (wrench_step has a row even with no walls: loop over the poses)
+            pw = 0.0
+            for d in range(6):
+                pw += wrench_step[w, d] * pk[w, 12 + d]
+            wwork[w] += pw * dt
         npp = 0
         npw = 0
         for c in range(ncnt.shape[0]):

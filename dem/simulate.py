@@ -5,13 +5,20 @@
     sim.advance(h, WallTrajectory.constant_acceleration(t0, h, p, q, v, w, a, alpha))
     sim.wrench_end, sim.wrench_mean, sim.kinetic_energy, sim.n_contacts, wall.face_impulse
     sim.kinetic_energy_mean, sim.n_contacts_mean          # window means over the last advance
+    sim.wall_work                                         # work on the walls over the last advance
+
+Setting up a bed in a placed mould: ``sim.place_walls(p, q)`` then
+``sim.fill_and_settle(mass, seed, min_time)`` (or ``fill`` and ``settle`` apart).
 
 ``advance(h)`` takes N = ceil(h / dt) equal sub-steps of h/N (<= the parameter step), the wall
 pose/twist evaluated at every sub-step time.  Wrenches are the force and torque the particles
 exert on the walls about each wall's M origin, world axes (sum over walls for ``wrench_*``).
 Window means (``*_mean``) average the N sub-steps of the last advance, each taken at its force
 time: the kinetic energy at the synchronised velocities v_{k-1/2} + dt/2 a_k, the contact counts
-of the force pass.  End values (``wrench_end``, ``kinetic_energy``, ``n_contacts``) are at t0 + h.
+of the force pass.  The window integral ``wall_work`` = sum_k (F_k . v_k + T_k . omega_k) dt is
+the work the particles did on the walls over the advance, F_k, T_k the wrench of sub-step k and
+v_k, omega_k the wall's twist at that sub-step's force time (the work into the powder is its
+negative).  End values (``wrench_end``, ``kinetic_energy``, ``n_contacts``) are at t0 + h.
 """
 from __future__ import annotations
 
@@ -56,6 +63,7 @@ class DemSim:
         nw = len(self.walls)
         self.wall_wrench_end = np.zeros((nw, 6))
         self.wall_wrench_mean = np.zeros((nw, 6))
+        self.wall_work_window = np.zeros(nw)
         self.n_rebuilds = 0
         self.n_contacts = (0, 0)
         self.kinetic_energy_mean = 0.0
@@ -72,6 +80,62 @@ class DemSim:
 
     def get_state(self) -> DemState:
         return self.state.copy()
+
+    # the outputs of the last advance (window means and integrals, end values): not part of
+    # DemState, which describes the particles and walls; a caller that restores a state and
+    # wants the outputs of the step that led to it saves these too
+    _WINDOW = ("wall_wrench_end", "wall_wrench_mean", "wall_work_window", "n_contacts", "kinetic_energy_mean",
+               "n_contacts_mean")
+
+    def window_outputs(self) -> dict:
+        """The outputs of the last advance (copies), for :meth:`set_window_outputs`."""
+        return {k: (getattr(self, k).copy() if isinstance(getattr(self, k), np.ndarray) else getattr(self, k))
+                for k in self._WINDOW}
+
+    def set_window_outputs(self, values: dict) -> None:
+        """Restore what :meth:`window_outputs` returned (after :meth:`set_state` of the same point)."""
+        for k in self._WINDOW:
+            v = values[k]
+            setattr(self, k, np.array(v, dtype=float) if isinstance(v, np.ndarray) else v)
+
+    @property
+    def seed(self) -> int:
+        """Seed of :meth:`fill` when none is given (kept in the state: a restored state restores it)."""
+        return int(self.state.seed)
+
+    @seed.setter
+    def seed(self, value: int) -> None:
+        self.state.seed = int(value)
+
+    def place_walls(self, p, q, v=None, omega=None) -> None:
+        """Put the walls at pose (p, q) with twist (v, omega) [default 0], instantly.
+
+        p (3,) [m], q (4,) unit quaternion (w, x, y, z), v (3,) [m/s], omega (3,) [rad/s], world
+        axes, or one row per wall ((n_walls, 3) ...).  When the pose changes, the neighbour lists
+        are rebuilt and the stored forces (the first half-kick of the next advance) recomputed at
+        the new pose, the contact history untouched.  On an unchanged pose only the twist is
+        stored: the stored forces stay (a twist takes effect from the next force pass).  Nothing
+        moves in between: place walls before filling, or where the particles clear the move."""
+        nw = len(self.walls)
+        z = np.zeros((nw, 3))
+        try:
+            rows = [np.broadcast_to(np.asarray(a, dtype=float), (nw, k)) if a is not None else z
+                    for a, k in ((p, 3), (q, 4), (v, 3), (omega, 3))]
+        except ValueError:
+            raise DemInputError(f"place_walls: p (3,), q (4,), v (3,), omega (3,) or one row per wall "
+                                f"({nw} walls) expected, got p = {p!r}, q = {q!r}") from None
+        pose = pose_array(*rows)
+        if not np.all(np.isfinite(pose)):
+            raise DemInputError(f"place_walls: pose/twist must be finite, got p = {p!r}, q = {q!r}")
+        st = self.state
+        if np.array_equal(pose[:, :12], st.wall_pose[:, :12]):
+            st.wall_pose = pose
+            return
+        st.wall_pose = pose
+        st.wall_pose_ref = pose.copy()
+        st.lists_valid = False
+        st.forces_valid = False
+        self.set_state(st)
 
     def set_state(self, state: DemState) -> None:
         st = state.copy()
@@ -203,6 +267,7 @@ class DemSim:
         skin2 = (0.5 * self.skin) ** 2
         wsum = np.zeros_like(self._wrench_step)
         wins = np.zeros(3)
+        wwork = np.zeros(len(self.walls))
         g = self._g
         # first half kick with the stored forces, drift, displacement w.r.t. the first sub-step's poses
         kick_drift(st.x, st.v, st.omega, st.force, st.torque, st.mass, st.inertia, self._fbuf, self._tbuf, g,
@@ -218,7 +283,7 @@ class DemSim:
                           wp["vt_idx"], self._const, dt, self._bounds, self._span, self._fbuf, self._tbuf,
                           self._wbuf, self._fimp, self._fflag, self._ftouch, self._ncnt, g, st.x_ref,
                           st.wall_pose_ref, self._disp2, skin2, st.face_impulse, st.face_contact_time, self._wrench_step, wsum,
-                          wins)
+                          wins, wwork)
             if k < n:  # lists out of date before sub-step k: rebuild at its poses, then go on
                 st.wall_pose = poses[k]
                 self._rebuild()
@@ -233,6 +298,7 @@ class DemSim:
         self.n_contacts = (int(self._ncnt[:, 0].sum()), int(self._ncnt[:, 1].sum()))
         self.kinetic_energy_mean = float(wins[0] / n)
         self.n_contacts_mean = (float(wins[1] / n), float(wins[2] / n))
+        self.wall_work_window = wwork
         self.last_dt = dt
         return self
 
@@ -252,12 +318,27 @@ class DemSim:
         return self.wall_wrench_mean.sum(axis=0) if len(self.walls) else np.zeros(6)
 
     @property
+    def wall_work(self) -> float:
+        """Work the particles did on all walls over the last advance, sum_k (F_k . v_k + T_k . omega_k) dt
+        [J] (module docstring); the work into the powder through the walls is its negative."""
+        return float(self.wall_work_window.sum())
+
+    @property
     def kinetic_energy(self) -> float:
         return self.state.kinetic_energy()
 
     @property
     def time(self) -> float:
+        """The clock [s]: advance(h) moves it by h (t0 + h, never accumulated in sub-steps)."""
         return self.state.t
+
+    @time.setter
+    def time(self, t: float) -> None:
+        """Set the clock (e.g. to a master's tick time before a step); nothing else changes:
+        wall trajectories are sampled at clock + sub-step offsets."""
+        if not math.isfinite(t):
+            raise DemInputError(f"time = {t!r} s: must be finite")
+        self.state.t = float(t)
 
     def face_maps(self) -> dict:
         """Per wall name: {'impulse': (nf,) N s, 'contact_time': (nf,) s}."""
@@ -284,3 +365,14 @@ class DemSim:
         from robomould.dem.fill import settle
         return settle(self, max_time=max_time, check_interval=check_interval, ke_per_weight=ke_per_weight,
                       min_time=min_time)
+
+    def fill_and_settle(self, mass: float, seed: int, min_time: float = 0.0, extra_time: float = 10.0) -> float:
+        """A bed of ``mass`` [kg] in the walls where they stand: :meth:`fill` (seed ``seed``, also
+        kept as :attr:`seed`), then :meth:`settle` with walls at rest for at least ``min_time`` [s]
+        and then until the kinetic-energy criterion, at most ``extra_time`` [s] more (else
+        DemInputError).  Returns the settled time [s], also kept as ``settled_time_s``.  Clock and
+        wall-contact maps run on from the fill: callers that start a run here reset them."""
+        self.seed = seed
+        self.fill(mass=mass, seed=self.seed)
+        self.settled_time_s = self.settle(max_time=min_time + extra_time, min_time=min_time)
+        return self.settled_time_s

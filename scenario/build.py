@@ -3,8 +3,9 @@
 Unit conversion (deg/rpm -> SI) happens here and nowhere else.  ``make_robot`` gives the
 RobotSim of the scenario's robot, mould and motion; ``make_dem`` the DemSim of its powder in
 the (empty) mould: wall = the scenario's [mould] geometry (built-in liner or mould.mesh_path,
-frame M) with particle-wall friction powder.mu_pw, material and options from [powder].  The
-caller places the wall, fills with powder.mass_kg and settles (fmus/powder_dem.py).
+frame M) with particle-wall friction powder.mu_pw, material and options from [powder], fill
+seed powder.seed.  The caller places the wall and fills and settles (DemSim.place_walls,
+DemSim.fill_and_settle; fmus/powder_dem.py).
 """
 from __future__ import annotations
 
@@ -92,7 +93,5 @@ def dem_params(scenario) -> DemParams:
 def make_dem(scenario) -> DemSim:
     params = dem_params(scenario)
     sim = DemSim(params, [MeshWall(mould_mesh(scenario), mu=scenario.powder.mu_pw, name="mould")])
-    st = sim.get_state()
-    st.seed = int(scenario.powder.seed)
-    sim.set_state(st)
+    sim.seed = scenario.powder.seed
     return sim
