@@ -94,7 +94,8 @@ def stand_in_run(scenario, out_dir):
     """Stand-in run: STEPS pair-loop steps (env ROBOMOULD_BENCH_STEPS), then the real thickness
     mapping of a per-face map built from the final particle positions' angles."""
     from robomould.scenario.build import mould_mesh
-    from robomould.master.analysis.thickness import ThicknessResolutionWarning, thickness_tables, write_points_csv
+    from robomould.master.analysis.thickness import write_points_csv
+    from robomould.scenario.thickness import ThicknessResolutionWarning, thickness_tables
     steps = int(os.environ.get("ROBOMOULD_BENCH_STEPS", "100"))
     x, v, f = _state(scenario.powder.seed)
     for _ in range(steps):

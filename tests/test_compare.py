@@ -13,7 +13,8 @@ import pytest
 from robomould.master.cli.main import main
 from robomould.master.analysis.compare import compare, compare_run, load_measured, load_run, to_mould_angle
 from robomould.scenario.errors import UserError
-from robomould.master.analysis.thickness import grid_points, ring_points, write_points_csv
+from robomould.master.analysis.thickness import write_points_csv
+from robomould.scenario.thickness import grid_points, ring_points
 
 L = 0.80
 

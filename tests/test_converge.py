@@ -7,7 +7,8 @@ import pytest
 from robomould.master.studies.converge import ConvergenceStudy, sampling_interval, study, write_table
 from robomould.scenario.errors import UserError
 from robomould.scenario.schema import Scenario
-from robomould.master.analysis.thickness import ring_points, write_points_csv
+from robomould.master.analysis.thickness import write_points_csv
+from robomould.scenario.thickness import ring_points
 
 P, C, NOISE = 2.0, 4.0e2, 1e-3
 

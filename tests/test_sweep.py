@@ -35,7 +35,8 @@ def thick_side_deg(rocking_angle_deg: float) -> float:
 
 def light_run(scenario, out_dir):
     from robomould.scenario.build import mould_mesh
-    from robomould.master.analysis.thickness import ThicknessResolutionWarning, thickness_tables, write_points_csv
+    from robomould.master.analysis.thickness import write_points_csv
+    from robomould.scenario.thickness import ThicknessResolutionWarning, thickness_tables
     out = Path(out_dir)
     with open(out / "calls.txt", "a") as fh:
         fh.write(f"{os.getpid()}\n")
@@ -99,7 +100,7 @@ def test_local_cluster_sweep_failure_retry_resume_and_measured(tmp_path, capsys)
     meas = tmp_path / "measured"
     meas.mkdir()
     # a part measured from its mark at the field's thick side for angle 40 -> right zones
-    from robomould.master.analysis.thickness import grid_points
+    from robomould.scenario.thickness import grid_points
     g = grid_points(0.80)
     t = 3.0 * (1 + 0.3 * np.cos(np.radians(g.angle_deg - thick_side_deg(40.0))))
     (meas / "rocking_angle_deg=40.csv").write_text(

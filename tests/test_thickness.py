@@ -17,9 +17,9 @@ import trimesh
 
 from robomould.dem.geometry import liner_mesh
 from robomould.scenario.errors import UserError
-from robomould.master.analysis.thickness import (Points, ThicknessResolutionWarning, _sub_centroids, grid_points,
-                              profile_zones, read_points_csv, relative_thickness, ring_points,
-                              thickness_metrics, thickness_tables, write_points_csv)
+from robomould.master.analysis.thickness import profile_zones, read_points_csv, thickness_metrics, write_points_csv
+from robomould.scenario.thickness import (Points, ThicknessResolutionWarning, _sub_centroids, grid_points,
+                                          relative_thickness, ring_points, thickness_tables)
 
 R, L, SIGMA = 0.16, 0.80, 0.03
 PHI = 0.7  # rad, direction of the thick side of the test field

@@ -30,7 +30,8 @@ import numpy as np
 
 from robomould.scenario.errors import UserError
 from robomould.scenario.schema import Scenario, ScenarioError
-from robomould.master.analysis.thickness import Points, circumference_profile, profile_zones, read_points_csv
+from robomould.master.analysis.thickness import circumference_profile, profile_zones, read_points_csv
+from robomould.scenario.thickness import Points
 
 __all__ = ["SimulatedRun", "load_run", "load_measured", "to_mould_angle", "Comparison", "compare",
            "best_alignment", "compare_run", "write_comparison"]

@@ -19,7 +19,7 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt  # noqa: E402
 import numpy as np  # noqa: E402
 
-from robomould.master.analysis.thickness import Points  # noqa: E402
+from robomould.scenario.thickness import Points  # noqa: E402
 
 __all__ = ["as_grid", "heatmap", "profiles", "heatmap_grid_figure", "profiles_figure", "save"]
 
