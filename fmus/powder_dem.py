@@ -1,8 +1,9 @@
 """PowderDEM: the DEM powder in the moving mould as an FMI 2.0 co-simulation slave (thin adapter).
 
-The physics is dem.simulate.DemSim (built from the scenario by master.dem_setup.make_dem);
-this module only maps FMI variables to it, moves the mould wall between communication
-points, integrates the interface work and streams the results file.
+The physics is dem.simulate.DemSim (built from the scenario by scenario.build.make_dem, bed
+set up by DemSim.place_walls and DemSim.fill_and_settle); this module only maps FMI variables
+to it, moves the mould wall between communication points, sums the interface work and
+streams the results file (scenario.h5series.ResultsFile).
 
 Inputs (world axes, docs/conventions.md): ``mould.position.{x,y,z}`` [m],
 ``mould.quaternion.{w,x,y,z}`` (scalar first), ``mould.velocity.*`` [m/s],
@@ -31,23 +32,22 @@ Outputs: ``wrench.force.*`` / ``wrench.torque.*`` the wrench on the mould (F, T 
 origin, world axes) averaged over the sub-steps of the last step (connect this one),
 ``wrench_end.*`` its value at the step's end, ``kinetic_energy`` and ``contacts.*`` at the step's
 end, ``kinetic_energy_mean`` and ``contacts_mean.*`` their means over the step's sub-steps,
-``interface_work`` = -int (F.v + T.omega) dt into the powder with the mean wrench and the
-mean wall twist over the sub-steps (h F_mean . twist_mean per step), and
-``ring.contact_<deg>`` the relative wall contact (master.thickness: compressive normal
-impulse per m^2, kernel average, normalised by the ring mean; 0 before any contact) at the
-36 mid-section ring points.
+``interface_work`` = -int (F.v + T.omega) dt the work into the powder through the mould, the
+sub-step sum of the wall wrench times the wall twist at each sub-step's force time
+(DemSim.wall_work), and ``ring.contact_<deg>`` the relative wall contact
+(scenario.thickness: compressive normal impulse per m^2, kernel average, normalised by the
+ring mean; 0 before any contact) at the 36 mid-section ring points.
 
-Results file (``results.file``, HDF5, flushed at each write): per accepted step
-``steps/*``; the cumulative per-face wall-contact map every ``results.map_interval``
+Results file (``results.file``, HDF5): per accepted step ``steps/*`` (written in blocks of
+STEP_BLOCK rows); the cumulative per-face wall-contact map every ``results.map_interval``
 (``wall_contact/*``, with ``mesh/*``); particle snapshots every
-``results.snapshot_interval`` (0 = none).  The row counts are part of the FMU state: a
+``results.snapshot_interval`` (0 = none).  Flushed with every map and snapshot, at least every
+FLUSH_S seconds of wall time and at terminate.  The row counts are part of the FMU state: a
 restored state truncates the file to its rows, so a rolled-back step is written once.
 """
 from __future__ import annotations
 
-import math
 import os
-import time
 import warnings
 from pathlib import Path
 
@@ -67,33 +67,20 @@ QUAT_TOL = 1e-3  # |q| may differ from 1 by this much (host interpolation); reno
 
 
 def ring_names() -> list[str]:
-    from robomould.master.analysis.thickness import ring_points
+    from robomould.scenario.thickness import ring_points
     return [f"ring.contact_{int(round(a)):03d}" for a in ring_points().angle_deg]
 
 
-def _pose_row(p, q, v, w):
-    from robomould.dem.motion import pose_array
-    return pose_array(np.asarray(p, float), np.asarray(q, float), np.asarray(v, float), np.asarray(w, float))
-
-
 def make_powder_sim(scenario, pose):
-    """DemSim of the scenario's powder and mould (master.dem_setup.make_dem) with the wall at
+    """DemSim of the scenario's powder and mould (scenario.build.make_dem) with the wall at
     ``pose`` = (p, q), filled (powder.mass_kg, powder.seed) and settled there (walls at rest, at
     least cosim.settle_time_s, then until DemSim.settle's kinetic-energy criterion, at most 10 s
-    more); clock and contact maps not yet reset."""
+    more: DemSim.fill_and_settle); clock and contact maps not yet reset."""
     from robomould.scenario.build import make_dem
     p, q = pose
     sim = make_dem(scenario)
-    st = sim.get_state()
-    st.wall_pose = _pose_row(p, q, np.zeros(3), np.zeros(3))[None, :].copy()
-    st.wall_pose_ref = st.wall_pose.copy()
-    st.lists_valid = False
-    st.forces_valid = False
-    st.seed = int(scenario.powder.seed)
-    sim.set_state(st)
-    sim.fill(mass=scenario.powder.mass_kg, seed=int(scenario.powder.seed))
-    settle = float(scenario.cosim.settle_time_s)
-    sim.settled_time_s = sim.settle(max_time=settle + 10.0, min_time=settle)
+    sim.place_walls(p, q)
+    sim.fill_and_settle(scenario.powder.mass_kg, scenario.powder.seed, min_time=float(scenario.cosim.settle_time_s))
     return sim
 
 
@@ -116,7 +103,7 @@ class PowderDEM(RobomouldSlave):
                               "(0 = every step)")
         self.real("results.snapshot_interval", causality="parameter", unit="s", start=0.0, lo=0.0, hi=1e6,
                   description="Simulated time between particle snapshots in the results file (0 = none)")
-        from robomould.master.analysis.thickness import DEFAULT_KERNEL_RADIUS_M
+        from robomould.scenario.thickness import DEFAULT_KERNEL_RADIUS_M
         self.real("ring.kernel_radius", causality="parameter", unit="m", start=DEFAULT_KERNEL_RADIUS_M,
                   lo=1e-4, hi=1.0, description="Kernel radius of the wall-contact average at the ring points")
 
@@ -172,9 +159,8 @@ class PowderDEM(RobomouldSlave):
             vr = next(vr for vr, v in self.vars.items() if v.name == n)
             self.vars[vr].getter = (lambda n=n: self._ring_value(n))
         self.sim = None
-        self._h5 = None
-        self._last_flush = 0.0
-        self._step_rows: list[dict] = []
+        self._out = None  # the results file (scenario.h5series.ResultsFile), opened at the first record
+        self._tables: dict = {}
 
     # ------------------------------------------------------------------ inputs
     def _inputs(self):
@@ -212,10 +198,10 @@ class PowderDEM(RobomouldSlave):
             raise ValueError(f"initial inputs: {e}") from None
         self.sim = make_powder_sim(self.scenario, (p, q))
         st = self.sim.state
-        st.t = float(t0)
+        self.sim.time = float(t0)
         self.sim.reset_face_maps()
-        # the wall's own state (pose + twist) = the initial inputs
-        st.wall_pose = _pose_row(p, q, v, w)[None, :].copy()
+        # the wall's own state (pose + twist) = the initial inputs (the pose is where it settled)
+        self.sim.place_walls(p, q, v, w)
         self._wall = np.concatenate([p, q, v, w])
         self._t0 = float(t0)
         self._pos = {"steps": 0, "maps": 0, "snaps": 0}
@@ -275,23 +261,20 @@ class PowderDEM(RobomouldSlave):
         sim = self.sim
         inputs = self._inputs()
         traj = self.trajectory(t, h, inputs)
-        sim.state.t = float(t)  # the master's tick time, never accumulated here
-        n = max(1, int(math.ceil(h / sim.dt * (1.0 - 1e-12))))
-        times = t + (h / n) * np.arange(1, n + 1)
-        _, _, tv, tw = traj.sample(times)
+        sim.time = float(t)  # the master's tick time, never accumulated here
         sim.advance(h, traj)
         wm = sim.wrench_mean
         if not (np.all(np.isfinite(wm)) and np.all(np.isfinite(sim.state.x))):
             raise FloatingPointError(f"DEM state not finite after the step (wrench {wm.tolist()}); time step "
                                      f"{sim.dt:.3g} s too large for the contact stiffness or the wall motion?")
         self._write_outputs(wm, 0.0)
-        self["interface_work"] -= h * float(wm[:3] @ tv.mean(axis=0) + wm[3:] @ tw.mean(axis=0))
+        self["interface_work"] -= sim.wall_work
         if self["interpolation"] == "hermite":  # the path ends on the inputs: keep them exactly
             self._wall = np.concatenate(inputs[:4])
         else:
             pe, qe, ve, we = (x[0] for x in traj.sample(np.array([t + h])))
             self._wall = np.concatenate([pe, qe / np.linalg.norm(qe), ve, we])
-        sim.state.t = float(t + h)
+        sim.time = float(t + h)
         self._record(t + h)
 
     # ------------------------------------------------------------------ ring output
@@ -304,41 +287,30 @@ class PowderDEM(RobomouldSlave):
         return float(self._ring_cache[1][self._ring.index(name)])
 
     def _ring_values(self) -> np.ndarray:
-        """master.thickness.relative_thickness of the face impulse at the ring points, through its
-        linear operator (built once: the map is linear in the face values, so a read costs one
-        sparse product instead of a new quadrature; tests compare it with relative_thickness)."""
+        """scenario.thickness's relative thickness of the face impulse at the ring points, through
+        its KernelMap (built once: the map is linear in the face values, so a read costs one
+        sparse product)."""
         imp = self.sim.state.face_impulse
         if not np.any(imp > 0):
             return np.zeros(len(self._ring))
         try:
             if getattr(self, "_ring_op", None) is None:
-                self._ring_op = self._ring_operator()
-            w, den = self._ring_op
-            h = (w @ imp) / den
+                self._ring_op = self._ring_map()
+            h = self._ring_op.apply(imp, "face_impulse")
             return h / float(np.mean(h))
         except Exception as e:  # a getter must not raise: report and give NaN
             self.log(f"{self.instance_name}: ring wall contact: {e}", status=_status("warning"))
             return np.full(len(self._ring), np.nan)
 
-    def _ring_operator(self):
-        from scipy.sparse import coo_matrix
-        from scipy.spatial import cKDTree
-
-        from robomould.master.analysis import thickness as th
-        v, f = np.asarray(self._mesh.vertices, float), np.asarray(self._mesh.faces, np.int64)
-        tri = v[f]
-        area = th._face_areas(tri)
-        sigma = float(self["ring.kernel_radius"])
-        pos = th.ring_points().wall_positions(self.scenario.mould.liner_radius_m)
-        qp, qf, qfrac = th._quadrature(tri, sigma / th.SUBDIVISION_PER_SIGMA)
-        d = cKDTree(pos).sparse_distance_matrix(cKDTree(qp), th.TRUNCATION_SIGMAS * sigma, output_type="coo_matrix")
-        k = np.exp(-0.5 * (d.data / sigma) ** 2) * qfrac[d.col]
-        w = coo_matrix((k, (d.row, qf[d.col])), shape=(len(pos), len(f))).tocsr()
-        den = np.bincount(d.row, weights=k * area[qf[d.col]], minlength=len(pos))
-        if np.any(den <= 0):
-            raise ValueError("a ring point has no mould face within 3 kernel radii: is the mesh in frame M, "
-                             "with mould.liner_radius its cylinder radius?")
-        return w, den
+    def _ring_map(self):
+        from robomould.scenario.thickness import KernelMap, ring_points
+        pos = ring_points().wall_positions(self.scenario.mould.liner_radius_m)
+        with warnings.catch_warnings(record=True) as caught:  # a coarse mesh: say so once, in the log
+            warnings.simplefilter("always")
+            op = KernelMap((self._mesh.vertices, self._mesh.faces), pos, float(self["ring.kernel_radius"]))
+        for w in caught:
+            self.log(f"{self.instance_name}: ring wall contact: {w.message}", status=_status("warning"))
+        return op
 
     # ------------------------------------------------------------------ results file
     def _due(self, t_end, interval, rows):
@@ -347,177 +319,127 @@ class PowderDEM(RobomouldSlave):
         return t_end - self._t0 >= (rows + 1) * interval * (1.0 - 1e-9)
 
     def _record(self, t_end):
-        if not self["results.file"]:
-            self._pos["steps"] += 1
-            return
-        f = self._file()
-        sim = self.sim
-        st = sim.state
-        row = {"time": t_end, "wrench_mean": sim.wrench_mean, "wrench_end": sim.wrench_end,
-               "kinetic_energy": sim.kinetic_energy, "contacts": np.array(sim.n_contacts, dtype=np.int64),
-               "kinetic_energy_mean": sim.kinetic_energy_mean, "contacts_mean": np.array(sim.n_contacts_mean),
-               "interface_work": self["interface_work"], "mould_pose": self._wall[:7]}
-        # per-step rows are buffered and written in blocks: one resize per dataset and block
-        self._step_rows.append({k: np.array(v, copy=True) for k, v in row.items()})
-        self._pos["steps"] += 1
-        if self._due(t_end, self["results.map_interval"], self._pos["maps"]):
-            _append(f["wall_contact"], self._pos["maps"],
-                    {"time": t_end, "face_impulse": st.face_impulse, "face_contact_time": st.face_contact_time})
-            self._pos["maps"] += 1
-            wrote_map = True
-        else:
-            wrote_map = False
+        """Count (the counts are state: they schedule the maps and snapshots) and write the rows of
+        the step that ended at t_end."""
+        if self["results.file"] and self._out is None:
+            self._open_file()
+        sim, st, pos = self.sim, self.sim.state, self._pos
+        rows = {"steps": {"time": t_end, "wrench_mean": sim.wrench_mean, "wrench_end": sim.wrench_end,
+                          "kinetic_energy": sim.kinetic_energy, "contacts": np.array(sim.n_contacts, dtype=np.int64),
+                          "kinetic_energy_mean": sim.kinetic_energy_mean,
+                          "contacts_mean": np.array(sim.n_contacts_mean), "interface_work": self["interface_work"],
+                          "mould_pose": self._wall[:7]}}
+        if self._due(t_end, self["results.map_interval"], pos["maps"]):
+            rows["maps"] = {"time": t_end, "face_impulse": st.face_impulse, "face_contact_time": st.face_contact_time}
         snap = self["results.snapshot_interval"]
-        if snap > 0 and self._due(t_end, snap, self._pos["snaps"]):
-            _append(f["snapshots"], self._pos["snaps"], {"time": t_end, "x": st.x, "v": st.v, "omega": st.omega})
-            self._pos["snaps"] += 1
-            wrote_map = True
-        # a flush per 2 ms step cost more than the step's own HDF5 writes: flush with every map or
-        # snapshot and at least every FLUSH_S seconds of wall time (and at terminate)
-        now = time.monotonic()
-        if wrote_map or now - self._last_flush > FLUSH_S:
-            self._write_step_rows()
-            f.flush()
-            self._last_flush = now
-        elif len(self._step_rows) >= STEP_BLOCK:
-            self._write_step_rows()
+        if snap > 0 and self._due(t_end, snap, pos["snaps"]):
+            rows["snaps"] = {"time": t_end, "x": st.x, "v": st.v, "omega": st.omega}
+        for key, row in rows.items():
+            pos[key] += 1
+            if self._out is not None:
+                self._tables[key].append(row)
+        if self._out is not None:
+            self._out.tick()
 
-    def _write_step_rows(self):
-        """Write the buffered per-step rows (they end at row self._pos['steps'])."""
-        rows, self._step_rows = self._step_rows, []
-        if not rows or self._h5 is None:
-            return
-        g = self._h5["steps"]
-        n1 = self._pos["steps"]
-        n0 = n1 - len(rows)
-        for k in rows[0]:
-            ds = g[k]
-            ds.resize(n1, axis=0)
-            ds[n0:n1] = np.stack([r[k] for r in rows])
-
-    def _file(self):
-        import h5py
-        if self._h5 is not None:
-            return self._h5
+    def _open_file(self):
+        """A new results file at the start; after a restored state (e.g. a resumed run) the file the
+        state belongs to, cut to the state's row counts."""
+        from robomould.scenario.h5series import ResultsFile
         path = self["results.file"]
         if all(v == 0 for v in self._pos.values()):
-            self._h5 = self._create(h5py.File(path, "w"))
-        else:  # a restored state (e.g. a resumed run): continue the file the state belongs to
-            if not Path(path).is_file():
-                raise FileNotFoundError(f"results.file {path!r}: the restored state has {self._pos} rows written "
-                                        "but the file does not exist")
-            self._h5 = h5py.File(path, "r+")
-            self._truncate()
-        return self._h5
+            self._out = ResultsFile(path, "w", flush_s=FLUSH_S)
+            self._create()
+            return
+        if not Path(path).is_file():
+            raise FileNotFoundError(f"results.file {path!r}: the restored state has {self._pos} rows written "
+                                    "but the file does not exist")
+        self._out = ResultsFile(path, "r+", flush_s=FLUSH_S)
+        for key, (grp, cols, block) in self._layout().items():
+            self._tables[key] = self._out.table(grp, names=list(cols), block=block, flush_on_write=key != "steps")
+        self._truncate()
 
-    def _create(self, f):
+    def _layout(self):
+        """{row kind: (group, {name: Column}, block)} of the results file."""
+        from robomould.scenario.h5series import Column as C
+        nf, n = self.sim.n_faces, self.sim.state.n
+        steps = {
+            "time": C((), "s", "-", "end time of each accepted step"),
+            "wrench_mean": C((6,), "N, N m", "world", "(F, T about M's origin) on the mould, step mean"),
+            "wrench_end": C((6,), "N, N m", "world", "(F, T about M's origin) on the mould, step end"),
+            "kinetic_energy": C((), "J", "-", "particle kinetic energy"),
+            "contacts": C((2,), "-", "-", "(particle-particle, particle-wall) contacts", np.int64),
+            "kinetic_energy_mean": C((), "J", "-", "particle kinetic energy, step mean over the sub-steps"),
+            "contacts_mean": C((2,), "-", "-", "(particle-particle, particle-wall) contacts, step mean"),
+            "interface_work": C((), "J", "-", "work into the powder, -int (F.v + T.w) dt over the sub-steps"),
+            "mould_pose": C((7,), "m, -", "world", "wall position and quaternion (w,x,y,z) at the step end")}
+        maps = {
+            "time": C((), "s", "-", "time of each map"),
+            "face_impulse": C((nf,), "N s", "M (mesh faces)",
+                              "compressive normal impulse per face, accumulated since the start time"),
+            "face_contact_time": C((nf,), "s", "M (mesh faces)",
+                                   "time in compressive contact per face, accumulated since the start time")}
+        snaps = {"time": C((), "s", "-", "time of each snapshot")}
+        for name, unit, what in (("x", "m", "positions"), ("v", "m/s", "velocities"),
+                                 ("omega", "rad/s", "angular velocities")):
+            snaps[name] = C((n, 3), unit, "world", f"particle {what}")
+        # per-step rows in blocks (a flush per 2 ms step cost more than the step's own writes);
+        # maps and snapshots at once, each with a flush
+        return {"steps": ("steps", steps, STEP_BLOCK), "maps": ("wall_contact", maps, 1),
+                "snaps": ("snapshots", snaps, 1)}
+
+    def _create(self):
+        from robomould.scenario.h5series import write_const
         from robomould.scenario.provenance import provenance_attrs
-        sim = self.sim
-        nf, n = sim.n_faces, sim.state.n
+        f = self._out.h5
         for k, v in provenance_attrs(self.scenario.to_toml()).items():
             f.attrs[k] = v
         f.attrs["fmu"] = type(self).__name__
         f.attrs["interpolation"] = self["interpolation"]
         f.attrs["start_time"] = self._t0
         m = f.create_group("mesh")
-        _const(m, "vertices", self._mesh.vertices, "m", "(nv, 3)", "M", "mould mesh vertices")
-        _const(m, "faces", np.asarray(self._mesh.faces, dtype=np.int64), "-", "(nf, 3)", "-",
-               "vertex indices of each face (normals into the powder)")
-        _const(m, "face_area", np.asarray(self._mesh.area_faces), "m^2", "(nf,)", "-", "face areas")
-        s = f.create_group("steps")
-        _series(s, "time", (), "s", "-", "end time of each accepted step")
-        _series(s, "wrench_mean", (6,), "N, N m", "world", "(F, T about M's origin) on the mould, step mean")
-        _series(s, "wrench_end", (6,), "N, N m", "world", "(F, T about M's origin) on the mould, step end")
-        _series(s, "kinetic_energy", (), "J", "-", "particle kinetic energy")
-        _series(s, "contacts", (2,), "-", "-", "(particle-particle, particle-wall) contacts", dtype=np.int64)
-        _series(s, "kinetic_energy_mean", (), "J", "-", "particle kinetic energy, step mean over the sub-steps")
-        _series(s, "contacts_mean", (2,), "-", "-", "(particle-particle, particle-wall) contacts, step mean")
-        _series(s, "interface_work", (), "J", "-", "work into the powder, -int (F.v + T.w) dt")
-        _series(s, "mould_pose", (7,), "m, -", "world", "wall position and quaternion (w,x,y,z) at the step end")
-        w = f.create_group("wall_contact")
-        w.attrs["interval_s"] = self["results.map_interval"]
-        _series(w, "time", (), "s", "-", "time of each map")
-        _series(w, "face_impulse", (nf,), "N s", "M (mesh faces)",
-                "compressive normal impulse per face, accumulated since the start time")
-        _series(w, "face_contact_time", (nf,), "s", "M (mesh faces)",
-                "time in compressive contact per face, accumulated since the start time")
-        sn = f.create_group("snapshots")
-        sn.attrs["interval_s"] = self["results.snapshot_interval"]
-        _const(sn, "radius", sim.state.radius, "m", "(n,)", "-", "particle radii")
-        _series(sn, "time", (), "s", "-", "time of each snapshot")
-        for name, unit, what in (("x", "m", "positions"), ("v", "m/s", "velocities"),
-                                 ("omega", "rad/s", "angular velocities")):
-            _series(sn, name, (n, 3), unit, "world", f"particle {what}")
-        f.flush()
-        return f
+        write_const(m, "vertices", self._mesh.vertices, "m", "(nv, 3)", "M", "mould mesh vertices")
+        write_const(m, "faces", np.asarray(self._mesh.faces, dtype=np.int64), "-", "(nf, 3)", "-",
+                    "vertex indices of each face (normals into the powder)")
+        write_const(m, "face_area", np.asarray(self._mesh.area_faces), "m^2", "(nf,)", "-", "face areas")
+        for key, (grp, cols, block) in self._layout().items():
+            self._tables[key] = self._out.table(grp, cols, block=block, flush_on_write=key != "steps")
+        f["wall_contact"].attrs["interval_s"] = self["results.map_interval"]
+        f["snapshots"].attrs["interval_s"] = self["results.snapshot_interval"]
+        write_const(f["snapshots"], "radius", self.sim.state.radius, "m", "(n,)", "-", "particle radii")
+        self._out.flush()
 
     def _truncate(self):
-        f = self._h5
-        for grp, key in (("steps", "steps"), ("wall_contact", "maps"), ("snapshots", "snaps")):
-            rows = self._pos[key]
-            for ds in f[grp].values():
-                if ds.maxshape and ds.maxshape[0] is None:
-                    if ds.shape[0] < rows:
-                        raise ValueError(f"results.file {self['results.file']!r}: {grp}/{ds.name} has "
-                                         f"{ds.shape[0]} rows, the restored state expects {rows}")
-                    ds.resize(rows, axis=0)
-        f.flush()
+        try:
+            self._out.truncate({self._tables[k]: self._pos[k] for k in self._tables})
+        except ValueError as e:
+            raise ValueError(f"results.file {self['results.file']!r}: {e} by the restored state") from None
 
     # ------------------------------------------------------------------ state
     def model_state(self):
         if self.sim is None:
             return None
-        self._write_step_rows()  # the saved row counts then describe the file itself
-        sim = self.sim
-        return {"dem": sim.get_state(), "wrench_end": sim.wall_wrench_end.copy(),
-                "wrench_mean": sim.wall_wrench_mean.copy(), "n_contacts": tuple(sim.n_contacts),
-                "ke_mean": sim.kinetic_energy_mean, "n_contacts_mean": tuple(sim.n_contacts_mean),
-                "wall": self._wall.copy(), "pos": dict(self._pos)}
+        if self._out is not None:
+            self._out.write()  # the saved row counts then describe the file itself
+        return {"dem": self.sim.get_state(), "window": self.sim.window_outputs(), "wall": self._wall.copy(),
+                "pos": dict(self._pos)}
 
     def set_model_state(self, s):
         if s is None:
             return
-        sim = self.sim
-        sim.set_state(s["dem"])
-        sim.wall_wrench_end = s["wrench_end"]
-        sim.wall_wrench_mean = s["wrench_mean"]
-        sim.n_contacts = tuple(s["n_contacts"])
-        sim.kinetic_energy_mean = s["ke_mean"]
-        sim.n_contacts_mean = tuple(s["n_contacts_mean"])
+        self.sim.set_state(s["dem"])
+        self.sim.set_window_outputs(s["window"])
         self._wall = s["wall"]
         self._pos = dict(s["pos"])
         self._ring_cache = (-1, None)
-        self._step_rows = []  # rows after the restored point are discarded (the earlier ones are written)
-        if self._h5 is not None:
+        if self._out is not None:  # rows after the restored point are discarded (the earlier ones are written)
             self._truncate()
 
     def model_terminate(self):
-        if self._h5 is not None:
-            self._write_step_rows()
-            self._h5.flush()
-            self._h5.close()
-            self._h5 = None
+        if self._out is not None:
+            self._out.close()
+            self._out = None
 
 
 def _status(name):
     from pythonfmu.enums import Fmi2Status
     return getattr(Fmi2Status, name)
-
-
-def _const(g, name, data, unit, shape, frame, doc):
-    ds = g.create_dataset(name, data=data)
-    ds.attrs.update({"unit": unit, "shape": shape, "frame": frame, "description": doc})
-
-
-def _series(g, name, tail, unit, frame, doc, dtype=np.float64):
-    ds = g.create_dataset(name, shape=(0,) + tail, maxshape=(None,) + tail, dtype=dtype,
-                          chunks=(max(1, min(1024, 2 ** 20 // max(1, 8 * int(np.prod(tail))))),) + tail)
-    ds.attrs.update({"unit": unit, "shape": "(n" + "".join(f", {k}" for k in tail) + ")", "frame": frame,
-                     "description": doc})
-
-
-def _append(g, row, values):
-    for k, v in values.items():
-        ds = g[k]
-        ds.resize(row + 1, axis=0)
-        ds[row] = v

@@ -1,14 +1,26 @@
-"""Incremental HDF5 time series of a run (robot-only or co-simulation: one set of names).
+"""Incremental HDF5 results: the one writer of the project's results files, and its time series.
 
-``SeriesWriter(path, names, scenario_toml)`` creates resizable, chunked datasets for the
-named series (see SERIES: shape per sample, unit, frame, meaning) and writes provenance
-attributes; ``append(time, **values)`` adds one sample; samples are written and the file
-flushed every ``flush_every`` samples or ``flush_seconds`` of wall time (and on close), so an interrupted run keeps what it computed.  ``read_series``
-loads a file back as a dict of arrays.
+The building blocks (every results file is written with them):
+
+- :func:`write_const` a documented fixed dataset (mesh, radii);
+- :class:`Table` a set of resizable datasets in one group that grow together, one row per
+  sample, rows buffered and written in blocks; ``truncate(n)`` drops everything after row n
+  (a resumed run, a restored FMU state);
+- :class:`ResultsFile` the file: its tables, flushed to disk at least every ``flush_s`` seconds
+  of wall time, when a table that asks for it writes a block, and on close, so an interrupted
+  run keeps what it computed; optionally in SWMR mode (readable while it is written).
+
+Every stored array documents itself: attributes ``unit``, ``shape`` (e.g. "(n, 6)", n the row
+count), ``frame`` and, where given, ``description``.
+
+``SeriesWriter(path, names, scenario_toml)`` is the robot-only/co-simulation time series (see
+SERIES: shape per sample, unit, frame, meaning) with provenance attributes; ``append(time,
+**values)`` adds one sample.  ``read_series`` loads a file back as a dict of arrays.
 """
 from __future__ import annotations
 
 import time as _time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping
 
@@ -17,7 +29,7 @@ import numpy as np
 
 from robomould.scenario.provenance import provenance_attrs
 
-__all__ = ["SERIES", "SeriesWriter", "read_series"]
+__all__ = ["SERIES", "Column", "Table", "ResultsFile", "write_const", "SeriesWriter", "read_series"]
 
 # name -> (per-sample shape, unit, frame, description)
 SERIES: dict[str, tuple[tuple[int, ...], str, str, str]] = {
@@ -41,8 +53,171 @@ def _shape_text(tail: tuple[int, ...]) -> str:
     return "(n,)" if not tail else "(n, " + ", ".join(str(t) for t in tail) + ")"
 
 
+def _document(ds, unit: str, shape: str, frame: str, description: str | None, attrs: Mapping | None) -> None:
+    ds.attrs["unit"] = unit
+    ds.attrs["shape"] = shape
+    ds.attrs["frame"] = frame
+    if description is not None:
+        ds.attrs["description"] = description
+    for k, v in (attrs or {}).items():
+        ds.attrs[k] = v
+
+
+def write_const(group, name: str, data, unit: str, shape: str, frame: str, description: str):
+    """A fixed dataset ``group/name`` with its unit, shape text, frame and description."""
+    ds = group.create_dataset(name, data=data)
+    _document(ds, unit, shape, frame, description, None)
+    return ds
+
+
+@dataclass(frozen=True)
+class Column:
+    """One series of a :class:`Table`: per-row shape ``tail``, unit, frame, description (None: no
+    description attribute), dtype and extra attributes."""
+
+    tail: tuple[int, ...]
+    unit: str
+    frame: str = "-"
+    description: str | None = None
+    dtype: object = np.float64
+    attrs: Mapping | None = None
+
+
+def _chunk_rows(tail: tuple[int, ...]) -> int:
+    # about 1 MiB per chunk, at most 1024 rows
+    return max(1, min(1024, 2 ** 20 // max(1, 8 * int(np.prod(tail)))))
+
+
+class Table:
+    """Resizable datasets ``group/<name>`` growing together by rows (see module doc).
+
+    ``Table.create(group, {name: Column})`` makes them (empty); ``Table.open(group, names)``
+    continues existing ones.  ``append(row)`` buffers one row (a mapping name -> value of the
+    column's shape); every ``block`` buffered rows are written.  ``rows`` counts the rows
+    appended, written or not; ``write()`` writes the buffer (no file flush)."""
+
+    def __init__(self, group, names, block: int = 256, flush_on_write: bool = False):
+        self.group = group
+        self.names = list(names)
+        self._ds = {n: group[n] for n in self.names}
+        # (an interrupted block write may leave the series of different lengths: the common rows count)
+        self.written = min((self._ds[n].shape[0] for n in self.names), default=0)
+        self.block = max(1, int(block))
+        self.flush_on_write = flush_on_write  # a written block asks the file for a flush
+        self._buf: list[Mapping] = []
+        self.file: ResultsFile | None = None
+
+    @classmethod
+    def create(cls, group, columns: Mapping[str, Column], block: int = 256, flush_on_write: bool = False):
+        for name, c in columns.items():
+            tail = tuple(c.tail)
+            ds = group.create_dataset(name, shape=(0,) + tail, maxshape=(None,) + tail, dtype=c.dtype,
+                                      chunks=(_chunk_rows(tail),) + tail)
+            _document(ds, c.unit, _shape_text(tail), c.frame, c.description, c.attrs)
+        return cls(group, columns, block, flush_on_write)
+
+    @classmethod
+    def open(cls, group, names, block: int = 256, flush_on_write: bool = False):
+        return cls(group, names, block, flush_on_write)
+
+    @property
+    def rows(self) -> int:
+        return self.written + len(self._buf)
+
+    def append(self, row: Mapping) -> None:
+        missing = [n for n in self.names if n not in row]
+        if missing:
+            raise KeyError(f"{self.group.name}: row lacks series {', '.join(missing)}")
+        self._buf.append({n: np.array(row[n], copy=True) for n in self.names})
+        if len(self._buf) >= self.block:
+            if self.flush_on_write and self.file is not None:
+                self.file.flush()
+            else:
+                self.write()
+
+    def write(self) -> None:
+        """Write the buffered rows to the datasets (one resize per dataset and block)."""
+        if not self._buf:
+            return
+        n0, n1 = self.written, self.rows
+        for n, ds in self._ds.items():
+            ds.resize(n1, axis=0)
+            ds[n0:n1] = np.stack([r[n] for r in self._buf])
+        self._buf = []
+        self.written = n1
+
+    def truncate(self, rows: int) -> None:
+        """Keep rows 0..rows-1: the buffer is dropped, the datasets cut (ValueError where they are
+        shorter: the file does not belong to that point)."""
+        self._buf = []
+        for n, ds in self._ds.items():
+            if ds.shape[0] < rows:
+                raise ValueError(f"{ds.name} has {ds.shape[0]} rows, {rows} expected")
+            ds.resize(rows, axis=0)
+        self.written = int(rows)
+
+
+class ResultsFile:
+    """An HDF5 results file written incrementally (see module doc).
+
+    ``mode`` "w" (new) or "r+" (continue); ``swmr``: latest file format, and after
+    :meth:`start_swmr` readers may open it while it grows.  ``tick()`` after appending flushes
+    once ``flush_s`` seconds of wall time have passed since the last flush."""
+
+    def __init__(self, path: str | Path, mode: str = "w", flush_s: float = 1.0, swmr: bool = False):
+        self.path = Path(path)
+        kw = {"libver": "latest"} if swmr else {}
+        self.h5 = h5py.File(self.path, mode, **kw)
+        self.flush_s = float(flush_s)
+        self.tables: list[Table] = []
+        self._last_flush = _time.monotonic()
+
+    def table(self, group: str, columns: Mapping[str, Column] | None = None, names=None, block: int = 256,
+              flush_on_write: bool = False) -> Table:
+        """The table of ``group``: created with ``columns``, or the existing ``names`` continued."""
+        g = self.h5.require_group(group)
+        t = (Table.create(g, columns, block, flush_on_write) if columns is not None
+             else Table.open(g, names, block, flush_on_write))
+        t.file = self
+        self.tables.append(t)
+        return t
+
+    def start_swmr(self) -> None:
+        self.h5.swmr_mode = True
+
+    def write(self) -> None:
+        """Write every table's buffer (no flush to disk)."""
+        for t in self.tables:
+            t.write()
+
+    def flush(self) -> None:
+        """Write every table's buffer and flush the file to disk."""
+        self.write()
+        self.h5.flush()
+        self._last_flush = _time.monotonic()
+
+    def tick(self) -> None:
+        if _time.monotonic() - self._last_flush > self.flush_s:
+            self.flush()
+
+    def truncate(self, rows: Mapping[Table, int] | None = None) -> None:
+        for t, n in (rows or {}).items():
+            t.truncate(n)
+        self.h5.flush()
+
+    @property
+    def is_open(self) -> bool:
+        return bool(self.h5.id.valid)
+
+    def close(self) -> None:
+        if self.is_open:
+            self.flush()
+            self.h5.close()
+
+
 class SeriesWriter:
-    """Append-only HDF5 writer of named time series (see module doc)."""
+    """Append-only HDF5 writer of named time series (see module doc): samples are written and the
+    file flushed every ``flush_every`` samples or ``flush_seconds`` of wall time, and on close."""
 
     def __init__(self, path: str | Path, names, scenario_toml: str | None = None,
                  attrs: Mapping[str, str] | None = None, flush_every: int = 200, flush_seconds: float = 5.0,
@@ -56,27 +231,18 @@ class SeriesWriter:
         for n in names:
             if n not in spec:
                 raise KeyError(f"unknown series {n!r}; known: {', '.join(spec)}")
-        self._f = h5py.File(self.path, "w")
+        self._file = ResultsFile(self.path, "w", flush_s=flush_seconds)
         for k, v in provenance_attrs(scenario_toml).items():
-            self._f.attrs[k] = v
+            self._file.h5.attrs[k] = v
         for k, v in (attrs or {}).items():
-            self._f.attrs[k] = v
-        self._ds = {}
-        for n in names:
-            tail, unit, frame, doc = spec[n]
-            ds = self._f.create_dataset(n, shape=(0,) + tail, maxshape=(None,) + tail, dtype="f8",
-                                        chunks=(256,) + tail)
-            ds.attrs["unit"] = unit
-            ds.attrs["shape"] = _shape_text(tail)
-            ds.attrs["frame"] = frame
-            ds.attrs["description"] = doc
-            self._ds[n] = ds
-        self.n = 0          # samples accepted
-        self._written = 0   # samples on disk
-        self._buf: dict[str, list] = {n: [] for n in self._ds}
-        self.flush_every = max(1, int(flush_every))
-        self.flush_seconds = float(flush_seconds)
-        self._last_flush = _time.monotonic()
+            self._file.h5.attrs[k] = v
+        cols = {n: Column(spec[n][0], spec[n][1], spec[n][2], spec[n][3]) for n in names}
+        self._table = self._file.table("/", cols, block=flush_every, flush_on_write=True)
+
+    @property
+    def n(self) -> int:
+        """Samples accepted."""
+        return self._table.rows
 
     def append(self, time: float, **values) -> None:
         """Add one sample; every series given at construction must be present (names with '/'
@@ -86,35 +252,18 @@ class SeriesWriter:
         self.append_row(row)
 
     def append_row(self, row: Mapping[str, object]) -> None:
-        missing = [n for n in self._ds if n not in row]
-        if missing:
-            raise KeyError(f"sample lacks series {', '.join(missing)}")
-        for n in self._ds:
-            self._buf[n].append(np.asarray(row[n], dtype=float))
-        self.n += 1
-        if (self.n - self._written >= self.flush_every
-                or _time.monotonic() - self._last_flush > self.flush_seconds):
-            self.flush()
+        self._table.append({n: np.asarray(row[n], dtype=float) for n in self._table.names if n in row})
+        self._file.tick()
 
     def set_attr(self, key: str, value) -> None:
-        self._f.attrs[key] = value
+        self._file.h5.attrs[key] = value
 
     def flush(self) -> None:
         """Write the buffered samples and flush the file to disk."""
-        k = self.n - self._written
-        if k:
-            for n, ds in self._ds.items():
-                ds.resize(self.n, axis=0)
-                ds[self._written:self.n] = np.stack(self._buf[n])
-                self._buf[n].clear()
-            self._written = self.n
-        self._f.flush()
-        self._last_flush = _time.monotonic()
+        self._file.flush()
 
     def close(self) -> None:
-        if self._f.id.valid:
-            self.flush()
-            self._f.close()
+        self._file.close()
 
     def __enter__(self):
         return self

@@ -163,16 +163,15 @@ def test_simulate_fmu_with_prescribed_rolling_motion(fmu, tmp_path):
         assert np.all(np.diff(f["wall_contact/face_impulse"][:].sum(axis=1)) >= 0)  # accumulated
 
 
-@pytest.mark.filterwarnings("ignore::robomould.master.analysis.thickness.ThicknessResolutionWarning")
+@pytest.mark.filterwarnings("ignore::robomould.scenario.thickness.ThicknessResolutionWarning")
 def test_outputs_equal_dem_called_directly(fmu):
     """Hermite mode under a rolling mould: wrench, energy, contacts and ring values equal those of
     DemSim built and stepped directly (same fill, settle, trajectories), to the last bit."""
     from robomould.dem.geometry import liner_mesh
-    from robomould.dem.motion import pose_array
     from robomould.dem.params import DemParams
     from robomould.dem.simulate import DemSim
     from robomould.dem.walls import MeshWall
-    from robomould.master.analysis.thickness import relative_thickness, ring_points
+    from robomould.scenario.thickness import relative_thickness, ring_points
 
     s = FMUSlave(fmu, "dem")
     s.setup(0.0, start(rolling(0.0), interpolation="hermite"))
@@ -181,11 +180,7 @@ def test_outputs_equal_dem_called_directly(fmu):
                                      rolling_friction=0.1)
     mesh = liner_mesh(0.16, 0.2, 12)
     sim = DemSim(params, [MeshWall(mesh, mu=0.3, name="mould")])
-    st = sim.get_state()
-    st.wall_pose = pose_array(P0, Q0, np.zeros(3), np.zeros(3))[None, :].copy()
-    st.wall_pose_ref = st.wall_pose.copy()
-    st.lists_valid = st.forces_valid = False
-    sim.set_state(st)
+    sim.place_walls(P0, Q0)
     sim.fill(mass=1.0, seed=1)
     sim.settle(max_time=10.1, min_time=0.1)
     sim.state.t = 0.0
@@ -200,10 +195,8 @@ def test_outputs_equal_dem_called_directly(fmu):
         tr = WallTrajectory.hermite(t, H, a[:3], a[3:7], a[7:10], a[10:13], b[:3], b[3:7], b[7:10], b[10:13])
         sim.state.t = t
         sim.advance(H, tr)
-        nsub = math.ceil(H / sim.dt * (1 - 1e-12))
-        _, _, v, om = tr.sample(t + H / nsub * np.arange(1, nsub + 1))
         wm = sim.wrench_mean
-        work -= H * (wm[:3] @ v.mean(axis=0) + wm[3:] @ om.mean(axis=0))
+        work -= sim.wall_work
         ring = relative_thickness((mesh.vertices, mesh.faces), sim.state.face_impulse, ring_points(), 0.16)
         want = np.concatenate([wm, sim.wrench_end, [sim.kinetic_energy, work], ring])
         assert np.array_equal(got[:-36], want[:-36]), k

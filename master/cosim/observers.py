@@ -15,7 +15,6 @@ over the power bonds] and ``master.iterations``) and optionally a sampling ``int
 """
 from __future__ import annotations
 
-import time as _time
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Mapping, Sequence
@@ -95,7 +94,9 @@ class MemoryObserver(Observer):
 
 
 class HDF5Writer(Observer):
-    """Append-as-you-go HDF5 results file (SWMR, flushed; see module docstring).
+    """Append-as-you-go HDF5 results file (SWMR, flushed; see module docstring), a client of
+    scenario.h5series.ResultsFile: one table at ``group`` with ``time`` [s], ``time_ticks``
+    [ns] and one dataset per observer group (scalar: (n,), else (n, k) with the variables' names).
 
     frames: dataset -> frame name for the ``frame`` attribute (default "-", no frame);
     attrs: extra root attributes; scenario_toml: stored with the provenance.
@@ -112,105 +113,69 @@ class HDF5Writer(Observer):
         self.scenario_toml = scenario_toml
         self.flush_every, self.flush_s = flush_every, flush_s
         self.group = group
-        self._buf_t: list[int] = []
-        self._buf: list[np.ndarray] = []
         self._file = None
-        self._n = 0
+        self._cols = {key: [self.names.index(n) for n in names] for key, names in self.groups.items()}
 
     def start(self, info: RunInfo) -> None:
-        import h5py
-
+        from robomould.scenario.h5series import Column, ResultsFile
         from robomould.scenario.provenance import provenance_attrs
         self.path.parent.mkdir(parents=True, exist_ok=True)
         if info.resumed:
             self._reopen(info)
             return
-        f = h5py.File(self.path, "w", libver="latest")
-        g = f.require_group(self.group)
+        f = ResultsFile(self.path, "w", flush_s=self.flush_s, swmr=True)
         for k, v in provenance_attrs(self.scenario_toml).items():
-            f.attrs[k] = v
+            f.h5.attrs[k] = v
         for k, v in self.attrs.items():
-            f.attrs[k] = v
-        f.attrs["master.description"] = info.description
-        d = g.create_dataset("time", shape=(0,), maxshape=(None,), dtype="f8", chunks=(1024,))
-        d.attrs.update(unit="s", shape="(n,)", frame="-", description="communication point time")
-        d = g.create_dataset("time_ticks", shape=(0,), maxshape=(None,), dtype="i8", chunks=(1024,))
-        d.attrs.update(unit="ns", shape="(n,)", frame="-", description="time in integer ticks of 1 ns")
-        self._dsets = []
+            f.h5.attrs[k] = v
+        f.h5.attrs["master.description"] = info.description
+        cols = {"time": Column((), "s", "-", "communication point time"),
+                "time_ticks": Column((), "ns", "-", "time in integer ticks of 1 ns", dtype=np.int64)}
         for key, names in self.groups.items():
             units = {info.units.get(n, "") for n in names}
             unit = units.pop() if len(units) == 1 else "mixed: " + ", ".join(info.units.get(n, "") for n in names)
-            if len(names) == 1:
-                ds = g.create_dataset(key, shape=(0,), maxshape=(None,), dtype="f8", chunks=(1024,))
-                shape = "(n,)"
-            else:
-                ds = g.create_dataset(key, shape=(0, len(names)), maxshape=(None, len(names)), dtype="f8",
-                                      chunks=(256, len(names)))
-                shape = f"(n, {len(names)})"
-            ds.attrs.update(unit=unit, shape=shape, frame=self.frames.get(key, "-"),
-                            variables=", ".join(names))
-            self._dsets.append((ds, [self.names.index(n) for n in names], len(names) == 1))
-        self._time, self._ticks = g["time"], g["time_ticks"]
-        f.swmr_mode = True  # from here on readers may open the file while we append
+            tail = () if len(names) == 1 else (len(names),)
+            cols[key] = Column(tail, unit, self.frames.get(key, "-"), attrs={"variables": ", ".join(names)})
+        self._table = f.table(self.group, cols, block=self.flush_every, flush_on_write=True)
+        f.start_swmr()  # from here on readers may open the file while we append
         self._file = f
-        self._last_flush = _time.monotonic()
 
     def _reopen(self, info: RunInfo) -> None:
         """Continue the file of a checkpointed run: drop the rows after the checkpoint."""
-        import h5py
+        from robomould.scenario.h5series import ResultsFile
         if not self.path.is_file():
             raise UserError(f"resume: results file {str(self.path)!r} does not exist")
-        f = h5py.File(self.path, "r+", libver="latest")
-        g = f[self.group]
-        ticks = g["time_ticks"][()]
+        f = ResultsFile(self.path, "r+", flush_s=self.flush_s, swmr=True)
+        ticks = f.h5[self.group]["time_ticks"][()]
         keep = int(np.searchsorted(ticks, info.t0_tick, side="right"))
         if keep == 0 or ticks[keep - 1] != info.t0_tick:
-            f.close()
+            f.h5.close()
             raise UserError(f"resume: results file {str(self.path)!r} has no record at the checkpoint time "
                             f"{to_seconds(info.t0_tick)} s (it was flushed before the checkpoint was taken?)")
-        self._dsets = []
-        for key, names in self.groups.items():
-            ds = g[key]
-            self._dsets.append((ds, [self.names.index(n) for n in names], len(names) == 1))
-        self._time, self._ticks = g["time"], g["time_ticks"]
-        for ds in [self._time, self._ticks] + [d for d, _, _ in self._dsets]:
-            ds.resize((keep,) + ds.shape[1:])
-        self._n = keep
-        f.attrs["resumed_at_s"] = to_seconds(info.t0_tick)
-        f.flush()
-        f.swmr_mode = True
+        self._table = f.table(self.group, names=["time", "time_ticks"] + list(self.groups), block=self.flush_every,
+                              flush_on_write=True)
+        self._table.truncate(keep)
+        f.h5.attrs["resumed_at_s"] = to_seconds(info.t0_tick)
+        f.h5.flush()
+        f.start_swmr()
         self._file = f
         self._skip_tick = info.t0_tick  # already in the file
-        self._last_flush = _time.monotonic()
 
     def record(self, tick: int, values: np.ndarray) -> None:
         if getattr(self, "_skip_tick", None) == tick:
             return
-        self._buf_t.append(tick)
-        self._buf.append(np.array(values, dtype=float))
-        if len(self._buf) >= self.flush_every or _time.monotonic() - self._last_flush > self.flush_s:
-            self.flush()
+        v = np.array(values, dtype=float)
+        row = {"time": tick / 1e9, "time_ticks": np.int64(tick)}
+        for key, cols in self._cols.items():
+            row[key] = v[cols[0]] if len(cols) == 1 else v[cols]
+        self._table.append(row)
+        self._file.tick()
 
     def flush(self) -> None:
-        if self._file is None or not self._buf:
-            return
-        rows = np.array(self._buf)
-        n0, k = self._n, len(self._buf)
-        ticks = np.array(self._buf_t, dtype=np.int64)
-        for ds, arr in ((self._time, ticks / 1e9), (self._ticks, ticks)):
-            ds.resize((n0 + k,))
-            ds[n0:] = arr
-        for ds, cols, scalar in self._dsets:
-            ds.resize((n0 + k,) + ds.shape[1:])
-            ds[n0:] = rows[:, cols[0]] if scalar else rows[:, cols]
-        self._n += k
-        self._buf.clear()
-        self._buf_t.clear()
-        self._file.flush()
-        self._last_flush = _time.monotonic()
+        if self._file is not None:
+            self._file.flush()
 
     def finish(self) -> None:
         if self._file is not None:
-            self.flush()
             self._file.close()
             self._file = None

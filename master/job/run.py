@@ -280,7 +280,8 @@ def finish_results(sc: Scenario, out: Path) -> None:
     """Wall-contact map into results.h5, thickness tables and pictures."""
     import h5py
 
-    from robomould.master.analysis.thickness import thickness_tables, write_points_csv
+    from robomould.master.analysis.thickness import write_points_csv
+    from robomould.scenario.thickness import thickness_tables
     with h5py.File(out / "powder.h5", "r") as p:
         verts = p["mesh/vertices"][()]
         faces = p["mesh/faces"][()]
