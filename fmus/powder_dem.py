@@ -209,17 +209,18 @@ class PowderDEM(RobomouldSlave):
         self._ring_op = None
         from robomould.scenario.build import mould_mesh
         self._mesh = mould_mesh(self.scenario)
-        self._write_outputs(self.sim.wrench_mean, 0.0)
+        self._write_outputs()
         self["interface_work"] = 0.0
         self._weight = float(self.sim.state.mass.sum() * np.linalg.norm(self.sim.params.gravity))
         self.log(f"{self.instance_name}: {st.n} particles, {self._weight / 9.81:.6g} kg, DEM step "
                  f"{self.sim.dt:.4g} s, {self.sim.n_faces} wall faces, settled in {self.sim.settled_time_s:.3g} s, "
                  f"interpolation {self['interpolation']}")
 
-    def _write_outputs(self, wrench_mean, _unused):
+    def _write_outputs(self):
         sim = self.sim
-        self.set_vec("wrench.force", wrench_mean[:3])
-        self.set_vec("wrench.torque", wrench_mean[3:])
+        wm = sim.wrench_mean
+        self.set_vec("wrench.force", wm[:3])
+        self.set_vec("wrench.torque", wm[3:])
         we = sim.wrench_end
         self.set_vec("wrench_end.force", we[:3])
         self.set_vec("wrench_end.torque", we[3:])
@@ -267,7 +268,7 @@ class PowderDEM(RobomouldSlave):
         if not (np.all(np.isfinite(wm)) and np.all(np.isfinite(sim.state.x))):
             raise FloatingPointError(f"DEM state not finite after the step (wrench {wm.tolist()}); time step "
                                      f"{sim.dt:.3g} s too large for the contact stiffness or the wall motion?")
-        self._write_outputs(wm, 0.0)
+        self._write_outputs()
         self["interface_work"] -= sim.wall_work
         if self["interpolation"] == "hermite":  # the path ends on the inputs: keep them exactly
             self._wall = np.concatenate(inputs[:4])

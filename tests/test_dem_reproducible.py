@@ -24,13 +24,9 @@ SCRIPT = r"""
 import hashlib, numpy as np
 from robomould.scenario.schema import Scenario
 from robomould.scenario.build import make_dem
-from robomould.fmus.powder_dem import _pose_row
 sc = Scenario.load(None, {})
 sim = make_dem(sc)
-st = sim.get_state()
-st.wall_pose = _pose_row(np.array([1.6, 0.0, 1.2]), np.array([1.0, 0, 0, 0]), np.zeros(3), np.zeros(3))[None, :].copy()
-st.wall_pose_ref = st.wall_pose.copy(); st.lists_valid = False; st.forces_valid = False
-sim.set_state(st)
+sim.place_walls(np.array([1.6, 0.0, 1.2]), np.array([1.0, 0, 0, 0]))
 sim.fill(mass=sc.powder.mass_kg, seed=7)
 for k in range(400):
     sim.advance(n_steps=1, trajectory=None)

@@ -281,6 +281,7 @@ def finish_results(sc: Scenario, out: Path) -> None:
     import h5py
 
     from robomould.master.analysis.thickness import write_points_csv
+    from robomould.scenario.h5series import write_const
     from robomould.scenario.thickness import thickness_tables
     with h5py.File(out / "powder.h5", "r") as p:
         verts = p["mesh/vertices"][()]
@@ -300,8 +301,7 @@ def finish_results(sc: Scenario, out: Path) -> None:
                 ("face_area", area, "m^2", "(nf,)", "-", "face areas"),
                 ("face_impulse", imp, "N s", "(nf,)", "M (mesh faces)", "compressive normal impulse per face"),
                 ("face_contact_time", ctime, "s", "(nf,)", "M (mesh faces)", "compressive contact time per face")):
-            d = g.create_dataset(name, data=data)
-            d.attrs.update(unit=unit, shape=shape, frame=frame, description=doc)
+            write_const(g, name, data, unit, shape, frame, doc)
         if "powder_stream" not in f:
             f["powder_stream"] = h5py.ExternalLink("powder.h5", "/")
     if sc.mould.geometry != "liner":
