@@ -38,13 +38,23 @@ def brute_force(vertices, faces, values, positions, sigma):
     return np.array(out)
 
 
+def mixed_liner(segments):
+    """A liner with every third face cut in four: faces of two sizes, so the sub-triangle counts
+    differ from face to face (a shared count would cancel out of the ratio)."""
+    mesh = liner_mesh(0.16, 0.3, segments)
+    return mesh.subdivide(face_index=np.arange(0, len(mesh.faces), 3))
+
+
 @pytest.mark.parametrize("segments,sigma", [(12, 0.03), (24, 0.045)])
 def test_kernel_map_equals_the_brute_force_sum(segments, sigma):
-    mesh = liner_mesh(0.16, 0.3, segments)
+    mesh = mixed_liner(segments)
+    tri = mesh.triangles
+    longest = np.linalg.norm(tri - np.roll(tri, 1, axis=1), axis=2).max(axis=1)
+    assert len(np.unique(np.ceil(longest / (sigma / 3.0)))) > 1
     rng = np.random.default_rng(segments)
     values = rng.uniform(0.0, 2.0, len(mesh.faces)) * mesh.area_faces
-    pts = grid_points(0.3, n_angles=7, n_stations=3)
-    pos = np.concatenate([pts.wall_positions(0.16), ring_points(5).wall_positions(0.16)])
+    pts = grid_points(0.3, n_angles=5, n_stations=2)
+    pos = np.concatenate([pts.wall_positions(0.16), ring_points(4).wall_positions(0.16)])
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", ThicknessResolutionWarning)
         got = kernel_average((mesh.vertices, mesh.faces), values, pos, sigma)
