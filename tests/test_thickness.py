@@ -1,4 +1,5 @@
-"""Relative wall thickness from a per-face contact map (master/thickness.py).
+"""Relative wall thickness from a per-face contact map (scenario/thickness.py; files, zones, metrics in
+master/analysis/thickness.py).
 
 A smooth known density field rho(x) on the liner wall is deposited per face as its face
 integral (what a DEM wall-contact map holds: N s per face).  The kernel map must give back
