@@ -1,4 +1,5 @@
-"""Relative wall thickness from a per-face contact map (master/thickness.py).
+"""Relative wall thickness from a per-face contact map (scenario/thickness.py; files, zones, metrics in
+master/analysis/thickness.py).
 
 A smooth known density field rho(x) on the liner wall is deposited per face as its face
 integral (what a DEM wall-contact map holds: N s per face).  The kernel map must give back
@@ -17,9 +18,9 @@ import trimesh
 
 from robomould.dem.geometry import liner_mesh
 from robomould.scenario.errors import UserError
-from robomould.master.analysis.thickness import (Points, ThicknessResolutionWarning, _sub_centroids, grid_points,
-                              profile_zones, read_points_csv, relative_thickness, ring_points,
-                              thickness_metrics, thickness_tables, write_points_csv)
+from robomould.master.analysis.thickness import profile_zones, read_points_csv, thickness_metrics, write_points_csv
+from robomould.scenario.thickness import (Points, ThicknessResolutionWarning, _sub_centroids, grid_points,
+                                          relative_thickness, ring_points, thickness_tables)
 
 R, L, SIGMA = 0.16, 0.80, 0.03
 PHI = 0.7  # rad, direction of the thick side of the test field
