@@ -13,12 +13,16 @@ Setting up a bed in a placed mould: ``sim.place_walls(p, q)`` then
 ``advance(h)`` takes N = ceil(h / dt) equal sub-steps of h/N (<= the parameter step), the wall
 pose/twist evaluated at every sub-step time.  Wrenches are the force and torque the particles
 exert on the walls about each wall's M origin, world axes (sum over walls for ``wrench_*``).
-Window means (``*_mean``) average the N sub-steps of the last advance, each taken at its force
-time: the kinetic energy at the synchronised velocities v_{k-1/2} + dt/2 a_k, the contact counts
-of the force pass.  The window integral ``wall_work`` = sum_k (F_k . v_k + T_k . omega_k) dt is
-the work the particles did on the walls over the advance, F_k, T_k the wrench of sub-step k and
-v_k, omega_k the wall's twist at that sub-step's force time (the work into the powder is its
-negative).  End values (``wrench_end``, ``kinetic_energy``, ``n_contacts``) are at t0 + h.
+Window means (``*_mean``) average over the N sub-steps of the last advance.  The mean wrench is
+the impulse the walls received within [t0, t0 + h], over h: velocity Verlet gives the force of
+time t_k half before and half after t_k, so it is the trapezoid (F_0/2 + F_1 + ... + F_{N-1} +
+F_N/2) / N over the force times t0 .. t0 + h (F_0, the state's ``wall_wrench``, from the force
+pass before the advance).  The others are means of sub-steps 1..N, each at its force time: the
+kinetic energy at the synchronised velocities v_{k-1/2} + dt/2 a_k, the contact counts of the
+force pass.  The window integral ``wall_work`` = dt sum_k (F_k . v_k + T_k . omega_k), by the same
+trapezoid over k = 0..N, is the work the particles did on the walls over the advance; F_k, T_k
+the wrench of sub-step k, v_k, omega_k the wall's twist at its force time (the work into the powder
+is its negative).  End values (``wrench_end``, ``kinetic_energy``, ``n_contacts``) are at t0 + h.
 """
 from __future__ import annotations
 
@@ -157,6 +161,8 @@ class DemSim:
         self._alloc()
         if not st.lists_valid:
             self._rebuild()
+        if st.forces_valid and st.wall_wrench.shape != (len(self.walls), 6):
+            st.forces_valid = False  # a state from before wall_wrench was kept: recompute its forces
         if not st.forces_valid:
             self._initial_forces()
 
@@ -222,6 +228,7 @@ class DemSim:
                      self._wrench_step)
         self.wall_wrench_end = self._wrench_step[:len(self.walls)].copy()
         self.wall_wrench_mean = self.wall_wrench_end.copy()
+        st.wall_wrench = self.wall_wrench_end.copy()
         self.n_contacts = (int(self._ncnt[:, 0].sum()), int(self._ncnt[:, 1].sum()))
         self.kinetic_energy_mean = st.kinetic_energy()
         self.n_contacts_mean = (float(self.n_contacts[0]), float(self.n_contacts[1]))
@@ -264,6 +271,9 @@ class DemSim:
         t0 = st.t
         times = t0 + dt * np.arange(1, n + 1)
         poses = self._poses_for(trajectory, times)
+        nw = len(self.walls)
+        f_start = st.wall_wrench.copy()            # the wall wrench at t0 (the stored forces')
+        tw_start = st.wall_pose[:nw, 12:18].copy()  # and the wall twist there
         skin2 = (0.5 * self.skin) ** 2
         wsum = np.zeros_like(self._wrench_step)
         wins = np.zeros(3)
@@ -292,9 +302,15 @@ class DemSim:
         st.t = t0 + h
         st.step += n
         st.forces_valid = True
-        nw = len(self.walls)
-        self.wall_wrench_end = self._wrench_step[:nw].copy()
-        self.wall_wrench_mean = (wsum / n)[:nw]
+        f_end = self._wrench_step[:nw]
+        # velocity Verlet gives the particles the impulse of the force at t_k half before and half
+        # after t_k: what the walls received within [t0, t0 + h] is the trapezoid over the force
+        # times t0 .. t0 + h, dt (F_0/2 + F_1 + ... + F_N/2), not dt (F_1 + ... + F_N)
+        self.wall_wrench_end = f_end.copy()
+        st.wall_wrench = f_end.copy()
+        self.wall_wrench_mean = (wsum[:nw] + 0.5 * (f_start - f_end)) / n
+        wwork = wwork + 0.5 * dt * (np.einsum("wd,wd->w", f_start, tw_start)
+                                    - np.einsum("wd,wd->w", f_end, poses[-1][:, 12:18]))
         self.n_contacts = (int(self._ncnt[:, 0].sum()), int(self._ncnt[:, 1].sum()))
         self.kinetic_energy_mean = float(wins[0] / n)
         self.n_contacts_mean = (float(wins[1] / n), float(wins[2] / n))

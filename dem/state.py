@@ -27,8 +27,10 @@ class DemState:
     pair list CSR (pstart (n+1,), pj, phist (m,6) shear spring m + rolling torque N m);
     wall list CSR (wstart, wtri, whist); x_ref (n,3) and wall_pose_ref (nw,18) at the last
     list build; wall_pose (nw,18) current: p(3), R row-major(9), v(3), omega(3);
-    face_impulse, face_contact_time (nf,) accumulated N s, s; t (s), step count,
-    forces_valid (force/torque belong to x, v), seed and rng_state of the filling.
+    face_impulse, face_contact_time (nf,) accumulated N s, s; wall_wrench (nw,6) the particles'
+    force N and torque N m (about each wall's M origin, world axes) on each wall, from the same
+    force pass as force/torque; t (s), step count, forces_valid (force/torque/wall_wrench belong
+    to x, v), seed and rng_state of the filling.
     """
 
     x: np.ndarray = field(default_factory=lambda: _z(0, 3))
@@ -50,6 +52,7 @@ class DemState:
     wall_pose: np.ndarray = field(default_factory=lambda: _z(0, 18))
     face_impulse: np.ndarray = field(default_factory=lambda: _z(0))
     face_contact_time: np.ndarray = field(default_factory=lambda: _z(0))
+    wall_wrench: np.ndarray = field(default_factory=lambda: _z(0, 6))
     t: float = 0.0
     step: int = 0
     forces_valid: bool = False

@@ -1,6 +1,7 @@
 """The work the particles do on a moving wall over one ``advance``: DemSim.wall_work =
-sum_k (F_k . v_k + T_k . omega_k) dt, F_k, T_k the wall wrench of sub-step k and v_k, omega_k
-the wall's twist at that sub-step's force time (the powder FMU's interface work is its negative)."""
+dt sum_k (F_k . v_k + T_k . omega_k) by the trapezoid over the force times k = 0..N, F_k, T_k the
+wall wrench of sub-step k and v_k, omega_k the wall's twist at that sub-step's force time (the
+powder FMU's interface work is its negative)."""
 import numpy as np
 import pytest
 
@@ -29,8 +30,8 @@ def _falling_sphere():
 def test_wall_work_is_the_sub_step_sum_of_wrench_times_twist():
     """The box accelerates (constant acceleration, so the twist varies over the window) while the
     sphere strikes its floor.  Reference: a slow Python loop advancing one sub-step at a time,
-    summing that sub-step's wrench (wrench_mean of a one-sub-step advance) times the twist the
-    trajectory gives at its force time.  The one-step kicks of the loop round differently from the
+    the trapezoid of each sub-step's wrench (wrench_end of a one-sub-step advance) times the twist
+    the trajectory gives at its force time.  The one-step kicks of the loop round differently from the
     fused kicks of one advance, hence round-off tolerance.  The step-mean product h F_mean . v_mean
     (the former interface work) misses the correlation of force and twist: far outside it."""
     n = 3000
@@ -41,17 +42,20 @@ def test_wall_work_is_the_sub_step_sum_of_wrench_times_twist():
     traj = WallTrajectory.constant_acceleration(0.0, n * dt, (0, 0, 0), ID, v0, w0, a, alpha)
     ref = DemSim(sim.params, [MeshWall(box_mesh([1.0, 1.0, 1.0]), name="box")], sim.get_state())
 
+    f0 = ref.state.wall_wrench.sum(axis=0)  # the force pass before the window, at the state's twist
+    p0 = f0[:3] @ ref.state.wall_pose[0, 12:15] + f0[3:] @ ref.state.wall_pose[0, 15:18]
     sim.advance(n_steps=n, trajectory=traj)
-    terms = []
+    power = [p0]
     wrenches = []
     for k in range(n):
         ref.time = k * dt
         ref.advance(n_steps=1, trajectory=traj)
         _, _, v, om = traj.sample(np.array([(k + 1) * dt]))
-        w = ref.wrench_mean
-        wrenches.append(w)
-        terms.append((w[:3] @ v[0] + w[3:] @ om[0]) * dt)
-    terms = np.array(terms)
+        w = ref.wrench_end  # the force of sub-step k + 1, at its force time
+        wrenches.append(ref.wrench_mean)
+        power.append(w[:3] @ v[0] + w[3:] @ om[0])
+    power = np.array(power)
+    terms = 0.5 * dt * (power[:-1] + power[1:])  # the trapezoid, by hand
     want = terms.sum()
     scale = np.abs(terms).sum()
     assert sim.n_contacts_mean[1] > 0.05 and scale > 0  # the sphere did touch the moving floor

@@ -183,6 +183,8 @@ def test_outputs_equal_dem_called_directly(fmu):
     sim.place_walls(P0, Q0)
     sim.fill(mass=1.0, seed=1)
     sim.settle(max_time=10.1, min_time=0.1)
+    a0 = rolling(0.0)
+    sim.place_walls(a0[:3], a0[3:7], a0[7:10], a0[10:13])  # as the FMU: the wall takes the input twist
     sim.state.t = 0.0
     sim.reset_face_maps()
     work = 0.0
