@@ -126,7 +126,7 @@ def main() -> int:
     from distributed import Client, LocalCluster
 
     from robomould.scenario.schema import Scenario
-    from robomould.master.studies.sweep import THREAD_ENV, execute_run, parse_set, plan_sweep, run_sweep
+    from robomould.master.studies.sweep import THREAD_ENV, execute_run, parse_vary, plan_sweep, run_sweep
 
     if args.real:
         run_fn = "robomould.master.job.run:run_scenario"
@@ -134,7 +134,7 @@ def main() -> int:
     else:
         run_fn = "sweep_speedup:stand_in_run"
         os.environ["ROBOMOULD_BENCH_STEPS"] = str(_steps_for(args.work_s))
-    sets = [parse_set("motion.rocking_angle_deg=40,50,70,80")]
+    sets = [parse_vary("motion.rocking_angle_deg=40,50,70,80")]
     base = base if args.real else Scenario()
     specs = plan_sweep(base, sets)
     tmp = Path(tempfile.mkdtemp(prefix="robomould-bench-"))

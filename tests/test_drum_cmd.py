@@ -14,19 +14,50 @@ from robomould.scenario.schema import Scenario
 
 TINY = ["--diameter-mm", "35", "--width-mm", "8", "--mu-wall", "0.5", "--segments", "48", "--snapshots", "5",
         "--interval-s", "0.06", "--probe-interval-s", "0.04", "--window", "5", "--max-spinup-s", "1.5",
-        "--pixel-mm", "0.25", "--youngs-modulus-pa", "1e6", "--mu-pp", "0.3"]
+        "--pixel-mm", "0.25", "--set", "powder.youngs_modulus_pa=1e6", "--set", "powder.mu_pp=0.3"]
 
 
-def test_mould_froude_from_the_kinematics_matches_the_joint_speeds():
-    """|Omega_M| from differentiating the mould's orientation equals sqrt(q5'^2 + q6'^2) at cruise
-    (J5 is perpendicular to J6 on this robot), and Fr = Omega^2 R / g."""
-    for over in ({}, {"motion.roll_speed_rpm": 20.0, "motion.rocking_angle_deg": 80.0}):
+def test_mould_froude_is_the_rate_about_the_mould_axis():
+    """Fr = (omega_M . z_M)^2 R / g.  On this wrist J5's axis is perpendicular to J6 = z_M, so
+    omega_M . z_M = q5' (z_5 . z_M) + q6' = q6': the rock adds nothing along the mould axis.  At cruise
+    q6' = 2 pi N / L with L = T_h - T_b (1 - 2/pi), T_h = N / n (docs/robot.md); the rock rate A / L
+    does not enter, so the norm |omega_M| = sqrt(q5'^2 + q6'^2) would be wrong."""
+    from robomould.robot.kinematics import frames
+    from robomould.scenario.build import make_model
+    g = 9.81
+    # large rock, slow roll: the rock rate (200 deg / L = 0.49 rad/s) is twice the roll rate (0.22 rad/s)
+    A_deg, N, n_rpm, Tb = 200.0, 0.25, 2.0, 1.0
+    sc = Scenario().with_values({"motion.rocking_angle_deg": A_deg, "motion.rotations_per_half_rock": N,
+                                 "motion.roll_speed_rpm": n_rpm, "motion.blend_time_s": Tb})
+    R = sc.mould.liner_radius_m
+    Th = N / (n_rpm / 60.0)
+    L = Th - Tb * (1.0 - 2.0 / math.pi)
+    w6, w5 = 2.0 * math.pi * N / L, math.radians(A_deg) / L
+    model, motion = make_model(sc, warn=False), make_motion(sc)
+    for t in np.linspace(0.0, 2 * Th, 7):  # the fact the derivation rests on, along the motion
+        Rf = frames(model, motion.reference(float(t))[0])[0]
+        assert abs(Rf[4][:, 2] @ Rf[6][:, 2]) < 1e-12
+    mf = mould_froude(sc)
+    assert mf.omega_max_rad_s == pytest.approx(w6, rel=1e-9)
+    assert mf.fr_max == pytest.approx(w6 ** 2 * R / g, rel=1e-9)
+    assert mf.fr_median == pytest.approx(w6 ** 2 * R / g, rel=1e-9)  # cruise: (T_h - T_b) / T_h = 87 % of the time
+    assert mf.fr_max < 0.3 * (w5 ** 2 + w6 ** 2) * R / g  # not the norm of the whole angular velocity
+    # 5th percentile: in a reversal q6' = w6 sin(pi tau / T_b); the time share with sin < v is
+    # 2 T_b asin(v) / (pi T_h), = 0.05 at v = sin(0.05 pi T_h / (2 T_b))
+    v = math.sin(0.05 * math.pi * Th / (2 * Tb))
+    assert mf.fr_p05 == pytest.approx((v * w6) ** 2 * R / g, rel=1e-2)
+    assert mf.fr_min < 1e-6  # at rest at the reversals
+    # (almost) no rock: the roll alone, from the scenario's roll speed
+    for over in ({}, {"motion.roll_speed_rpm": 20.0, "motion.rocking_angle_deg": 80.0},
+                 {"motion.rocking_angle_deg": 1e-6}):
         sc = Scenario().with_values(over)
-        mf = mould_froude(sc)
         w5, w6 = make_motion(sc).peak_speeds()
-        assert mf.omega_max_rad_s == pytest.approx(math.hypot(w5, w6), rel=2e-3)
-        assert mf.fr_max == pytest.approx(math.hypot(w5, w6) ** 2 * sc.mould.liner_radius_m / 9.81, rel=4e-3)
-        assert mf.fr_min < 1e-6 < mf.fr_p05 <= mf.fr_median <= mf.fr_max  # at rest at the reversals
+        m = sc.motion
+        L = m.rotations_per_half_rock / (m.roll_speed_rpm / 60.0) - m.blend_time_s * (1.0 - 2.0 / math.pi)
+        assert w6 == pytest.approx(2 * math.pi * m.rotations_per_half_rock / L, rel=1e-12)
+        mf = mould_froude(sc)
+        assert mf.fr_max == pytest.approx(w6 ** 2 * sc.mould.liner_radius_m / g, rel=1e-9)
+        assert mf.fr_min < 1e-6 < mf.fr_p05 <= mf.fr_median <= mf.fr_max
 
 
 def test_match_froude_speeds_span_the_mould():
@@ -64,13 +95,14 @@ def test_drum_command_end_to_end_with_match_froude(tmp_path, capsys):
     assert (out / "daor_vs_rpm.png").stat().st_size > 0
     info = json.loads((out / "drum.json").read_text())
     assert info["match_froude"]["rpm"] == pytest.approx(expect) and len(info["rows"]) == 2
+    assert info["powder"]["mu_pp"] == 0.3 and info["powder"]["youngs_modulus"] == 1e6  # TINY's --set
     assert all(row["regimes"] for row in info["rows"])
     assert "drum speeds" in capsys.readouterr().out
 
 
 @pytest.mark.parametrize("argv, words", [
     (["--rpm", "-4"], "rpm = -4.0: allowed (0, 200]"),
-    (["--mu-pp", "-1"], "powder.mu_pp = -1.0"),
+    (["--set", "powder.mu_pp=-1.0"], "powder.mu_pp = -1.0"),
     (["--fill", "1.5"], "fill_level = 1.5"),
     (["--radius-mm", "0"], "--radius-mm = 0.0: must be > 0"),
     (["--scenario", "nope.toml"], "does not exist"),

@@ -23,7 +23,7 @@ import pytest
 from robomould.master.cli.main import main
 from robomould.scenario.errors import UserError
 from robomould.scenario.schema import Scenario, ScenarioError
-from robomould.master.studies.sweep import parse_set, plan_sweep, run_key, run_sweep
+from robomould.master.studies.sweep import parse_vary, plan_sweep, run_key, run_sweep
 
 REPO = Path(__file__).resolve().parents[1]
 FAIL_AT = 66.0
@@ -72,23 +72,23 @@ def circ(a, b):
 
 
 def test_set_parsing_and_plan():
-    assert parse_set("motion.rocking_angle_deg=40,50,70,80") == ("motion.rocking_angle_deg", [40.0, 50.0, 70.0, 80.0])
-    assert parse_set("robot.home_pose_deg=[0,0,0,0,0,0],[0,10,0,0,0,0]")[1][1] == [0, 10, 0, 0, 0, 0]
+    assert parse_vary("motion.rocking_angle_deg=40,50,70,80") == ("motion.rocking_angle_deg", [40.0, 50.0, 70.0, 80.0])
+    assert parse_vary("robot.home_pose_deg=[0,0,0,0,0,0],[0,10,0,0,0,0]")[1][1] == [0, 10, 0, 0, 0, 0]
     with pytest.raises(ScenarioError, match="unknown scenario key 'motion.rocking'"):
-        parse_set("motion.rocking=40,50")
+        parse_vary("motion.rocking=40,50")
     with pytest.raises(ScenarioError, match=r"motion.rocking_angle_deg = -5.*out of range"):
-        parse_set("motion.rocking_angle_deg=40,-5")
+        parse_vary("motion.rocking_angle_deg=40,-5")
     with pytest.raises(UserError, match="expected KEY=V1,V2"):
-        parse_set("motion.rocking_angle_deg")
+        parse_vary("motion.rocking_angle_deg")
     base = Scenario()
-    specs = plan_sweep(base, [parse_set("motion.rocking_angle_deg=40,50"), parse_set("motion.periods=1,2")], seeds=3)
+    specs = plan_sweep(base, [parse_vary("motion.rocking_angle_deg=40,50"), parse_vary("motion.periods=1,2")], seeds=3)
     assert len(specs) == 12 and len({s.key for s in specs}) == 12
     assert [s.params["powder.seed"] for s in specs[:3]] == [1, 2, 3]
     # the key follows the scenario and the version, nothing else
     sc = base.with_values({"motion.rocking_angle_deg": 40.0, "motion.periods": 1.0, "powder.seed": 1})
     assert specs[0].key == run_key(sc) != run_key(sc, "9.9.9")
     with pytest.raises(UserError, match="both choose the seeds"):
-        plan_sweep(base, [parse_set("powder.seed=1,2")], seeds=2)
+        plan_sweep(base, [parse_vary("powder.seed=1,2")], seeds=2)
 
 
 def test_local_cluster_sweep_failure_retry_resume_and_measured(tmp_path, capsys):
@@ -105,7 +105,7 @@ def test_local_cluster_sweep_failure_retry_resume_and_measured(tmp_path, capsys)
     (meas / "rocking_angle_deg=40.csv").write_text(
         "axial_m,angle_deg,thickness_mm\n" + "".join(f"{z},{a},{x}\n" for z, a, x in zip(g.axial_m, g.angle_deg, t)))
 
-    sets = [parse_set(f"motion.rocking_angle_deg=40,{FAIL_AT},80")]
+    sets = [parse_vary(f"motion.rocking_angle_deg=40,{FAIL_AT},80")]
     out = tmp_path / "sweep"
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
                       env={"NUMBA_NUM_THREADS": "1"}) as cluster, Client(cluster) as client:
@@ -170,11 +170,14 @@ def test_real_cosimulation_sweep_on_two_workers(tmp_path):
             "cosim.output_interval_s": 0.01, "cosim.checkpoint_interval_s": 0.03}
     base = Scenario.load(overrides=tiny)
     out = tmp_path / "real"
-    sets = [parse_set("motion.rocking_angle_deg=4,8")]
+    sets = [parse_vary("motion.rocking_angle_deg=4,8")]
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
             Client(cluster) as client:
-        res = run_sweep(base, sets, out, client=client, progress=False, figures=False)
+        res = run_sweep(base, sets, out, client=client, progress=False)
     assert not res.failed, [o.error for o in res.failed]
+    # figures on: the short runs leave grid points at 0 (below), which the figures must take
+    assert [f.name for f in res.figures] == ["sweep_heatmaps.png", "sweep_rings.png"]
+    assert all(f.stat().st_size > 5000 for f in res.figures)
     rows = read_csv(out / "sweep.csv")
     assert [r["status"] for r in rows] == ["done", "done"]
     pids, q5 = set(), {}
@@ -239,7 +242,7 @@ def loopback_cluster(tmp_path):
 
 def test_external_scheduler_and_worker_via_cli(loopback_cluster, tmp_path, capsys):
     out = tmp_path / "ext"
-    rc = main(["sweep", "--set", "motion.rocking_angle_deg=40,80", "--scheduler", loopback_cluster,
+    rc = main(["sweep", "--vary", "motion.rocking_angle_deg=40,80", "--scheduler", loopback_cluster,
                "--out", str(out), "--run-function", "test_sweep:light_run"])
     assert rc == 0, capsys.readouterr().err
     rows = read_csv(out / "sweep.csv")
@@ -253,14 +256,14 @@ def test_external_scheduler_and_worker_via_cli(loopback_cluster, tmp_path, capsy
 def test_unreachable_scheduler_and_bad_keys_are_clear(tmp_path, capsys):
     port = _free_port()
     t0 = time.time()
-    rc = main(["sweep", "--set", "motion.rocking_angle_deg=40,80", "--scheduler", f"tcp://127.0.0.1:{port}",
+    rc = main(["sweep", "--vary", "motion.rocking_angle_deg=40,80", "--scheduler", f"tcp://127.0.0.1:{port}",
                "--connect-timeout-s", "2", "--out", str(tmp_path / "x"), "--run-function", "test_sweep:light_run"])
     err = capsys.readouterr().err
     assert rc == 2 and f"cannot reach the Dask scheduler at tcp://127.0.0.1:{port} within 2 s" in err
     assert time.time() - t0 < 20
-    assert main(["sweep", "--set", "motion.rocking=40", "--out", str(tmp_path / "y")]) == 2
+    assert main(["sweep", "--vary", "motion.rocking=40", "--out", str(tmp_path / "y")]) == 2
     assert "unknown scenario key 'motion.rocking'" in capsys.readouterr().err
-    assert main(["sweep", "--set", "motion.rocking_angle_deg=40", "--scheduler", "127.0.0.1:8786",
+    assert main(["sweep", "--vary", "motion.rocking_angle_deg=40", "--scheduler", "127.0.0.1:8786",
                  "--out", str(tmp_path / "z")]) == 2
     assert "expected an address like tcp://HOST:PORT" in capsys.readouterr().err
 
@@ -270,7 +273,7 @@ def test_measured_index_matches_settings(tmp_path):
     validated before anything runs."""
     from robomould.master.studies.sweep import load_measured_dir
     base = Scenario()
-    specs = plan_sweep(base, [parse_set("motion.rocking_angle_deg=40,80"), parse_set("motion.periods=1,2")], seeds=2)
+    specs = plan_sweep(base, [parse_vary("motion.rocking_angle_deg=40,80"), parse_vary("motion.periods=1,2")], seeds=2)
     d = tmp_path / "m"
     d.mkdir()
     (d / "a.csv").write_text("axial_m,angle_deg,thickness_mm\n0,0,1\n0,120,2\n0,240,3\n")

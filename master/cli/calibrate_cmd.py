@@ -44,8 +44,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from robomould.master.cli.drum_cmd import study_inputs
+    from robomould.master.cli.options import parse_sets
     from robomould.master.studies.calibrate import calibrate, parse_bounds, parse_fit, read_measured
-    from robomould.master.cli.drum_cmd import cell_and_protocol, powder_scenario
     from robomould.scenario.errors import UserError
     meas = read_measured(args.measured)
     names = parse_fit(args.fit, len(meas.rpm))
@@ -56,8 +57,11 @@ def run(args: argparse.Namespace) -> int:
         raise UserError(f"--batch = {args.batch}: must be >= 1")
     if args.sigma_floor_deg <= 0:
         raise UserError(f"--sigma-floor-deg = {args.sigma_floor_deg}: must be > 0")
-    sc = powder_scenario(args)
-    cell, proto = cell_and_protocol(args)
+    fitted = sorted(set(parse_sets(args.set)) & {f"powder.{n}" for n in names})
+    if fitted:
+        raise UserError(f"--set {', '.join(fitted)}: fitted (--fit {' '.join(names)}); set its search range with "
+                        "--bounds NAME=LO:HI instead")
+    sc, cell, proto = study_inputs(args)
     progress = None if args.quiet else (lambda msg: print(msg, flush=True))
     res = calibrate(meas, names, args.out, base_scenario=sc, radius_m=1e-3 * args.radius_mm, cell=cell,
                     protocol=proto, bounds=bounds, n_initial=args.initial, rounds=args.rounds, batch=args.batch,

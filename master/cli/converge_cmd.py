@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from robomould.master.cli.options import add_set_argument, parse_sets
+
 HELP = "convergence study in the coupling interval (table + plot)"
 DESCRIPTION = ("Run the scenario at halving coupling intervals (seconds), sampled at one fixed rate, plus "
                "extra seeds at the reference interval (the granular noise floor) and a one-way-coupled run; "
@@ -18,14 +20,13 @@ def add_arguments(p) -> None:
                    help="reference interval [s] (default: the scenario's cosim.coupling_interval_s)")
     p.add_argument("--skip-s", type=float, default=0.0, help="ignore samples before this time [s]")
     p.add_argument("--no-one-way", action="store_true", help="skip the one-way-coupled comparison run")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE", help="override a scenario key")
+    add_set_argument(p)
     p.add_argument("--out", default="runs/converge", help="output directory")
 
 
 def run(args) -> int:
     import numpy as np
 
-    from robomould.master.cli.run_cmd import parse_sets
     from robomould.master.studies.converge import plot, study, write_table
     from robomould.scenario.errors import UserError
     from robomould.scenario.schema import Scenario

@@ -3,20 +3,25 @@ from __future__ import annotations
 
 import argparse
 
+from robomould.master.cli.options import add_set_argument, parse_sets
+
 HELP = "simulate the GranuDrum cell at several speeds; DAOR from backlit images -> DIR/daor.csv and plots"
 DESCRIPTION = (
     "Simulate the GranuDrum cell (82 mm x 20 mm, flat side walls, its own wall friction) half filled with "
     "spheres of radius 1 mm at each --rpm: run to a detected steady state, take --snapshots backlit images, "
     "fit the powder-air interface (central 60 percent of its chord) and report the dynamic angle of repose (DAOR). "
     "The powder material comes from --scenario FILE ([powder]; its particle radius is replaced by --radius-mm) "
-    "or the defaults, overridden by the powder options.  --match-froude SCENARIO chooses speeds spanning the "
-    "Froude numbers Fr = Omega^2 R / g the scenario's mould sees.  Writes DIR/daor.csv "
+    "or the defaults, overridden by --set powder.KEY=VALUE (material keys only; a rolling_friction or "
+    "cohesion_energy_density > 0 switches its model on unless the model is set too).  --match-froude SCENARIO "
+    "chooses speeds spanning the Froude numbers Fr = Omega^2 R / g of the scenario's mould, Omega its rotation "
+    "rate about its own axis.  Writes DIR/daor.csv "
     "(rpm,froude,daor_deg,daor_std_deg,cohesive_index), DIR/daor_<rpm>rpm.png (image, interface, fitted "
     "line), DIR/daor_vs_rpm.png, DIR/drum.h5 (snapshots) and DIR/drum.json.  See docs/calibration.md.")
 
 
 def add_cell_arguments(p: argparse.ArgumentParser) -> None:
-    """Drum cell, protocol and powder options shared by ``drum`` and ``calibrate``."""
+    """Drum cell, protocol and powder options shared by ``drum`` and ``calibrate``
+    (master.studies.drum.CELL_OPTIONS, and --scenario / --set for the powder)."""
     g = p.add_argument_group("drum cell and protocol")
     g.add_argument("--diameter-mm", type=float, default=82.0, help="drum inner diameter [mm]")
     g.add_argument("--width-mm", type=float, default=20.0, help="drum width between the flat side walls [mm]")
@@ -35,58 +40,17 @@ def add_cell_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--segments", type=int, default=96, help="triangles around the drum mesh")
     g.add_argument("--seed", type=int, default=1, help="random seed of the fill")
     g.add_argument("--threads", type=int, default=1, help="numba threads for the DEM kernels")
-    w = p.add_argument_group("powder (override --scenario's [powder])")
+    w = p.add_argument_group("powder")
     w.add_argument("--scenario", default=None, metavar="FILE", help="scenario TOML whose [powder] material is used")
-    w.add_argument("--mu-pp", type=float, default=None, help="particle-particle sliding friction")
-    w.add_argument("--rolling-friction", type=float, default=None,
-                   help="epsd2 rolling resistance coefficient (> 0 switches rolling_model to epsd2)")
-    w.add_argument("--cohesion-energy-density", type=float, default=None,
-                   help="SJKR cohesion energy density [J/m^3] (> 0 switches cohesion_model to sjkr)")
-    w.add_argument("--youngs-modulus-pa", type=float, default=None, help="Young's modulus [Pa]")
-    w.add_argument("--density-kg-m3", type=float, default=None, help="particle density [kg/m^3]")
-    w.add_argument("--restitution", type=float, default=None, help="coefficient of restitution")
-    w.add_argument("--radius-spread", type=float, default=None, help="relative half-width of the radius distribution")
+    add_set_argument(w, example="powder.mu_pp=0.4", what="a [powder] material key (overrides --scenario's)")
 
 
-def powder_scenario(args):
-    """The scenario (file or defaults) with the powder options applied (validated by the schema)."""
-    from robomould.scenario.schema import Scenario
-    sc = Scenario.load(args.scenario)
-    ov = {}
-    for opt, key in (("mu_pp", "mu_pp"), ("youngs_modulus_pa", "youngs_modulus_pa"), ("density_kg_m3", "density_kg_m3"),
-                     ("restitution", "restitution"), ("radius_spread", "radius_spread")):
-        v = getattr(args, opt, None)
-        if v is not None:
-            ov[f"powder.{key}"] = v
-    if getattr(args, "rolling_friction", None) is not None:
-        ov["powder.rolling_friction"] = args.rolling_friction
-        ov["powder.rolling_model"] = "epsd2" if args.rolling_friction > 0 else "off"
-    if getattr(args, "cohesion_energy_density", None) is not None:
-        ov["powder.cohesion_energy_density"] = args.cohesion_energy_density
-        ov["powder.cohesion_model"] = "sjkr" if args.cohesion_energy_density > 0 else "off"
-    return sc.with_values(ov) if ov else sc
-
-
-def cell_and_protocol(args):
-    from robomould.dem.drum import DrumCell, DrumProtocol
-    from robomould.scenario.errors import UserError
-    for name in ("diameter_mm", "width_mm", "radius_mm", "pixel_mm", "interval_s"):
-        v = getattr(args, name)
-        if not v > 0:
-            raise UserError(f"--{name.replace('_', '-')} = {v}: must be > 0")
-    if args.threads < 1:
-        raise UserError(f"--threads = {args.threads}: must be >= 1")
-    cell = DrumCell(diameter_m=1e-3 * args.diameter_mm, width_m=1e-3 * args.width_mm, mu_wall=args.mu_wall,
-                    fill_level=args.fill, segments=args.segments)
-    proto = DrumProtocol(n_snapshots=args.snapshots, snapshot_interval_s=args.interval_s,
-                         probe_interval_s=args.probe_interval_s, window=args.window, max_spinup_s=args.max_spinup_s,
-                         pixel_m=1e-3 * args.pixel_mm, central_fraction=args.central_fraction, ramp=args.ramp)
-    return cell, proto
-
-
-def set_threads(n: int) -> None:
-    import numba
-    numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+def study_inputs(args: argparse.Namespace):
+    """(powder scenario, DrumCell, DrumProtocol) from the shared options."""
+    from robomould.master.studies.drum import CELL_OPTIONS, cell_and_protocol, drum_scenario
+    sc = drum_scenario(args.scenario, parse_sets(args.set))
+    cell, proto = cell_and_protocol(**{k: getattr(args, k) for k in CELL_OPTIONS})
+    return sc, cell, proto
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -104,8 +68,7 @@ def run(args: argparse.Namespace) -> int:
     from robomould.master.studies.drum import drum_powder, match_froude_rpm, run_study
     from robomould.scenario.provenance import provenance_attrs
     from robomould.scenario.schema import Scenario
-    sc = powder_scenario(args)
-    cell, proto = cell_and_protocol(args)
+    sc, cell, proto = study_inputs(args)
     params = drum_powder(sc, 1e-3 * args.radius_mm)
     extra = {}
     rpm = list(args.rpm)
@@ -114,10 +77,9 @@ def run(args: argparse.Namespace) -> int:
         extra["match_froude"] = {"scenario": args.match_froude, "mould": mf.__dict__, "rpm": rpm}
         print(f"mould of {args.match_froude}: Fr {mf.fr_p05:.3g} (5th percentile) to {mf.fr_max:.3g} (max), "
               f"R = {mf.radius_m} m -> drum speeds {', '.join(f'{r:g}' for r in rpm)} rpm")
-    set_threads(args.threads)
     progress = None if args.quiet else (lambda msg: print(msg, flush=True))
     rows = run_study(params, rpm, cell, proto, args.out, seed=args.seed, attrs=provenance_attrs(sc.to_toml()),
-                     progress=progress, extra=extra)
+                     progress=progress, extra=extra, threads=args.threads)
     for r in rows:
         print(f"{r.rpm:6g} rpm  Fr {r.froude:.3g} ({', '.join(flow_regimes(r.froude))}): DAOR {r.daor_deg:.2f} +- "
               f"{r.daor_std_deg:.2f} deg, cohesive index {r.cohesive_index:.4f}"

@@ -1,6 +1,6 @@
 """The ``robomould`` command line.
 
-Each command lives in its own module under ``master/commands/`` exposing
+Each command lives in its own module under ``master/cli/`` exposing
 ``HELP`` (one line), ``add_arguments(parser)`` and ``run(args) -> int``; register it in
 ``COMMANDS`` below.  User errors (``ScenarioError``, ``UserError``) are printed as one
 clear line and exit with status 2 — never a traceback.
@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "build-fmus": "build_fmus_cmd",
     "drum": "drum_cmd",
     "calibrate": "calibrate_cmd",
+    "keys": "keys_cmd",
 }
 
 

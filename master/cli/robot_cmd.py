@@ -9,6 +9,7 @@ from pathlib import Path
 
 import numpy as np
 
+from robomould.master.cli.options import add_set_argument, parse_sets
 from robomould.scenario.errors import UserError
 
 HELP = "run the robot alone over the motion (zero or a given constant wrench); writes DIR/results.h5"
@@ -28,22 +29,11 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--wrench", nargs=6, type=float, default=[0.0] * 6, metavar=("FX", "FY", "FZ", "TX", "TY", "TZ"),
                    help="constant external wrench on the mould: force [N] and torque about M's origin [N m], "
                         "world axes")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a scenario key, e.g. motion.rocking_angle_deg=70 (repeatable)")
+    add_set_argument(p)
     p.add_argument("--output-interval-s", type=float, default=None,
                    help="sampling interval of the results [s] (default: cosim.output_interval_s)")
     p.add_argument("--end-time-s", type=float, default=None,
                    help="end time [s] (default: cosim.end_time_s; 'auto' = motion.periods periods)")
-
-
-def _overrides(items):
-    out = {}
-    for it in items:
-        key, sep, val = it.partition("=")
-        if not sep:
-            raise UserError(f"--set {it!r}: expected KEY=VALUE")
-        out[key.strip()] = val.strip()
-    return out
 
 
 def run(args) -> int:
@@ -51,7 +41,7 @@ def run(args) -> int:
     from robomould.scenario.build import make_robot
     from robomould.scenario.schema import Scenario
 
-    sc = Scenario.load(args.scenario, _overrides(args.set))
+    sc = Scenario.load(args.scenario, parse_sets(args.set))
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         sim = make_robot(sc)

@@ -3,6 +3,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from robomould.master.cli.options import add_set_argument, parse_sets  # noqa: F401 (parse_sets: scripts use it here)
+
 HELP = "run the robot-powder co-simulation of a scenario (the main job)"
 DESCRIPTION = (
     "Build the RobotArm and PowderDEM FMUs if needed, couple them (mould pose/twist/acceleration to the "
@@ -16,22 +18,10 @@ DESCRIPTION = (
 def add_arguments(p) -> None:
     p.add_argument("scenario", nargs="?", default=None, help="scenario TOML file (default: built-in defaults)")
     p.add_argument("--out", default="runs/default", help="output directory")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a scenario key, e.g. --set motion.rocking_angle_deg=70 (repeatable)")
+    add_set_argument(p)
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
     p.add_argument("--one-way", action="store_true", help="the robot ignores the powder wrench (comparison)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-
-
-def parse_sets(items) -> dict[str, str]:
-    from robomould.scenario.errors import UserError
-    out = {}
-    for it in items:
-        key, sep, value = it.partition("=")
-        if not sep or not key:
-            raise UserError(f"--set {it!r}: expected KEY=VALUE, e.g. motion.rocking_angle_deg=70")
-        out[key.strip()] = value.strip()
-    return out
 
 
 def run(args) -> int:

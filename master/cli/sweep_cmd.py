@@ -3,9 +3,12 @@ from __future__ import annotations
 
 import argparse
 
-HELP = "run the product of scenario values (--set KEY=V1,V2,...) on Dask workers; writes sweep.csv and figures"
+from robomould.master.cli.options import add_set_argument, add_vary_argument, parse_sets, parse_varies
+
+HELP = "run the product of scenario values (--vary KEY=V1,V2,...) on Dask workers; writes sweep.csv and figures"
 DESCRIPTION = (
-    "Run every combination of the --set values (dotted scenario keys), each a full co-simulation in its own "
+    "Run every combination of the --vary values (dotted scenario keys) over the base scenario with the --set "
+    "values (one value each), each a full co-simulation in its own "
     "Dask worker process with single-threaded numba: on a LocalCluster with one worker per core, or on an "
     "existing cluster (--scheduler tcp://HOST:PORT; start it with 'dask scheduler' and "
     "'dask worker tcp://HOST:PORT --nthreads 1').  Writes DIR/runs/run-<key>/ per run, DIR/sweep.csv (one row "
@@ -16,8 +19,8 @@ DESCRIPTION = (
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("scenario", nargs="?", default=None, help="base scenario TOML file (default: built-in defaults)")
-    p.add_argument("--set", action="append", required=True, metavar="KEY=V1,V2,...",
-                   help="a swept key and its values, e.g. motion.rocking_angle_deg=40,50,70,80 (repeatable: product)")
+    add_vary_argument(p, required=False)
+    add_set_argument(p, example="powder.mass_kg=2", what="a key of the base scenario (not swept)")
     p.add_argument("--seeds", type=int, default=None, metavar="N",
                    help="repeat every setting with N seeds (powder.seed = base seed + 0..N-1); metrics get a spread")
     p.add_argument("--scheduler", default=None, metavar="ADDRESS",
@@ -38,12 +41,19 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args: argparse.Namespace) -> int:
     from robomould.scenario.errors import UserError
     from robomould.scenario.schema import Scenario
-    from robomould.master.studies.sweep import parse_set, run_sweep
+    from robomould.master.studies.sweep import run_sweep
     if args.workers is not None and args.workers < 1:
         raise UserError(f"--workers = {args.workers}: expected an integer >= 1")
-    sets = [parse_set(s) for s in args.set]
-    base = Scenario.load(args.scenario)
-    res = run_sweep(base, sets, args.out, seeds=args.seeds, scheduler=args.scheduler, n_workers=args.workers,
+    fixed = parse_sets(args.set)
+    varies = parse_varies(args.vary)
+    if not varies:
+        raise UserError("sweep: no swept key; give its values with --vary KEY=V1,V2,... (e.g. --vary "
+                        "motion.rocking_angle_deg=40,50,70,80)")
+    both = sorted(set(fixed) & {k for k, _ in varies})
+    if both:
+        raise UserError(f"--set and --vary both give {', '.join(both)}: a key is fixed (--set) or swept (--vary)")
+    base = Scenario.load(args.scenario, fixed)
+    res = run_sweep(base, varies, args.out, seeds=args.seeds, scheduler=args.scheduler, n_workers=args.workers,
                     run_fn=args.run_function, measured_dir=args.measured, angle_offset_deg=args.angle_offset,
                     mirror=args.mirror, connect_timeout_s=args.connect_timeout_s)
     n = len(res.outcomes)

@@ -15,8 +15,9 @@ Search.  A scaled Latin-hypercube design (scipy.stats.qmc, seeded) of ``n_initia
 then ``rounds`` rounds of ``batch`` candidates, each the minimiser over a Sobol set (+ L-BFGS-B
 polish) of the optimistic bound  a(theta) = sum_s ((mu_s - m_s)^2 - kappa var_s) / sigma_s^2,
 the batch filled by the "kriging believer" (each chosen point enters the GPs with its predicted
-mean before the next is chosen).  Every candidate is a simulator run at every measured speed,
-submitted to dask.distributed (a LocalCluster by default, or --scheduler), and appended to
+mean before the next is chosen).  Every candidate is a simulator run at every measured speed
+(``master.studies.drum.candidate_daor``), submitted through ``master.studies.runner.Runner`` (a
+LocalCluster by default, or --scheduler), and appended to
 OUT/candidates.csv (flushed) as soon as it finishes; re-running with the same OUT and settings
 re-uses the rows already there (resume).
 
@@ -36,7 +37,6 @@ import json
 import math
 import os
 import time
-import traceback
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Sequence
@@ -46,7 +46,7 @@ import numpy as np
 from robomould.scenario.errors import UserError
 from robomould.master.analysis.tables import number
 
-__all__ = ["FIT_PARAMETERS", "Measured", "read_measured", "parse_fit", "GP", "evaluate_candidate",
+__all__ = ["FIT_PARAMETERS", "Measured", "read_measured", "parse_fit", "parse_bounds", "GP",
            "CalibrationResult", "calibrate", "powder_toml"]
 
 # name -> (default bounds, unit, meaning)
@@ -232,52 +232,6 @@ class GP:
         return g
 
 
-# --------------------------------------------------------------------------- the simulator, on a worker
-def evaluate_candidate(values: dict, powder_toml_text: str, radius_m: float, cell: dict, protocol: dict,
-                       rpm: list, seed: int, threads: int = 1) -> dict:
-    """Run the drum at every speed with the candidate's parameter values.  Never raises: returns
-    {"ok": True, "daor": [...], "std": [...], "n": [...], "ci": [...], "steady": [...], "wall_s"}
-    or {"ok": False, "error": ..., "traceback": ...}."""
-    import warnings
-    t0 = time.perf_counter()
-    try:
-        from robomould.dem.drum import DrumCell, DrumProtocol, run_drum
-        from robomould.master.studies.drum import drum_powder
-        from robomould.scenario.schema import Scenario
-        from robomould.master.studies.sweep import _set_threads
-        _set_threads(threads)
-        sc = Scenario.from_toml_text(powder_toml_text, "calibration base powder")
-        sc = sc.with_values(_powder_overrides(values))
-        params = drum_powder(sc, radius_m)
-        c = dict(cell)
-        if "mu_pw" in values:
-            c["mu_wall"] = float(values["mu_pw"])
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RuntimeWarning)  # no steady state: reported in the row
-            rows = run_drum(params, list(rpm), DrumCell(**c), DrumProtocol(**protocol), seed=seed)
-        return {"ok": True, "daor": [r.daor_deg for r in rows], "std": [r.daor_std_deg for r in rows],
-                "n": [len(r.angles_deg) for r in rows], "ci": [r.cohesive_index for r in rows],
-                "steady": [bool(r.steady) for r in rows], "wall_s": time.perf_counter() - t0}
-    except BaseException as e:  # a candidate's failure must not take the worker or the fit down
-        if isinstance(e, (KeyboardInterrupt, SystemExit)):
-            raise
-        return {"ok": False, "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc(),
-                "wall_s": time.perf_counter() - t0}
-
-
-def _powder_overrides(values: dict) -> dict:
-    ov = {}
-    for k, v in values.items():
-        if k == "mu_pw":
-            continue  # the drum wall: a DrumCell value, not the mould's powder.mu_pw
-        ov[f"powder.{k}"] = float(v)
-        if k == "rolling_friction":
-            ov["powder.rolling_model"] = "epsd2" if v > 0 else "off"
-        if k == "cohesion_energy_density":
-            ov["powder.cohesion_model"] = "sjkr" if v > 0 else "off"
-    return ov
-
-
 # --------------------------------------------------------------------------- the calibration
 @dataclass
 class CalibrationResult:
@@ -357,7 +311,11 @@ class _Log:
 def powder_toml(scenario, values: dict) -> str:
     """[powder] material of ``scenario`` with the fitted values: no particle radius, no wall friction."""
     import tomli_w
-    sc = scenario.with_values(_powder_overrides(values))
+
+    from robomould.master.studies.drum import material_overrides
+    # mu_pw is the drum wall's friction: a cell value, not the mould's powder.mu_pw
+    sc = scenario.with_values(material_overrides({f"powder.{k}": float(v) for k, v in values.items()
+                                                  if k != "mu_pw"}))
     keep = ("density_kg_m3", "youngs_modulus_pa", "poisson_ratio", "restitution", "mu_pp", "rolling_model",
             "rolling_friction", "cohesion_model", "cohesion_energy_density", "limit_force")
     pw = {k: sc.powder.as_dict()[k] for k in keep}
@@ -438,10 +396,10 @@ def calibrate(measured: Measured, names: Sequence[str], out_dir, *, base_scenari
               progress=None) -> CalibrationResult:
     """Fit ``names`` to ``measured`` (see module doc); writes the files into ``out_dir``."""
     from robomould.dem.drum import DrumCell, DrumProtocol
-    from robomould.master.studies.drum import plot_daor_vs_rpm
+    from robomould.master.studies.drum import candidate_daor, plot_daor_vs_rpm
+    from robomould.master.studies.runner import Runner
     from robomould.scenario.provenance import provenance_attrs
     from robomould.scenario.schema import Scenario
-    from robomould.master.studies.sweep import _connect
     names = parse_fit(names, len(measured.rpm))
     base = base_scenario or Scenario()
     cell = cell or DrumCell()
@@ -463,33 +421,27 @@ def calibrate(measured: Measured, names: Sequence[str], out_dir, *, base_scenari
     say = progress or (lambda msg: None)
     X, D, S, N, evals = [], [], [], [], []
     reps: list = []  # DAOR rows of the replicate runs (same parameters, other seeds)
-    cluster = None
-    own = client is None
+    runner = None
     try:
-        if own:
-            client, cluster = _connect(scheduler, n_workers, connect_timeout_s, 30.0)
-        q = int(batch or max(1, len(client.scheduler_info().get("workers", {})) or 1))
+        runner = Runner(client=client, scheduler=scheduler, n_workers=n_workers, threads=int(threads),
+                        connect_timeout_s=connect_timeout_s, worker_wait_s=30.0)
+        q = int(batch or runner.n_workers)
 
         def run_batch(cands: list):
             """cands: (values, seed, kind), evaluated in parallel; each logged as it finishes."""
-            from distributed import as_completed
-            futs, idx = {}, {}
+            n_sub = 0
             for c, sd, kind in cands:
-                i = len(evals) + len(idx)
+                i = len(evals) + n_sub
                 hit = log.lookup(c, sd)
                 if hit is not None:
                     record(i, kind, c, hit)
                     continue
-                f = client.submit(evaluate_candidate, c, base_toml, radius_m, cell_d, proto_d, rpm, sd, int(threads),
-                                  pure=False, key=f"robomould-drum-{setup}-{kind}-{i}-{sd}")
-                futs[f.key], idx[f.key] = f, (i, c, sd, kind)
-            for f in as_completed(list(futs.values())):
-                i, c, sd, kind = idx[f.key]
-                try:
-                    res = f.result()
-                except Exception as e:  # the worker died
-                    res = {"ok": False, "error": f"{type(e).__name__}: {e}"}
-                f.release()
+                runner.submit((i, c, sd, kind), candidate_daor, c, base_toml, radius_m, cell_d, proto_d, rpm, sd,
+                              key=f"robomould-drum-{setup}-{kind}-{i}-{sd}")
+                n_sub += 1
+            for (i, c, sd, kind), res in runner.completed():
+                if res.get("ok"):
+                    res = dict(res.pop("value"), ok=True, wall_s=res["wall_s"])
                 log.append(i, kind, sd, c, res)
                 if res.get("ok"):  # use what the log holds, so a resumed fit repeats this one exactly
                     res = dict(res, daor=[round(v, 4) for v in res["daor"]], std=[round(v, 4) for v in res["std"]])
@@ -565,10 +517,8 @@ def calibrate(measured: Measured, names: Sequence[str], out_dir, *, base_scenari
         conf_s = conf["std"] if conf.get("ok") else [float("nan")] * len(rpm)
     finally:
         log.close()
-        if own and client is not None:
-            client.close()
-            if cluster is not None:
-                cluster.close()
+        if runner is not None:
+            runner.close()
 
     res = CalibrationResult(
         names=list(names), best={k: float(v) for k, v in best.items()}, sigma=sigma,

@@ -44,8 +44,9 @@ def sampling_interval(intervals: Sequence[float]) -> float:
     return big
 
 
-def run_metrics(run_dir: Path, skip_s: float = 0.0) -> dict[str, np.ndarray | float]:
-    """Metrics of one run from its results.h5 and ring.csv (samples at t >= skip_s)."""
+def wrench_and_ring_metrics(run_dir: Path, skip_s: float = 0.0) -> dict[str, np.ndarray | float]:
+    """Convergence metrics of one run (METRICS): mean and RMS of the powder wrench, RMS of the J5/J6
+    torques from its results.h5, and the ring profile from ring.csv (samples at t >= skip_s)."""
     import h5py
 
     from robomould.master.analysis.thickness import read_points_csv
@@ -139,14 +140,14 @@ def study(scenario: Scenario, intervals: Sequence[float], out_dir: Path, *, seed
     for h in intervals:
         d = out_dir / f"interval_{h * 1e3:g}ms"
         run(base.with_values({"cosim.coupling_interval_s": h}), d, progress=progress)
-        metrics.append(run_metrics(d, skip_s))
+        metrics.append(wrench_and_ring_metrics(d, skip_s))
     res = ConvergenceStudy(intervals, metrics)
     ref_metrics = [metrics[intervals.index(reference)]]
     for s in range(1, seeds):
         d = out_dir / f"seed_{s}"
         sc = base.with_values({"cosim.coupling_interval_s": reference, "powder.seed": scenario.powder.seed + s})
         run(sc, d, progress=progress)
-        ref_metrics.append(run_metrics(d, skip_s))
+        ref_metrics.append(wrench_and_ring_metrics(d, skip_s))
     if len(ref_metrics) > 1:
         for k in METRICS:
             if all(k in m for m in ref_metrics):
@@ -158,7 +159,7 @@ def study(scenario: Scenario, intervals: Sequence[float], out_dir: Path, *, seed
     if one_way:
         d = out_dir / "one_way"
         run(base.with_values({"cosim.coupling_interval_s": reference}), d, progress=progress, one_way=True)
-        res.one_way = run_metrics(d, skip_s)
+        res.one_way = wrench_and_ring_metrics(d, skip_s)
     return res
 
 

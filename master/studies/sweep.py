@@ -1,11 +1,10 @@
 """Parameter sweeps on Dask distributed: the product of scenario values, one run per worker process.
 
 Each run is one call ``run_fn(scenario, run_dir) -> Path`` (default
-``master.run.run_scenario``, the full co-simulation) inside a Dask worker process; the
-worker's numba thread count is set to 1 (``NUMBA_NUM_THREADS`` in the worker environment
-and ``numba.set_num_threads``), so N single-threaded workers use N cores.  Runs go to a
-``dask.distributed.LocalCluster`` (one worker per core, ``processes=True``,
-``threads_per_worker=1``) or, with ``scheduler="tcp://HOST:PORT"``, to an existing cluster.
+``master.job.run.run_scenario``, the full co-simulation) inside a Dask worker process, through
+:class:`master.studies.runner.Runner` with one numba thread per run, so N single-threaded workers
+use N cores: a ``LocalCluster`` (one worker per core) or, with ``scheduler="tcp://HOST:PORT"``, an
+existing cluster.  The swept values come from ``--vary KEY=V1,V2,...`` (:func:`parse_vary`).
 
 Identity and resume: a run is keyed by sha256(scenario.digest() + robomould version)[:16]
 and lives in ``OUT/runs/run-<key>/``; its ``done.json`` (written last, atomically) marks it
@@ -15,7 +14,7 @@ A failed run is reported with its parameters and error, retried once, and the ot
 on.  ``OUT/sweep.csv`` is rewritten (atomically) after every finished run, so nothing
 computed is lost when the sweep stops.
 
-Metrics of a run (``master.thickness.thickness_metrics``): coefficient of variation and
+Metrics of a run (:func:`run_thickness_metrics`, ``master.analysis.thickness.thickness_metrics``): coefficient of variation and
 min/max ratio of relative thickness over the 240-point grid, and the thickest / thinnest
 angle and thick side of the mid-section ring.  With measurements, the comparison metrics of
 ``master.compare`` are added with the prefix ``cmp_``.
@@ -24,15 +23,12 @@ from __future__ import annotations
 
 import csv
 import hashlib
-import importlib
 import importlib.util
 import itertools
 import json
 import math
-import os
 import sys
 import time
-import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Callable, Sequence
@@ -41,9 +37,11 @@ import numpy as np
 
 from robomould.scenario.errors import UserError
 from robomould.scenario.schema import Scenario, ScenarioError, parse_value
+from robomould.master.studies.runner import THREAD_ENV, Runner, call_in_worker, resolve  # noqa: F401 (THREAD_ENV)
 
-__all__ = ["DEFAULT_RUN_FN", "parse_set", "RunSpec", "plan_sweep", "run_key", "execute_run", "RunOutcome",
-           "SweepResult", "run_sweep", "summarise", "MeasuredSet", "load_measured_dir"]
+__all__ = ["DEFAULT_RUN_FN", "split_values", "parse_vary", "RunSpec", "plan_sweep", "run_key", "execute_run",
+           "run_thickness_metrics", "RunOutcome", "SweepResult", "run_sweep", "summarise", "make_figures",
+           "MeasuredSet", "load_measured_dir"]
 
 DEFAULT_RUN_FN = "robomould.master.job.run:run_scenario"
 SEED_KEY = "powder.seed"
@@ -52,12 +50,11 @@ ANGLE_METRICS = ("thickest_angle_deg", "thinnest_angle_deg", "thick_side_deg", "
                  "cmp_measured_thick_side_deg", "cmp_simulated_thick_side_deg")
 CMP_FIELDS = ("rms_diff", "correlation", "swapped", "side_offset_deg", "measured_thick_side_deg",
               "simulated_thick_side_deg", "best_offset_deg", "best_mirror", "best_correlation")
-THREAD_ENV = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
 
 # --- planning -----------------------------------------------------------------------------
 
-def _split_top_level(text: str) -> list[str]:
+def split_values(text: str) -> list[str]:
     """Split on commas outside brackets and quotes (so list values like [1, 2] survive)."""
     out, depth, quote, cur = [], 0, None, []
     for ch in text:
@@ -78,16 +75,16 @@ def _split_top_level(text: str) -> list[str]:
     return [t.strip() for t in out]
 
 
-def parse_set(text: str) -> tuple[str, list[Any]]:
-    """``KEY=V1,V2,...`` -> (key, validated values).  Unknown keys and bad values raise
-    :class:`ScenarioError` naming them."""
+def parse_vary(text: str) -> tuple[str, list[Any]]:
+    """``KEY=V1,V2,...`` (the ``--vary`` option) -> (key, validated values).  Unknown keys and bad
+    values raise :class:`ScenarioError` naming them."""
     key, sep, vals = text.partition("=")
     key = key.strip()
     if not sep or not key:
-        raise UserError(f"--set {text!r}: expected KEY=V1,V2,... (e.g. motion.rocking_angle_deg=40,50,70,80)")
-    tokens = _split_top_level(vals)
+        raise UserError(f"--vary {text!r}: expected KEY=V1,V2,... (e.g. motion.rocking_angle_deg=40,50,70,80)")
+    tokens = split_values(vals)
     if any(t == "" for t in tokens):
-        raise UserError(f"--set {text!r}: empty value in the list")
+        raise UserError(f"--vary {text!r}: empty value in the list")
     values = [parse_value(key, t) for t in tokens]
     return key, values
 
@@ -131,12 +128,12 @@ def plan_sweep(base: Scenario, sets: Sequence[tuple[str, list]], seeds: int | No
     keys = [k for k, _ in sets]
     dup = {k for k in keys if keys.count(k) > 1}
     if dup:
-        raise UserError(f"--set given twice for {', '.join(sorted(dup))}; give all values in one --set KEY=V1,V2")
+        raise UserError(f"--vary given twice for {', '.join(sorted(dup))}; give all values in one --vary KEY=V1,V2")
     if seeds is not None:
         if isinstance(seeds, bool) or not isinstance(seeds, int) or seeds < 1:
             raise UserError(f"--seeds = {seeds!r}: expected an integer >= 1")
         if SEED_KEY in keys:
-            raise UserError(f"--seeds and --set {SEED_KEY}=... both choose the seeds; use one of them")
+            raise UserError(f"--seeds and --vary {SEED_KEY}=... both choose the seeds; use one of them")
     axes = [vals for _, vals in sets]
     seed_vals = [base.powder.seed + k for k in range(seeds)] if seeds else [None]
     specs, seen = [], {}
@@ -156,13 +153,6 @@ def plan_sweep(base: Scenario, sets: Sequence[tuple[str, list]], seeds: int | No
 
 # --- one run, in a worker -------------------------------------------------------------------
 
-def _resolve(run_fn):
-    if callable(run_fn):
-        return run_fn
-    mod, _, name = str(run_fn).partition(":")
-    return getattr(importlib.import_module(mod), name)
-
-
 def _parameters(fn) -> set:
     import inspect
     try:
@@ -171,81 +161,69 @@ def _parameters(fn) -> set:
         return set()
 
 
-def _set_threads(n: int) -> None:
-    for var in THREAD_ENV:
-        os.environ[var] = os.environ.get(var, str(n)) if var == "NUMBA_NUM_THREADS" else str(n)
-    try:
-        import numba
-        numba.set_num_threads(max(1, min(n, numba.config.NUMBA_NUM_THREADS)))
-    except ImportError:  # pragma: no cover - numba is a core dependency
-        pass
-
-
 def _write_json(path: Path, data: dict) -> None:
     tmp = path.with_name(path.name + ".tmp")
     tmp.write_text(json.dumps(data, indent=2, default=str) + "\n")
     tmp.replace(path)
 
 
-def run_metrics(run_dir: str | Path) -> dict[str, float]:
-    """Uniformity metrics from RUN_DIR/thickness.csv and ring.csv."""
-    from robomould.master.analysis.thickness import read_points_csv, thickness_metrics
+def _read_relative(run_dir: Path) -> tuple:
+    """(grid points, grid values, ring points, ring values) of RUN_DIR's relative thickness.  A wall
+    zone the powder never touched has relative thickness 0 (a hole in the part): valid."""
+    from robomould.master.analysis.thickness import read_points_csv
     d = Path(run_dir)
     for name in ("thickness.csv", "ring.csv"):
         if not (d / name).is_file():
             raise UserError(f"run folder {d} has no {name}: the run function did not write it")
-    # a wall zone the powder never touched has relative thickness 0 (a hole in the part): valid
-    _, g = read_points_csv(d / "thickness.csv", "relative_thickness", positive="zero")
+    gp, g = read_points_csv(d / "thickness.csv", "relative_thickness", positive="zero")
     rp, r = read_points_csv(d / "ring.csv", "relative_thickness", positive="zero")
+    return gp, g, rp, r
+
+
+def run_thickness_metrics(run_dir: str | Path) -> dict[str, float]:
+    """Wall-thickness uniformity of one run from RUN_DIR/thickness.csv and ring.csv
+    (``master.analysis.thickness.thickness_metrics``)."""
+    from robomould.master.analysis.thickness import thickness_metrics
+    _, g, rp, r = _read_relative(Path(run_dir))
     return thickness_metrics(g, rp, r)
 
 
-def _drop_fmu_resource_paths() -> None:
-    """Remove FMU resource folders from sys.path.  pythonfmu's host wrapper puts an FMU's
-    ``resources/`` (which bundles a copy of pythonfmu without its binaries) at the front of
-    sys.path when it loads the FMU, and a spawned worker inherits the parent's sys.path: the
-    worker would then import that copy and build FMUs without binaries."""
-    for p in list(sys.path):
-        if p and os.path.isfile(os.path.join(p, "slavemodule.txt")):
-            sys.path.remove(p)
+def complete_run(run_fn, scenario_toml: str, run_dir: str, key: str) -> dict:
+    """One sweep run into ``run_dir``: call the run function, compute the metrics and write
+    ``done.json`` last (it marks the run complete).  Returns the metrics; raises on failure."""
+    import os
+    import platform
+
+    import numba
+    t0 = time.perf_counter()
+    d = Path(run_dir)
+    d.mkdir(parents=True, exist_ok=True)
+    (d / "done.json").unlink(missing_ok=True)
+    sc = Scenario.from_toml_text(scenario_toml, f"sweep run {key}")
+    (d / "scenario.toml").write_text(scenario_toml)
+    fn = resolve(run_fn)
+    # a worker has no terminal: silence the run's own progress bar where it has one
+    params = _parameters(fn)
+    kwargs = {"progress": False} if "progress" in params else {}
+    # an interrupted run continues from its checkpoint where the run function can
+    if "resume" in params and (d / RUN_CHECKPOINT).is_file():
+        kwargs["resume"] = True
+    fn(sc, d, **kwargs)
+    metrics = run_thickness_metrics(d)
+    from robomould.scenario.provenance import robomould_version
+    _write_json(d / "done.json", {"key": key, "robomould_version": robomould_version(), "metrics": metrics,
+                                  "wall_s": time.perf_counter() - t0, "host": platform.node(), "pid": os.getpid(),
+                                  "numba_threads": numba.get_num_threads()})
+    return metrics
 
 
 def execute_run(run_fn, scenario_toml: str, run_dir: str, key: str, threads: int = 1) -> dict:
-    """Run one scenario into ``run_dir`` (in a worker): set the thread count, call the run
-    function, compute the metrics and write ``done.json`` last.  Never raises for a failed
-    run: returns {"ok": False, "error": ..., "traceback": ...} so the error travels intact."""
-    import platform
-    t0 = time.perf_counter()
-    info = {"host": platform.node(), "pid": os.getpid()}
-    try:
-        _drop_fmu_resource_paths()
-        _set_threads(threads)
-        d = Path(run_dir)
-        d.mkdir(parents=True, exist_ok=True)
-        (d / "done.json").unlink(missing_ok=True)
-        sc = Scenario.from_toml_text(scenario_toml, f"sweep run {key}")
-        (d / "scenario.toml").write_text(scenario_toml)
-        fn = _resolve(run_fn)
-        # a worker has no terminal: silence the run's own progress bar where it has one
-        params = _parameters(fn)
-        kwargs = {"progress": False} if "progress" in params else {}
-        # an interrupted run continues from its checkpoint where the run function can
-        if "resume" in params and (d / RUN_CHECKPOINT).is_file():
-            kwargs["resume"] = True
-        fn(sc, d, **kwargs)
-        import numba
-        info["numba_threads"] = numba.get_num_threads()
-        metrics = run_metrics(d)
-        wall = time.perf_counter() - t0
-        from robomould.scenario.provenance import robomould_version
-        _write_json(d / "done.json", {"key": key, "robomould_version": robomould_version(), "metrics": metrics,
-                                      "wall_s": wall, **info})
-        return {"ok": True, "metrics": metrics, "wall_s": wall, **info}
-    except BaseException as e:  # a run's failure must not take the worker or the sweep down
-        if isinstance(e, (KeyboardInterrupt, SystemExit)):
-            raise
-        return {"ok": False, "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc(),
-                "wall_s": time.perf_counter() - t0, **info}
+    """:func:`complete_run` in this process with ``threads`` numba threads, as a worker runs it:
+    {"ok": True, "metrics": ..., "wall_s", "host", ...} or {"ok": False, "error": ..., "traceback": ...}."""
+    res = call_in_worker(complete_run, (run_fn, scenario_toml, run_dir, key), threads=threads)
+    if res["ok"]:
+        res["metrics"] = res.pop("value")
+    return res
 
 
 # --- measurements ---------------------------------------------------------------------------
@@ -374,32 +352,6 @@ class _Progress:
             self.stream.write("\n")
 
 
-def _connect(scheduler: str | None, n_workers: int | None, timeout_s: float, worker_wait_s: float):
-    from distributed import Client, LocalCluster
-    if scheduler:
-        if "://" not in scheduler:
-            raise UserError(f"--scheduler {scheduler!r}: expected an address like tcp://HOST:PORT")
-        try:
-            client = Client(scheduler, timeout=timeout_s)
-        except (OSError, TimeoutError) as e:
-            raise UserError(f"cannot reach the Dask scheduler at {scheduler} within {timeout_s:g} s ({e}); "
-                            "start one with 'dask scheduler' and workers with 'dask worker ADDRESS --nthreads 1'"
-                            ) from None
-        try:
-            client.wait_for_workers(1, timeout=worker_wait_s)
-        except (OSError, TimeoutError):
-            client.close()
-            raise UserError(f"the Dask scheduler at {scheduler} has no worker after {worker_wait_s:g} s; start "
-                            f"one with 'dask worker {scheduler} --nthreads 1'") from None
-        return client, None
-    import logging
-    n = n_workers or os.cpu_count() or 1
-    env = {var: "1" for var in THREAD_ENV}
-    cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,
-                           silence_logs=logging.ERROR, env=env)
-    return Client(cluster), cluster
-
-
 def _row(o: RunOutcome, keys: list[str], metric_cols: list[str], out_dir: Path) -> dict:
     r = {"run": o.spec.index, "status": o.status}
     for k in keys:
@@ -503,53 +455,34 @@ def run_sweep(base: Scenario, sets: Sequence[tuple[str, list]], out_dir: str | P
     bar.update(*counts(), note=f"{len(outcomes) - len(todo)} of {len(outcomes)} runs already complete in {out}"
                if len(todo) < len(outcomes) else "")
 
-    cluster = None
-    own_client = client is None
     if todo:
-        if own_client:
-            client, cluster = _connect(scheduler, n_workers, connect_timeout_s, worker_wait_s)
-        from distributed import as_completed
         try:
-            fut_of, futures = {}, []
-            for o in todo:
-                o.attempts = 1
-                f = _submit(client, run_fn, o, out)
-                fut_of[f.key] = o
-                futures.append(f)
-            ac = as_completed(futures)
-            for fut in ac:
-                o = fut_of[fut.key]
-                try:
-                    res = fut.result()
-                except Exception as e:  # the worker died or the cluster went away
-                    res = {"ok": False, "error": f"{type(e).__name__}: {e}", "wall_s": math.nan, "host": ""}
-                fut.release()
-                if res.get("ok"):
-                    o.status, o.metrics, o.wall_s, o.host, o.error = "done", res["metrics"], res["wall_s"], \
-                        res["host"], ""
-                    add_compare(o)
-                    note = ""
-                else:
-                    o.error = res["error"]
-                    if o.attempts <= retries:
-                        note = f"run {o.spec.index} ({o.spec.label()}) failed: {o.error}; retrying"
-                        o.attempts += 1
-                        f2 = _submit(client, run_fn, o, out)
-                        fut_of[f2.key] = o
-                        ac.add(f2)
-                        bar.update(*counts(), note=note)
-                        continue
-                    o.status, o.wall_s, o.host = "failed", res.get("wall_s", math.nan), res.get("host", "")
-                    note = f"run {o.spec.index} ({o.spec.label()}) FAILED after {o.attempts} attempts: {o.error}"
-                flush()
-                bar.update(*counts(), note=note)
+            with Runner(client=client, scheduler=scheduler, n_workers=n_workers, threads=1,
+                        connect_timeout_s=connect_timeout_s, worker_wait_s=worker_wait_s) as runner:
+                for o in todo:
+                    o.attempts = 1
+                    _submit(runner, run_fn, o, out)
+                for o, res in runner.completed():
+                    if res.get("ok"):
+                        o.status, o.metrics, o.wall_s, o.host, o.error = "done", res["value"], res["wall_s"], \
+                            res["host"], ""
+                        add_compare(o)
+                        note = ""
+                    else:
+                        o.error = res["error"]
+                        if o.attempts <= retries:
+                            note = f"run {o.spec.index} ({o.spec.label()}) failed: {o.error}; retrying"
+                            o.attempts += 1
+                            _submit(runner, run_fn, o, out)
+                            bar.update(*counts(), note=note)
+                            continue
+                        o.status, o.wall_s, o.host = "failed", res.get("wall_s", math.nan), res.get("host", "")
+                        note = f"run {o.spec.index} ({o.spec.label()}) FAILED after {o.attempts} attempts: {o.error}"
+                    flush()
+                    bar.update(*counts(), note=note)
         finally:
             flush()
             bar.close()
-            if own_client:
-                client.close()
-                if cluster is not None:
-                    cluster.close()
     else:
         bar.close()
 
@@ -558,9 +491,9 @@ def run_sweep(base: Scenario, sets: Sequence[tuple[str, list]], out_dir: str | P
     return SweepResult(out, outcomes, out / "sweep.csv", summary, figs)
 
 
-def _submit(client, run_fn, o: RunOutcome, out: Path):
-    return client.submit(execute_run, run_fn, o.spec.scenario_toml, str((out / "runs" / o.spec.dir_name).resolve()),
-                         o.spec.key, 1, key=f"robomould-run-{o.spec.key}-try{o.attempts}", pure=False)
+def _submit(runner: Runner, run_fn, o: RunOutcome, out: Path) -> None:
+    runner.submit(o, complete_run, run_fn, o.spec.scenario_toml, str((out / "runs" / o.spec.dir_name).resolve()),
+                  o.spec.key, key=f"robomould-run-{o.spec.key}-try{o.attempts}")
 
 
 # --- summaries and figures ------------------------------------------------------------------
@@ -610,15 +543,13 @@ def make_figures(outcomes, keys, seeded: bool, out: Path) -> list[Path]:
     """sweep_heatmaps.png (unwrapped heatmaps per setting, seeds averaged; the paper's Figure 7)
     and sweep_rings.png (mid-section profiles overlaid, +- std over seeds; its Figure 8)."""
     from robomould.master.analysis import plots
-    from robomould.master.analysis.thickness import read_points_csv
     panels, curves = [], []
     for g, os_ in _groups(outcomes, keys, seeded).items():
         title = ", ".join(f"{k.rpartition('.')[2]}={_fmt(v)}" for k, v in g) or "base"
         grids, rings = [], []
         for o in os_:
-            d = out / "runs" / o.spec.dir_name
-            gp, gv = read_points_csv(d / "thickness.csv", "relative_thickness")
-            rp, rv = read_points_csv(d / "ring.csv", "relative_thickness")
+            # the tables the metrics were computed from, read by the same rule (zeros are holes)
+            gp, gv, rp, rv = _read_relative(out / "runs" / o.spec.dir_name)
             grids.append(gv)
             rings.append(rv)
         n = f" ({len(os_)} seeds)" if seeded else ""

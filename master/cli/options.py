@@ -1,0 +1,70 @@
+"""Options shared by the commands: ``--set KEY=VALUE`` (one value of a scenario key) and
+``--vary KEY=V1,V2,...`` (the values a sweep runs).
+
+Values are parsed and validated by the scenario schema (``robomould.scenario.schema.parse_value``):
+a bad option is a UserError / ScenarioError naming the key, the value and the allowed range,
+which ``robomould`` prints as one line with exit status 2.
+"""
+from __future__ import annotations
+
+import argparse
+from typing import Any, Sequence
+
+from robomould.scenario.errors import UserError
+from robomould.scenario.schema import SCHEMA, ScenarioError, parse_value
+
+__all__ = ["add_set_argument", "add_vary_argument", "parse_sets", "parse_varies"]
+
+SET_EXAMPLE = "motion.rocking_angle_deg=70"
+
+
+def add_set_argument(p: argparse.ArgumentParser, example: str = SET_EXAMPLE, what: str = "a scenario key") -> None:
+    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                   help=f"set {what} to one value, e.g. --set {example} (repeatable; 'robomould keys' lists "
+                        "the keys, units and ranges)")
+
+
+def add_vary_argument(p: argparse.ArgumentParser, required: bool = True) -> None:
+    p.add_argument("--vary", action="append", required=required, default=None if required else [],
+                   metavar="KEY=V1,V2,...",
+                   help="a swept key and its values, e.g. --vary motion.rocking_angle_deg=40,50,70,80 "
+                        "(repeatable: the product of all)")
+
+
+def _known(key: str) -> bool:
+    sec, _, name = key.partition(".")
+    return name in SCHEMA.get(sec, {})
+
+
+def parse_sets(items: Sequence[str], flag: str = "--set") -> dict[str, Any]:
+    """``KEY=VALUE`` items -> {dotted key: validated value}.  No '=', an unknown key, a bad or
+    out-of-range value, a key given twice or a list of values (that is ``--vary``) is an error
+    naming the key and the value."""
+    from robomould.master.studies.sweep import split_values
+    out: dict[str, Any] = {}
+    for it in items or []:
+        key, sep, value = it.partition("=")
+        key, value = key.strip(), value.strip()
+        if not sep or not key:
+            raise UserError(f"{flag} {it!r}: expected KEY=VALUE, e.g. {flag} {SET_EXAMPLE}")
+        if key in out:
+            raise UserError(f"{flag} {key}: given twice ({out[key]!r} and {value!r}); give one value")
+        if not _known(key):
+            try:
+                parse_value(key, value)  # the schema's message: unknown section or key, and the allowed ones
+            except ScenarioError as e:
+                raise ScenarioError(f"{flag} {it!r}: {e}") from None
+        sec, _, name = key.partition(".")
+        # several top-level values (brackets keep a list key's one list whole) are a sweep
+        if len(split_values(value)) > 1:
+            f = SCHEMA[sec][name]
+            raise UserError(f"{flag} {key}={value}: one value per {flag} (allowed {f.range_text()} {f.unit}); "
+                            f"to run several values use 'robomould sweep --vary {key}={value}'")
+        out[key] = parse_value(key, value)
+    return out
+
+
+def parse_varies(items: Sequence[str]) -> list[tuple[str, list]]:
+    """``--vary KEY=V1,V2,...`` items -> [(key, validated values)], in the given order."""
+    from robomould.master.studies.sweep import parse_vary
+    return [parse_vary(it) for it in items or []]
