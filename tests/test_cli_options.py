@@ -197,3 +197,12 @@ def test_keys_lists_units_ranges_defaults(capsys):
     for sec, fields in SCHEMA.items():
         assert f"[{sec}]" in out and all(f"  {k} = " in out for k in fields)
     _one_line_error(capsys, main(["keys", "motio"]), "unknown section 'motio'", "motion")
+
+
+@pytest.mark.parametrize("argv, words", [
+    (["--workers", "0"], ["--workers = 0: expected an integer >= 1"]),
+    (["--scheduler", "127.0.0.1:8786"], ["--scheduler '127.0.0.1:8786': expected an address like tcp://HOST:PORT"]),
+])
+def test_converge_bad_dask_options(tmp_path, capsys, argv, words):
+    rc = main(["converge", "--out", str(tmp_path / "c")] + argv)
+    _one_line_error(capsys, rc, *words)

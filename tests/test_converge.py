@@ -1,5 +1,7 @@
 """The convergence study's analysis: on runs whose metrics follow m(h) = m* + C h^p plus a seed
 noise of known size, it recovers the order p, the noise floor and the converged range."""
+import os
+
 import h5py
 import numpy as np
 import pytest
@@ -27,6 +29,7 @@ def fake_run(sc, out, progress=False, one_way=False):
         f["robot/tau"] = np.full((n, 6), level)
     ring = ring_points()
     write_points_csv(out / "ring.csv", ring, 1.0 + (level - 10.0) * np.cos(np.radians(ring.angle_deg)))
+    (out / "pid.txt").write_text(str(os.getpid()))
 
 
 def test_study_recovers_order_noise_and_converged_range(tmp_path):
@@ -50,3 +53,22 @@ def test_intervals_must_nest_and_suffice(tmp_path):
         study(Scenario.load(), [0.004, 0.002], tmp_path, run=fake_run)
     with pytest.raises(UserError, match="reference interval"):
         study(Scenario.load(), [0.008, 0.004, 0.001], tmp_path, run=fake_run)
+
+
+def test_study_on_dask_workers_matches_the_one_in_this_process(tmp_path):
+    """The same study with its runs side by side on two Dask worker processes: every metric, the
+    noise floor and the one-way difference are identical, and no run was made in this process."""
+    from distributed import Client, LocalCluster
+
+    from robomould.master.studies.runner import Runner
+    sc = Scenario.load(overrides={"cosim.coupling_interval_s": 0.002})
+    ivals = [0.008, 0.004, 0.002, 0.001]
+    seq = study(sc, ivals, tmp_path / "here", seeds=3, run=fake_run)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as c, \
+            Client(c) as client, Runner(client=client) as runner:
+        par = study(sc, ivals, tmp_path / "dask", seeds=3, run=fake_run, runner=runner)
+    for a, b in zip(seq.metrics + [seq.one_way], par.metrics + [par.one_way]):
+        assert set(a) == set(b) and all(np.array_equal(a[k], b[k]) for k in a)
+    assert par.noise == seq.noise and par.noise["force_mean_N"] > 0
+    pids = {int(p.read_text()) for p in (tmp_path / "dask").glob("*/pid.txt")}
+    assert len(list((tmp_path / "dask").glob("*/pid.txt"))) == 4 + 2 + 1 and os.getpid() not in pids

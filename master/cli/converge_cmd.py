@@ -21,6 +21,11 @@ def add_arguments(p) -> None:
     p.add_argument("--skip-s", type=float, default=0.0, help="ignore samples before this time [s]")
     p.add_argument("--no-one-way", action="store_true", help="skip the one-way-coupled comparison run")
     add_set_argument(p)
+    p.add_argument("--workers", type=int, default=None, metavar="N",
+                   help="run side by side on a Dask LocalCluster of N workers (default: one after the other here)")
+    p.add_argument("--scheduler", default=None, metavar="ADDRESS",
+                   help="run on an existing Dask scheduler, tcp://HOST:PORT (--out on a file system the workers share)")
+    p.add_argument("--connect-timeout-s", type=float, default=5.0, help="time to reach --scheduler [s]")
     p.add_argument("--out", default="runs/converge", help="output directory")
 
 
@@ -34,8 +39,14 @@ def run(args) -> int:
         raise UserError(f"--seeds = {args.seeds}: must be >= 1")
     sc = Scenario.load(args.scenario, parse_sets(args.set))
     out = Path(args.out)
-    res = study(sc, args.intervals, out, seeds=args.seeds, reference=args.reference,
-                one_way=not args.no_one_way, skip_s=args.skip_s, progress=True)
+    kw = dict(seeds=args.seeds, reference=args.reference, one_way=not args.no_one_way, skip_s=args.skip_s)
+    if args.workers is None and args.scheduler is None:
+        res = study(sc, args.intervals, out, progress=True, **kw)
+    else:
+        from robomould.master.studies.runner import Runner
+        with Runner(scheduler=args.scheduler, n_workers=args.workers, threads=sc.powder.threads,
+                    connect_timeout_s=args.connect_timeout_s) as runner:
+            res = study(sc, args.intervals, out, runner=runner, **kw)
     write_table(res, out / "converge.csv")
     plot(res, out / "converge.png")
     for k, d in res.differences().items():

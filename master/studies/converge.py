@@ -14,6 +14,10 @@ noise floor of the granular flow, measured by repeating the run at the reference
 converged at interval h when its successive difference is below ``noise_factor`` times the
 noise floor of a difference (sqrt(2) x the seed spread: both runs carry their own noise).
 The observed order between three intervals is log2(d1/d2).
+
+The runs are independent: ``robomould converge`` runs them one after the other in its own process,
+or with ``--workers N`` / ``--scheduler ADDRESS`` side by side on Dask workers
+(``master.studies.runner.Runner``), one numba thread each as the scenario says.
 """
 from __future__ import annotations
 
@@ -118,16 +122,28 @@ class ConvergenceStudy:
         return out
 
 
+def _one_run(run, scenario_toml: str, run_dir: str, one_way: bool) -> str:
+    """One run of the study in a Dask worker (no progress bar: a worker has no terminal)."""
+    kw = {"one_way": True} if one_way else {}
+    run(Scenario.from_toml_text(scenario_toml, f"converge run {run_dir}"), Path(run_dir), progress=False, **kw)
+    return run_dir
+
+
 def study(scenario: Scenario, intervals: Sequence[float], out_dir: Path, *, seeds: int = 2,
           reference: float | None = None, one_way: bool = True, skip_s: float = 0.0,
-          run: Callable | None = None, progress: bool = False) -> ConvergenceStudy:
+          run: Callable | None = None, progress: bool = False, runner=None) -> ConvergenceStudy:
     """Run the study (each run in out_dir/<label>, the FMUs built once into out_dir/fmus);
-    returns the table.  ``run(scenario, dir, progress=, one_way=)`` defaults to the main job."""
+    returns the table.  ``run(scenario, dir, progress=, one_way=)`` defaults to the main job.
+    The runs are independent: one after the other in this process, or side by side on the Dask
+    workers of ``runner`` (a :class:`master.studies.runner.Runner`; ``run`` importable there)."""
+    out_dir = Path(out_dir)
     if run is None:
         import functools
 
-        from robomould.master.job.run import run_scenario
-        run = functools.partial(run_scenario, fmu_dir=Path(out_dir) / "fmus")
+        from robomould.master.job.run import ensure_fmus, run_scenario
+        if runner is not None:
+            ensure_fmus(out_dir / "fmus")  # once, here: workers building them side by side would race
+        run = functools.partial(run_scenario, fmu_dir=out_dir / "fmus")
     intervals = sorted((float(h) for h in intervals), reverse=True)
     if len(intervals) < 3:
         raise UserError(f"converge: {len(intervals)} intervals given; at least 3 are needed for an order")
@@ -136,18 +152,27 @@ def study(scenario: Scenario, intervals: Sequence[float], out_dir: Path, *, seed
     if reference not in intervals:
         raise UserError(f"converge: reference interval {reference} s is not among the intervals {intervals}")
     base = scenario.with_values({"cosim.output_interval_s": sample})
-    metrics = []
-    for h in intervals:
-        d = out_dir / f"interval_{h * 1e3:g}ms"
-        run(base.with_values({"cosim.coupling_interval_s": h}), d, progress=progress)
-        metrics.append(wrench_and_ring_metrics(d, skip_s))
+    # (folder, scenario, one-way) of every run: the intervals, the other seeds, the one-way run
+    jobs = [(out_dir / f"interval_{h * 1e3:g}ms", base.with_values({"cosim.coupling_interval_s": h}), False)
+            for h in intervals]
+    jobs += [(out_dir / f"seed_{s}", base.with_values({"cosim.coupling_interval_s": reference,
+                                                       "powder.seed": scenario.powder.seed + s}), False)
+             for s in range(1, seeds)]
+    if one_way:
+        jobs.append((out_dir / "one_way", base.with_values({"cosim.coupling_interval_s": reference}), True))
+    if runner is None:
+        for d, sc, ow in jobs:
+            run(sc, d, progress=progress, **({"one_way": True} if ow else {}))
+    else:
+        for d, sc, ow in jobs:
+            runner.submit(d, _one_run, run, sc.to_toml(), str(d), ow)
+        failed = [f"{d.name}: {res['error']}" for d, res in runner.completed() if not res["ok"]]
+        if failed:
+            raise UserError("converge: run(s) failed: " + "; ".join(failed))
+    metrics = [wrench_and_ring_metrics(d, skip_s) for d, _, _ in jobs[:len(intervals)]]
     res = ConvergenceStudy(intervals, metrics)
     ref_metrics = [metrics[intervals.index(reference)]]
-    for s in range(1, seeds):
-        d = out_dir / f"seed_{s}"
-        sc = base.with_values({"cosim.coupling_interval_s": reference, "powder.seed": scenario.powder.seed + s})
-        run(sc, d, progress=progress)
-        ref_metrics.append(wrench_and_ring_metrics(d, skip_s))
+    ref_metrics += [wrench_and_ring_metrics(d, skip_s) for d, _, _ in jobs[len(intervals):len(intervals) + seeds - 1]]
     if len(ref_metrics) > 1:
         for k in METRICS:
             if all(k in m for m in ref_metrics):
@@ -157,9 +182,7 @@ def study(scenario: Scenario, intervals: Sequence[float], out_dir: Path, *, seed
                 res.noise[k] = float(np.sqrt(np.mean([distance(v, mean) ** 2 for v in vals])
                                              * len(vals) / (len(vals) - 1)))
     if one_way:
-        d = out_dir / "one_way"
-        run(base.with_values({"cosim.coupling_interval_s": reference}), d, progress=progress, one_way=True)
-        res.one_way = wrench_and_ring_metrics(d, skip_s)
+        res.one_way = wrench_and_ring_metrics(jobs[-1][0], skip_s)
     return res
 
 
