@@ -68,3 +68,38 @@ def _collect(runner):
 def test_runner_bad_arguments(kw, words):
     with pytest.raises(UserError, match=words):
         Runner(**kw)
+
+
+WORKER_SCRIPT = """
+import numpy as np
+from numba import njit, prange
+from robomould.master.studies.runner import call_in_worker
+
+@njit(parallel=True)
+def total(x):
+    s = 0.0
+    for i in prange(x.size):
+        s += x[i]
+    return s
+
+def compile_another():
+    # a kernel compiled after the thread count was set: numba re-reads its environment here
+    return njit(lambda x: x + 1)(1)
+
+total(np.ones(8))  # the worker's thread pool has started (with the machine's default size)
+r = call_in_worker(compile_another, threads=1)
+assert r["ok"], r["error"]
+print(r["value"], r["numba_threads"])
+"""
+
+
+def test_a_worker_started_without_numba_num_threads_keeps_compiling(tmp_path):
+    """An external 'dask worker' started without NUMBA_NUM_THREADS: setting the task's threads must
+    not write NUMBA_NUM_THREADS into the environment (numba refuses a changed value on its next
+    compile once its pool runs)."""
+    import subprocess
+    env = {k: v for k, v in os.environ.items() if k != "NUMBA_NUM_THREADS"}
+    p = subprocess.run([sys.executable, "-c", WORKER_SCRIPT], env=env, capture_output=True, text=True, timeout=300,
+                       cwd=tmp_path)
+    assert p.returncode == 0, p.stderr[-2000:]
+    assert p.stdout.split() == ["2", "1"]

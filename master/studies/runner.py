@@ -32,10 +32,12 @@ THREAD_ENV = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "M
 
 def set_threads(n: int) -> None:
     """Use ``n`` threads in this process: numba's current count (capped at the
-    NUMBA_NUM_THREADS it started with, which cannot change after import) and the BLAS
-    variables for processes started from here."""
+    NUMBA_NUM_THREADS it started with) and the BLAS variables for libraries loaded later.
+    NUMBA_NUM_THREADS itself is left alone: numba reads it again when it reloads its
+    configuration and refuses a value other than the one its thread pool started with."""
     for var in THREAD_ENV:
-        os.environ[var] = os.environ.get(var, str(n)) if var == "NUMBA_NUM_THREADS" else str(n)
+        if var != "NUMBA_NUM_THREADS":
+            os.environ[var] = str(n)
     import numba
     numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
 
