@@ -213,7 +213,7 @@ POWDER = {
     "seed": F(1, "int", "-", "Random seed for filling (same seed, same run).", lo=0, hi=2**31 - 1),
     "threads": F(1, "int", "-", "numba threads for the DEM kernels (capped at the cores numba sees). Default "
                  "1: for the default bed of ~1300 particles on a busy 2-core machine two threads ran 9x "
-                 "slower than one (32 vs 3.5 ms per 2 ms step, docs/performance.md); raise it for large "
+                 "slower than one (32 vs 3.5 ms per 2 ms step, docs/validation/performance.md); raise it for large "
                  "beds on idle cores.", lo=1, hi=1024),
 }
 

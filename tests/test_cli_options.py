@@ -120,7 +120,8 @@ def test_run_set_reaches_the_scenario(tmp_path, monkeypatch, capsys):
 
 
 def test_converge_set_reaches_every_run(tmp_path, monkeypatch, capsys):
-    from robomould.master.analysis.thickness import ring_points, write_points_csv
+    from robomould.master.analysis.thickness import write_points_csv
+    from robomould.scenario.thickness import ring_points
     seen = []
 
     def fake_run_scenario(sc, out, progress=False, one_way=False, fmu_dir=None):

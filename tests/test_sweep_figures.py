@@ -7,7 +7,8 @@ import csv
 import numpy as np
 import pytest
 
-from robomould.master.analysis.thickness import grid_points, ring_points, write_points_csv
+from robomould.master.analysis.thickness import write_points_csv
+from robomould.scenario.thickness import grid_points, ring_points
 from robomould.master.studies.sweep import (RunOutcome, make_figures, plan_sweep, run_thickness_metrics,
                                             summarise)
 from robomould.scenario.schema import Scenario
