@@ -30,6 +30,7 @@ import numpy as np
 from numba import njit, prange
 
 from robomould.robot.errors import RobotInputError
+from robomould.robot.kinematics import _cross
 
 __all__ = ["Chain", "load_urdf", "rpy_matrix", "rnea_one", "rnea_batch"]
 
@@ -118,13 +119,6 @@ class Chain:
 
 
 # --------------------------------------------------------------------------- dynamics
-@njit(cache=True)
-def _cross(a, b, out):
-    out[0] = a[1] * b[2] - a[2] * b[1]
-    out[1] = a[2] * b[0] - a[0] * b[2]
-    out[2] = a[0] * b[1] - a[1] * b[0]
-
-
 @njit(cache=True)
 def rnea_one(q, qd, qdd, origin, axis, mass, com, inertia, base, grav, tau):
     """Inverse dynamics of one sample (see module doc); writes tau (n,)."""
