@@ -10,17 +10,32 @@ feedthrough) and implements
   RNG state, ...); the base deep-copies it on get and on set, so a saved FMU state is
   never aliased by the running model and can be restored any number of times.
 
-Robustness contract (pythonfmu 0.7 turns any Python exception into fmi2Fatal and then
-releases the Python instance, so a later call would touch freed memory): no callback of
-this class ever raises after construction.  Instead:
+FMI status contract (FMI 2.0 co-simulation, §4.2.4 state machine).  pythonfmu 0.7 gives a
+Python slave three answers only: a normal return is fmi2OK, ``do_step`` returning False is
+fmi2Discard, and ANY exception is fmi2Fatal -- its C wrapper has no path to fmi2Error, and on an
+exception it Py_XDECREFs the slave's class, instance and log queue, which would leave later
+calls on freed memory.  So the base answers every rule violation with :class:`FmiRefusal`,
+raised only after :meth:`RobomouldSlave._refuse` has handed those three references back (the
+instance stays valid: later calls, fmi2Terminate and fmi2FreeInstance work):
 
-- a NaN / out-of-range input or a model failure refuses the step: ``fmi2DoStep`` returns
-  **fmi2Discard** (the only non-OK status pythonfmu lets a step return) and the log says
-  what, where and when (status Error for a failure, Discard for a refused input);
-- a bad parameter or a failing ``model_setup`` is logged with status Error at
-  initialisation and every later step is refused (Discard) with the same message;
-- only construction may raise (then ``fmi2Instantiate`` returns NULL and the host's
-  logger gets the message) — used to refuse a robomould version mismatch.
+- a bad parameter or a failing ``model_setup``: ``fmi2ExitInitializationMode`` refuses, and
+  so does every later call but fmi2Terminate/fmi2FreeInstance (the failure is sticky);
+- ``fmi2DoStep`` refuses a ``currentCommunicationPoint`` other than the FMU's own time (within
+  one 1 ns tick, scenario/ticks.py), a step size that is not positive and finite, a step
+  before initialisation or after fmi2Terminate; a model failure (an exception in
+  ``model_step``) refuses the step and is sticky;
+- setting a fixed parameter after initialisation (FMI 2.0 §2.2.7), a constant, or anything
+  after fmi2Terminate; an unknown value reference or one of another type;
+- ``fmi2SetFMUstate`` with a state that is not this model's (garbage bytes, another model or
+  version, a damaged tree).
+A NaN / out-of-range input (or ``StepRefused`` from the model) refuses the step with
+**fmi2Discard**: the master may retry with other inputs.  The log says what, where and when.
+Construction may raise (then ``fmi2Instantiate`` returns NULL) -- used to refuse a robomould
+version mismatch.
+
+FMU states are data (scenario/statefile.py): ``fmi2SerializeFMUstate`` writes the values,
+the model's state and the model's name and version; ``fmi2DeSerializeFMUstate`` reads them
+back without pickle and never executes anything.
 
 Version pinning: the build (fmus/build.py) writes ``resources/robomould_build.json``;
 at instantiation the slave compares its ``robomould_version`` with the installed one
@@ -32,7 +47,6 @@ import copy
 import ctypes
 import json
 import math
-import pickle
 import sys
 import traceback
 from dataclasses import dataclass, field
@@ -44,7 +58,9 @@ from pythonfmu import Fmi2Slave
 from pythonfmu.enums import Fmi2Causality, Fmi2Initial, Fmi2Status, Fmi2Variability
 from pythonfmu.variables import Boolean, Integer, Real, String
 
-__all__ = ["RobomouldSlave", "StepRefused", "VarMeta", "BUILD_INFO_FILE", "building"]
+from robomould.scenario.ticks import TICKS_PER_SECOND as _TPS
+
+__all__ = ["RobomouldSlave", "StepRefused", "FmiRefusal", "VarMeta", "BUILD_INFO_FILE", "building"]
 
 BUILD_INFO_FILE = "robomould_build.json"
 
@@ -65,6 +81,10 @@ class building:
 
 class StepRefused(Exception):
     """Raised by ``model_step`` to refuse a step with a readable reason (-> fmi2Discard)."""
+
+
+class FmiRefusal(Exception):
+    """An FMI call refused (the host sees pythonfmu's non-OK status; see the module doc)."""
 
 
 _CAUS = {c.name: c for c in Fmi2Causality}
@@ -103,17 +123,22 @@ class RobomouldSlave(Fmi2Slave):
 
     def __init__(self, **kwargs):
         super().__init__(**kwargs)
-        if "logger" in kwargs:  # created by the pythonfmu binary, after its findClass
+        # created by the pythonfmu binary (after its findClass): exceptions reach its C wrapper
+        self._native = "logger" in kwargs
+        if self._native:
             _return_module_dict_reference(type(self).__module__)
         self.meta: dict[str, VarMeta] = {}
         self._val: dict[str, Any] = {}
         self._failure: _Failure | None = None
         self._initialized = False
-        self._t = 0.0
+        self._terminated = False
+        self._t = 0.0     # the FMU's time in seconds (as the model sees it)
+        self._tick = 0    # the same in 1 ns ticks: the doStep time rule compares these
         doc = (type(self).__doc__ or "").strip().split("\n\n")[0]
         if doc:
             self.description = " ".join(doc.split())
         self.build_info = self._read_build_info()
+        self.model_version = self.build_info.get("robomould_version") or _installed_version()
         self.string("robomould_version", causality="local", variability="constant",
                     start=self.build_info.get("robomould_version", "unknown"),
                     description="robomould version that built this FMU (must equal the installed one)")
@@ -206,14 +231,33 @@ class RobomouldSlave(Fmi2Slave):
             cached = self._reals = (len(self.vars), {vr: v for vr, v in self.vars.items() if isinstance(v, Real)})
         return cached[1]
 
+    def _bad_reference(self, call: str, vrs, kind: str, exc: Exception) -> None:
+        """Refuse a get/set whose value references are unknown or of another type."""
+        for vr in vrs:
+            v = self.vars.get(vr)
+            if v is None:
+                self._refuse(call, f"unknown value reference {vr}")
+            if type(v).__name__ != kind:
+                self._refuse(call, f"value reference {vr} ({v.name}) is a {type(v).__name__}, not a {kind}")
+        self._refuse(call, f"{type(exc).__name__}: {exc}")
+
+    def _readable(self, call: str) -> None:
+        """After a failed initialisation no value means anything: gets are refused too."""
+        if self._failure is not None and not self._initialized:
+            self._refuse(call, self._earlier_failure())
+
     def get_real(self, vrs):
+        if self._failure is not None:
+            self._readable("fmi2GetReal")
         reals = self._real_vars()
         try:
             return [float(reals[vr].getter()) for vr in vrs]
-        except KeyError:  # not a Real: pythonfmu's own call names the variable in its error
-            return super().get_real(vrs)
+        except Exception as e:
+            self._bad_reference("fmi2GetReal", vrs, "Real", e)
 
     def set_real(self, vrs, values):
+        if self._failure is not None or self._terminated:
+            self._writable("fmi2SetReal")
         reals = self._real_vars()
         inputs = self.__dict__.get("_real_inputs")
         if inputs is None:  # inputs only store their value (the base setter's checks concern parameters)
@@ -226,11 +270,66 @@ class RobomouldSlave(Fmi2Slave):
             return
         except KeyError:  # not all inputs: every value through its variable's setter
             pass
+        for vr, x in zip(vrs, values):  # as pythonfmu's: the values before a refused one are set
+            v = reals.get(vr)
+            if v is None or v.setter is None:
+                self._refuse_set("fmi2SetReal", vr, "Real")
+            v.setter(x)
+
+    def _refuse_set(self, call: str, vr: int, kind: str) -> None:
+        v = self.vars.get(vr)
+        if v is None:
+            self._refuse(call, f"unknown value reference {vr}")
+        if type(v).__name__ != kind:
+            self._refuse(call, f"value reference {vr} ({v.name}) is a {type(v).__name__}, not a {kind}")
+        self._refuse(call, f"{v.name} is a constant: it cannot be set")
+
+    def _get_typed(self, call: str, kind: str, vrs):
+        if self._failure is not None:
+            self._readable(call)
         try:
-            for vr, x in zip(vrs, values):
-                reals[vr].setter(x)
-        except KeyError:  # as pythonfmu's: the values before the bad reference are set
-            super().set_real(vrs, values)
+            out = []
+            for vr in vrs:
+                v = self.vars[vr]
+                if type(v).__name__ != kind:
+                    raise TypeError(kind)
+                out.append(v.getter())
+            return out
+        except Exception as e:
+            self._bad_reference(call, vrs, kind, e)
+
+    def _set_typed(self, call: str, kind: str, vrs, values):
+        if self._failure is not None or self._terminated:
+            self._writable(call)
+        for vr, x in zip(vrs, values):
+            v = self.vars.get(vr)
+            if v is None or type(v).__name__ != kind or v.setter is None:
+                self._refuse_set(call, vr, kind)
+            v.setter(x)
+
+    def get_integer(self, vrs):
+        return [int(x) for x in self._get_typed("fmi2GetInteger", "Integer", vrs)]
+
+    def get_boolean(self, vrs):
+        return [bool(x) for x in self._get_typed("fmi2GetBoolean", "Boolean", vrs)]
+
+    def get_string(self, vrs):
+        return [str(x) for x in self._get_typed("fmi2GetString", "String", vrs)]
+
+    def set_integer(self, vrs, values):
+        self._set_typed("fmi2SetInteger", "Integer", vrs, values)
+
+    def set_boolean(self, vrs, values):
+        self._set_typed("fmi2SetBoolean", "Boolean", vrs, values)
+
+    def set_string(self, vrs, values):
+        self._set_typed("fmi2SetString", "String", vrs, values)
+
+    def _writable(self, call: str) -> None:
+        if self._terminated:
+            self._refuse(call, "called after fmi2Terminate")
+        if self._failure is not None:
+            self._refuse(call, self._earlier_failure())
 
     # ------------------------------------------------------------------ value access
     def __getitem__(self, name: str) -> Any:
@@ -250,15 +349,32 @@ class RobomouldSlave(Fmi2Slave):
     def _set_value(self, name: str, value: Any) -> None:
         m = self.meta[name]
         if self._initialized and m.causality == "parameter" and m.variability == "fixed":
-            self._fail(f"set {name}", f"parameter {name} is fixed: it cannot change after initialisation "
-                       f"(tried {value!r})")
-            return
+            self._refuse(f"set {name}", f"parameter {name} is fixed: it cannot change after initialisation "
+                         f"(tried {str(value)[:40]}; FMI 2.0 section 2.2.7)")
         self._val[name] = value  # range/NaN checked before the step (a setter must not raise)
 
-    # ------------------------------------------------------------------ logging / failure
+    # ------------------------------------------------------------------ logging / refusal
     def _fail(self, where: str, message: str) -> None:
+        """Record a sticky failure (every later call is refused with it) and log it."""
         self._failure = _Failure(where, message)
         self.log(f"{self.instance_name}: {where}: {message}", status=Fmi2Status.error)
+
+    def _earlier_failure(self) -> str:
+        return f"refused: earlier failure in {self._failure.where}: {self._failure.message}"
+
+    def _refuse(self, where: str, message: str, *, sticky: bool = False) -> None:
+        """Refuse the current FMI call: log it (status Error) and raise :class:`FmiRefusal`.
+
+        pythonfmu 0.7 answers the exception with fmi2Fatal (it has no fmi2Error path) after
+        Py_XDECREF of the slave's class, instance and log queue (its handle_py_exception);
+        those three references are given back here first, so the instance stays valid."""
+        if sticky:
+            self._failure = _Failure(where, message)
+        self.log(f"{self.instance_name}: {where}: {message}", status=Fmi2Status.error)
+        if self._native:
+            for obj in (type(self), self, self.log_queue):
+                ctypes.pythonapi.Py_IncRef(ctypes.py_object(obj))
+        raise FmiRefusal(f"{where}: {message}")
 
     def _bad_values(self, causalities: tuple[str, ...]) -> list[str]:
         bad = []
@@ -277,28 +393,51 @@ class RobomouldSlave(Fmi2Slave):
         return bad
 
     # ------------------------------------------------------------------ FMI callbacks
+    def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
+        if self._initialized or self._terminated:
+            self._refuse("fmi2SetupExperiment", "only allowed before initialisation")
+        if not (isinstance(start_time, (int, float)) and math.isfinite(start_time)):
+            self._refuse("fmi2SetupExperiment", f"start time {start_time!r} is not a finite number of seconds")
+        self._t = float(start_time)
+        self._tick = _ticks(start_time)
+
+    def enter_initialization_mode(self):
+        if self._initialized or self._terminated or self._failure is not None:
+            self._refuse("fmi2EnterInitializationMode", "only allowed once, after instantiation")
+
     def exit_initialization_mode(self):
+        if self._failure is not None:
+            self._refuse("fmi2ExitInitializationMode", self._earlier_failure())
+        if self._initialized or self._terminated:
+            self._refuse("fmi2ExitInitializationMode", "only allowed once, after fmi2EnterInitializationMode")
         try:
             bad = self._bad_values(("parameter",))
             if bad:
-                self._fail("initialisation", "bad parameter: " + "; ".join(bad))
+                message = "bad parameter: " + "; ".join(bad)
+            else:
+                self.model_setup(self._t)
+                self._initialized = True
                 return
-            self.model_setup(self._t)
-            self._initialized = True
-        except Exception as e:  # never raise into pythonfmu (see module doc)
-            self._fail("initialisation", f"{type(e).__name__}: {e} [{_where(e)}]")
-
-    def setup_experiment(self, start_time: float, stop_time=None, tolerance=None):
-        self._t = float(start_time)
+        except Exception as e:  # the model's own message, where it failed
+            message = f"{type(e).__name__}: {e} [{_where(e)}]"
+        self._refuse("initialisation", message, sticky=True)
 
     def do_step(self, current_time: float, step_size: float) -> bool:
         if self._failure is not None:
-            self.log(f"{self.instance_name}: step at t={current_time:.9g} s refused: earlier failure in "
-                     f"{self._failure.where}: {self._failure.message}", status=Fmi2Status.error)
-            return False
+            self._refuse(f"fmi2DoStep(t={current_time:.9g} s)", self._earlier_failure())
+        if self._terminated:
+            self._refuse(f"fmi2DoStep(t={current_time:.9g} s)", "called after fmi2Terminate")
         if not self._initialized:
-            self.log(f"{self.instance_name}: do_step before initialisation", status=Fmi2Status.error)
-            return False
+            self._refuse(f"fmi2DoStep(t={current_time:.9g} s)", "called before initialisation")
+        if not (math.isfinite(current_time) and math.isfinite(step_size) and step_size > 0):
+            self._refuse(f"fmi2DoStep(t={current_time:.9g} s, h={step_size:.3g} s)",
+                         "the communication point must be finite and the step size positive and finite")
+        tick = _ticks(current_time)
+        if abs(tick - self._tick) > 1:  # FMI 2.0 §4.2.4: currentCommunicationPoint = the FMU's time
+            self._refuse(f"fmi2DoStep(t={current_time:.9g} s)",
+                         f"the communication point is not the FMU's time {self._tick / _TPS:.9g} s "
+                         f"({'backwards' if tick < self._tick else 'a jump forwards'} by "
+                         f"{abs(tick - self._tick) / _TPS:.3g} s)")
         bad = self._bad_values(("input",))
         if bad:
             self.log(f"{self.instance_name}: step t={current_time:.9g} s, h={step_size:.3g} s refused: bad input: "
@@ -310,52 +449,104 @@ class RobomouldSlave(Fmi2Slave):
             self.log(f"{self.instance_name}: step t={current_time:.9g} s refused: {e}", status=Fmi2Status.discard)
             return False
         except Exception as e:
-            self._fail(f"step t={current_time:.9g} s h={step_size:.3g} s", f"{type(e).__name__}: {e} [{_where(e)}]")
-            return False
+            self._refuse(f"step t={current_time:.9g} s h={step_size:.3g} s", f"{type(e).__name__}: {e} [{_where(e)}]",
+                         sticky=True)
         self._t = float(current_time) + float(step_size)
+        self._tick = tick + _ticks(step_size)
         return True
 
     def terminate(self):
+        if self._terminated:
+            self._refuse("fmi2Terminate", "called twice")
+        self._terminated = True
         try:
             self.model_terminate()
         except Exception as e:
-            self.log(f"{self.instance_name}: terminate: {type(e).__name__}: {e}", status=Fmi2Status.error)
+            self._refuse("fmi2Terminate", f"{type(e).__name__}: {e} [{_where(e)}]")
 
     # pythonfmu asks for a state object; ours is a deep copy of every value and of the model
     def _get_fmu_state(self) -> dict[str, Any]:
+        if self._failure is not None and not self._initialized:
+            self._refuse("fmi2GetFMUstate", self._earlier_failure())
         try:
-            return {"class": type(self).__name__, "values": copy.deepcopy(self._val),
-                    "model": copy.deepcopy(self.model_state()), "t": self._t,
-                    "initialized": self._initialized, "failure": copy.deepcopy(self._failure)}
+            return {"class": type(self).__name__, "version": self.model_version,
+                    "values": copy.deepcopy(self._val), "model": copy.deepcopy(self.model_state()),
+                    "t": self._t, "tick": self._tick, "initialized": self._initialized,
+                    "terminated": self._terminated,
+                    "failure": None if self._failure is None else [self._failure.where, self._failure.message]}
         except Exception as e:
-            self._fail("get FMU state", f"{type(e).__name__}: {e} [{_where(e)}]")
-            return {"invalid": f"state capture failed: {e}"}
+            self._refuse("fmi2GetFMUstate", f"state capture failed: {type(e).__name__}: {e} [{_where(e)}]",
+                         sticky=True)
+
+    def _check_state(self, state: Any) -> str | None:
+        """Why ``state`` is not a state of this model (None when it is one)."""
+        if not isinstance(state, dict):
+            return f"not a robomould FMU state ({type(state).__name__})"
+        if "invalid" in state:
+            return str(state["invalid"])
+        missing = sorted({"class", "version", "values", "model", "t", "tick", "initialized", "terminated",
+                          "failure"} - set(state))
+        if missing:
+            return f"not a robomould FMU state (no {', '.join(missing)})"
+        if state["class"] != type(self).__name__:
+            return f"a state of model {str(state['class'])[:60]!r}, this FMU is {type(self).__name__}"
+        if state["version"] != self.model_version:
+            return (f"a state of {type(self).__name__} {str(state['version'])[:40]}, this FMU is version "
+                    f"{self.model_version}")
+        values = state["values"]
+        if not isinstance(values, dict) or set(values) != set(self._val):
+            return "its variables are not this FMU's"
+        if not (isinstance(state["tick"], int) and isinstance(state["t"], float)
+                and isinstance(state["initialized"], bool) and isinstance(state["terminated"], bool)):
+            return "its time or mode fields are damaged"
+        f = state["failure"]
+        if f is not None and not (isinstance(f, (list, tuple)) and len(f) == 2 and all(isinstance(x, str) for x in f)):
+            return "its failure field is damaged"
+        return None
 
     def _set_fmu_state(self, state: dict[str, Any]):
+        why = self._check_state(state)
+        if why is not None:
+            self._refuse("fmi2SetFMUstate", why)
+        if self._failure is not None and not self._initialized:
+            self._refuse("fmi2SetFMUstate", self._earlier_failure())
+        self._val = copy.deepcopy(state["values"])
+        self._t, self._tick = state["t"], state["tick"]
+        self._initialized, self._terminated = state["initialized"], state["terminated"]
+        self._failure = None if state["failure"] is None else _Failure(*state["failure"])
         try:
-            if "invalid" in state:
-                raise ValueError(state["invalid"])
-            if state.get("class") != type(self).__name__:
-                raise ValueError(f"state of {state.get('class')!r} given to {type(self).__name__}")
-            self._val = copy.deepcopy(state["values"])
-            self._t = state["t"]
-            self._initialized = state["initialized"]
-            self._failure = copy.deepcopy(state["failure"])
             self.set_model_state(copy.deepcopy(state["model"]))
-        except Exception as e:
-            self._fail("set FMU state", f"{type(e).__name__}: {e} [{_where(e)}]")
+        except Exception as e:  # the model may be half restored: nothing after this can be trusted
+            self._refuse("fmi2SetFMUstate", f"the model refused the state: {type(e).__name__}: {e} [{_where(e)}]",
+                         sticky=True)
 
     @staticmethod
     def _fmu_state_to_bytes(state: dict[str, Any]) -> bytes:
-        return pickle.dumps(state, protocol=pickle.HIGHEST_PROTOCOL)
+        """The FMU state as a state file (scenario/statefile.py); never raises (pythonfmu calls
+        it on the class, where a refusal could not keep the instance alive): a state that
+        cannot be written becomes a file that every fmi2SetFMUstate refuses, saying why."""
+        from robomould.scenario import statefile
+        meta = {"model": state.get("class"), "version": state.get("version")} if isinstance(state, dict) else {}
+        try:
+            return statefile.dumps(state, kind="fmu-state", meta=meta)
+        except Exception as e:
+            return statefile.dumps({"invalid": f"the state could not be serialized: {type(e).__name__}: {e}"},
+                                   kind="fmu-state", meta=meta)
 
     @staticmethod
     def _fmu_state_from_bytes(data: bytes) -> dict[str, Any]:
+        """Read a state file; never raises and never executes anything: a bad buffer becomes
+        an ``{"invalid": why}`` state that fmi2SetFMUstate refuses."""
+        from robomould.scenario import statefile
         try:
-            state = pickle.loads(data)
-            return state if isinstance(state, dict) else {"invalid": "serialized state is not a robomould state"}
-        except Exception as e:  # a corrupt buffer is reported at set-state time
-            return {"invalid": f"cannot deserialize FMU state: {type(e).__name__}: {e}"}
+            meta, state = statefile.loads(data, kind="fmu-state", what="FMU state")
+        except Exception as e:
+            return {"invalid": str(e)}
+        if not isinstance(state, dict):
+            return {"invalid": "FMU state: the tree is not a robomould FMU state"}
+        if isinstance(meta, dict) and ("model" in state and meta.get("model") != state.get("class")):
+            return {"invalid": "FMU state: header and tree name different models"}
+        return state
 
     # ------------------------------------------------------------------ subclass hooks
     def model_setup(self, t0: float) -> None:
@@ -387,6 +578,16 @@ def _return_module_dict_reference(module_name: str) -> None:
     mod = sys.modules.get(module_name)
     if mod is not None and hasattr(mod, "_PYTHONFMU_DICT_BIAS"):
         ctypes.pythonapi.Py_IncRef(ctypes.py_object(mod.__dict__))
+
+
+def _ticks(seconds: float) -> int:
+    """Nearest 1 ns tick (scenario.ticks.to_ticks without its argument checks: a per-step path)."""
+    return int(round(seconds * _TPS))
+
+
+def _installed_version() -> str:
+    from robomould.scenario.provenance import robomould_version
+    return robomould_version()
 
 
 def _where(e: BaseException) -> str:

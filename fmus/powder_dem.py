@@ -47,12 +47,14 @@ restored state truncates the file to its rows, so a rolled-back step is written 
 """
 from __future__ import annotations
 
+import dataclasses
 import os
 import warnings
 from pathlib import Path
 
 import numpy as np
 
+from robomould.dem.state import DemState
 from robomould.fmus.base import RobomouldSlave, StepRefused
 from robomould.fmus.params import declare_params, scenario_from_values, translate_error
 
@@ -421,13 +423,14 @@ class PowderDEM(RobomouldSlave):
             return None
         if self._out is not None:  # the saved row counts then describe the file itself, on disk:
             self._out.flush()      # a checkpoint must survive a kill of the host
-        return {"dem": self.sim.get_state(), "window": self.sim.window_outputs(), "wall": self._wall.copy(),
-                "pos": dict(self._pos)}
+        st = self.sim.get_state()  # a DemState copy, kept as its fields: an FMU state is plain data
+        return {"dem": {f.name: getattr(st, f.name) for f in dataclasses.fields(st)},
+                "window": self.sim.window_outputs(), "wall": self._wall.copy(), "pos": dict(self._pos)}
 
     def set_model_state(self, s):
         if s is None:
             return
-        self.sim.set_state(s["dem"])
+        self.sim.set_state(DemState(**s["dem"]))
         self.sim.set_window_outputs(s["window"])
         self._wall = s["wall"]
         self._pos = dict(s["pos"])

@@ -394,6 +394,16 @@ class PythonSlave(Slave):
         self.log_lines.extend(new)
         return new
 
+    def _guard(self, what: str, fn, *args):
+        """Call the slave; a refused call (fmus.base.FmiRefusal: a non-OK status through an
+        FMU) becomes an FMUError with the slave's log, as FMUSlave reports it."""
+        from robomould.fmus.base import FmiRefusal
+        try:
+            return fn(*args)
+        except FmiRefusal as e:
+            lines = [ln for ln in self._drain() if not ln.startswith(("[OK]", "[Warning]"))]
+            raise FMUError(f"slave {self.name}: {what}: " + (" | ".join(lines) or str(e))) from None
+
     def _check(self, what: str, discard: bool = False) -> None:
         bad = [ln for ln in self._drain() if not ln.startswith(("[OK]", "[Warning]"))]
         if bad:
@@ -401,16 +411,16 @@ class PythonSlave(Slave):
 
     def enter_init(self, t0: float, start_values: dict[str, Any] | None = None) -> None:
         for name, value in (start_values or {}).items():
-            self._obj.vars[self.var(name).vr].setter(value)
-        self._obj.setup_experiment(t0)
-        self._obj.enter_initialization_mode()
+            self._guard(f"set {name}", self._obj.vars[self.var(name).vr].setter, value)
+        self._guard("setup experiment", self._obj.setup_experiment, t0)
+        self._guard("enter initialisation", self._obj.enter_initialization_mode)
 
     def exit_init(self) -> None:
-        self._obj.exit_initialization_mode()
+        self._guard("initialisation", self._obj.exit_initialization_mode)
         self._check("initialisation")
 
     def do_step(self, t: float, h: float) -> None:
-        ok = self._obj.do_step(t, h)
+        ok = self._guard(f"do_step(t={t:.9g}, h={h:.3g})", self._obj.do_step, t, h)
         if not ok:
             self._check(f"do_step(t={t:.9g}, h={h:.3g})", discard=True)
             raise StepDiscarded(f"slave {self.name}: step t={t:.9g} s refused")
@@ -421,18 +431,18 @@ class PythonSlave(Slave):
 
     def set(self, names: Sequence[str], values: Iterable[float]) -> None:
         for n, x in zip(names, values):
-            self._obj.vars[self.var(n).vr].setter(float(x))
+            self._guard(f"set {n}", self._obj.vars[self.var(n).vr].setter, float(x))
 
     def get_value(self, name: str) -> Any:
         return self._obj.vars[self.var(name).vr].getter()
 
     def get_state(self) -> Any:
-        s = self._obj._get_fmu_state()
+        s = self._guard("get state", self._obj._get_fmu_state)
         self._check("get state")
         return s
 
     def set_state(self, state: Any) -> None:
-        self._obj._set_fmu_state(state)
+        self._guard("set state", self._obj._set_fmu_state, state)
         self._check("set state")
 
     def serialize_state(self, state: Any) -> bytes:
@@ -442,5 +452,5 @@ class PythonSlave(Slave):
         return type(self._obj)._fmu_state_from_bytes(data)
 
     def terminate(self) -> None:
-        self._obj.terminate()
+        self._guard("terminate", self._obj.terminate)
         self._drain()

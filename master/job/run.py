@@ -11,16 +11,18 @@ Files in ``out_dir`` (see docs/master.md):
                  their residual, the final wall-contact map with the mould mesh, a link to
                  the DEM stream, the scenario, versions and git revision as attributes
   powder.h5      the PowderDEM FMU's own stream (per-step wrench, wall-contact maps)
-  checkpoint.pkl the FMU states at the last checkpoint (for ``--resume``)
+  checkpoint.rmstate  the FMU states and the master's state at the last checkpoint, with
+                 the scenario (for ``--resume``): a state file (scenario/statefile.py),
+                 data only, loaded without pickle
   thickness.csv, ring.csv, *.png, timing.json
 """
 from __future__ import annotations
 
 import json
 import os
-import pickle
 import sys
 import time
+import tomllib
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -183,24 +185,18 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, resume: bool = Fals
                  fmu_dir: str | Path | None = None, one_way: bool = False) -> Path:
     """Run the co-simulation of ``scenario`` into ``out_dir``; returns ``out_dir``.
 
-    ``resume``: continue a killed run from ``out_dir/checkpoint.pkl`` (same scenario required)
-    to the same result as an uninterrupted run."""
+    ``resume``: continue a killed run from ``out_dir/checkpoint.rmstate`` (same scenario
+    required) to the same result as an uninterrupted run.  A refused resume (no checkpoint,
+    a corrupt one, another scenario or robomould version) changes nothing in ``out_dir``."""
     from robomould.master.cosim.observers import HDF5Writer
     from robomould.scenario.provenance import provenance_attrs
 
     out = Path(out_dir)
+    ckpt_path = out / CHECKPOINT_FILE
+    resume_state = load_checkpoint(ckpt_path, scenario)["master"] if resume else None
     out.mkdir(parents=True, exist_ok=True)
-    ckpt_path = out / "checkpoint.pkl"
-    resume_state = None
-    if resume:
-        if not ckpt_path.is_file():
-            raise UserError(f"--resume: no checkpoint in {str(out)!r} (expected {ckpt_path.name}); run without "
-                            "--resume to start afresh")
-        with open(ckpt_path, "rb") as f:
-            resume_state = pickle.load(f)
-        if resume_state["scenario"] != scenario.to_toml():
-            raise UserError(f"--resume: the scenario differs from the one of the checkpoint in {str(out)!r}")
-    (out / "scenario.toml").write_text(scenario.to_toml())
+    if not resume:  # on a resume the file already holds this very scenario (checked above)
+        (out / "scenario.toml").write_text(scenario.to_toml())
     fmus = ensure_fmus(fmu_dir or out / "fmus")
     system, scheme, interval = build_system(scenario, fmus, (out / "powder.h5").resolve(), one_way=one_way)
     layout, frames = series_layout()
@@ -211,7 +207,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, resume: bool = Fals
     t0 = time.perf_counter()
     result = system.run(scheme, interval, end, observers=[writer],
                         progress=Progress(progress), checkpoint=ckpt, checkpoint_interval=
-                        scenario.cosim.checkpoint_interval_s, resume_state=resume_state and resume_state["master"])
+                        scenario.cosim.checkpoint_interval_s, resume_state=resume_state)
     wall = time.perf_counter() - t0
     timing = time_breakdown(result, wall)
     (out / "timing.json").write_text(json.dumps(timing, indent=2))
@@ -221,18 +217,94 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, resume: bool = Fals
     return out
 
 
+#: the checkpoint's file name in a run folder (a state file, scenario/statefile.py)
+CHECKPOINT_FILE = "checkpoint.rmstate"
+#: what older versions wrote (a pickle): never loaded, only named in the refusal
+_OLD_CHECKPOINT = "checkpoint.pkl"
+
+
 class Checkpointer:
-    """Writes the master's checkpoint (FMU states + master state) atomically after flushing results."""
+    """Writes the master's checkpoint (FMU states + master state, with the scenario) as a
+    state file, atomically (temporary file, then rename) after flushing the results."""
 
     def __init__(self, path: Path, scenario: Scenario, writer):
         self.path, self.scenario, self.writer = path, scenario, writer
+        self._meta = checkpoint_meta(scenario)
 
     def __call__(self, master_state: dict) -> None:
+        from robomould.scenario import statefile
         self.writer.flush()
+        data = statefile.dumps({"master": master_state}, kind="checkpoint", meta=self._meta)
         tmp = self.path.with_suffix(".tmp")
         with open(tmp, "wb") as f:
-            pickle.dump({"scenario": self.scenario.to_toml(), "master": master_state}, f)
+            f.write(data)
+            f.flush()
+            os.fsync(f.fileno())
         os.replace(tmp, self.path)
+
+
+def checkpoint_meta(scenario: Scenario) -> dict:
+    """What a checkpoint belongs to: the scenario (TOML) and the robomould version."""
+    from robomould.scenario.provenance import robomould_version
+    return {"scenario_toml": scenario.to_toml(), "robomould_version": robomould_version()}
+
+
+def load_checkpoint(path: Path, scenario: Scenario) -> dict:
+    """The checkpoint at ``path`` as data, checked before anything is written: it must be a
+    state file of this format version with a matching checksum, of ``scenario`` (else the
+    first differing key is named) and of this robomould version, and hold a master state
+    whose FMU states are this version's RobotArm and PowderDEM states."""
+    from robomould.scenario import statefile
+    from robomould.scenario.provenance import robomould_version
+    where = f"--resume: checkpoint {str(path)!r}"
+    if not path.is_file():
+        if (path.parent / _OLD_CHECKPOINT).is_file():
+            raise UserError(f"--resume: {str(path.parent)!r} holds {_OLD_CHECKPOINT}, a checkpoint of an older "
+                            f"robomould stored as a pickle, which is never loaded (it could run code); run "
+                            "without --resume to start afresh")
+        raise UserError(f"--resume: no checkpoint in {str(path.parent)!r} (expected {path.name}); run without "
+                        "--resume to start afresh")
+    try:
+        data = path.read_bytes()
+    except OSError as e:
+        raise UserError(f"{where}: cannot be read ({e.strerror or e})") from None
+    meta, tree = statefile.loads(data, kind="checkpoint", what=where)
+    theirs = meta.get("scenario_toml")
+    if not isinstance(theirs, str):
+        raise statefile.StateFileError(f"{where}: holds no scenario")
+    mine = scenario.to_toml()
+    if theirs != mine:
+        try:
+            key = statefile.first_difference(tomllib.loads(mine), tomllib.loads(theirs))
+        except tomllib.TOMLDecodeError:
+            key = None
+        raise UserError(f"--resume: the scenario differs from the checkpoint's in {str(path.parent)!r}"
+                        + (f": first differing key {key}" if key else "")
+                        + "; resume with the scenario.toml of that folder, or run without --resume")
+    if meta.get("robomould_version") != robomould_version():
+        raise UserError(f"{where}: written by robomould {str(meta.get('robomould_version'))[:40]}, this is "
+                        f"{robomould_version()}; resume with that version, or run without --resume")
+    master = tree.get("master") if isinstance(tree, dict) else None
+    slaves = master.get("slaves") if isinstance(master, dict) else None
+    if not isinstance(slaves, dict) or not isinstance(master.get("tick"), int):
+        raise statefile.StateFileError(f"{where}: holds no master state")
+    models = {"robot": "RobotArm", "powder": "PowderDEM"}
+    if set(slaves) != set(models):
+        raise statefile.StateFileError(f"{where}: holds states of {sorted(slaves)}, expected {sorted(models)}")
+    for name, model in models.items():
+        fmu_meta, _ = statefile.loads(slaves[name], kind="fmu-state", what=f"{where}: {name}'s FMU state")
+        if fmu_meta.get("model") != model or fmu_meta.get("version") != robomould_version():
+            raise statefile.StateFileError(
+                f"{where}: {name}'s FMU state is of {str(fmu_meta.get('model'))[:40]} "
+                f"{str(fmu_meta.get('version'))[:40]}, expected {model} {robomould_version()}")
+    if master["tick"] >= scenario_end_ticks(scenario):
+        raise UserError(f"{where}: is at the end time already; nothing to resume")
+    return tree
+
+
+def scenario_end_ticks(scenario: Scenario) -> int:
+    from robomould.scenario.ticks import to_ticks
+    return to_ticks(scenario.end_time_s(), "end time")
 
 
 def time_breakdown(result, wall_s: float) -> dict:
