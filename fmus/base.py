@@ -484,15 +484,14 @@ class RobomouldSlave(Fmi2Slave):
             return f"not a robomould FMU state ({type(state).__name__})"
         if "invalid" in state:
             return str(state["invalid"])
-        missing = sorted({"class", "version", "values", "model", "t", "tick", "initialized", "terminated",
-                          "failure"} - set(state))
+        if state.get("class") != type(self).__name__:
+            return f"a state of model {str(state.get('class'))[:60]!r}, this FMU is {type(self).__name__}"
+        if state.get("version") != self.model_version:
+            return (f"a state of {type(self).__name__} {str(state.get('version'))[:40]}, this FMU is version "
+                    f"{self.model_version}")
+        missing = sorted({"values", "model", "t", "tick", "initialized", "terminated", "failure"} - set(state))
         if missing:
             return f"not a robomould FMU state (no {', '.join(missing)})"
-        if state["class"] != type(self).__name__:
-            return f"a state of model {str(state['class'])[:60]!r}, this FMU is {type(self).__name__}"
-        if state["version"] != self.model_version:
-            return (f"a state of {type(self).__name__} {str(state['version'])[:40]}, this FMU is version "
-                    f"{self.model_version}")
         values = state["values"]
         if not isinstance(values, dict) or set(values) != set(self._val):
             return "its variables are not this FMU's"

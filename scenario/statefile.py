@@ -193,6 +193,9 @@ def loads(data: bytes, *, kind: str, what: str = "state file") -> tuple[dict, An
             infos = {i.filename: i for i in z.infolist()}
             if "header.json" not in infos:
                 raise StateFileError(f"{what}: not a robomould state file (no header.json member)")
+            if infos["header.json"].header_offset != 0:  # e.g. a truncated file read up to a nested state
+                raise StateFileError(f"{what}: not a robomould state file, or truncated/corrupt (the archive "
+                                     "does not begin at the start of the file)")
             for i in infos.values():
                 if i.compress_type != zipfile.ZIP_STORED or i.file_size > _MAX_MEMBER_BYTES:
                     raise StateFileError(f"{what}: member {i.filename[:60]!r} is compressed or too large; "

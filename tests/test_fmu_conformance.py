@@ -1,0 +1,276 @@
+"""FMI 2.0 co-simulation call sequences (the state machine of FMI 2.0 §4.2.4, the doStep time
+rule, the variability rules of §2.2.7) on every FMU robomould builds, in fmpy (raw FMU2Slave
+calls, statuses checked) and in libcosim.
+
+pythonfmu 0.7 (the FMUs' binary) answers a call with fmi2OK, fmi2Discard (doStep only) or
+fmi2Fatal, never fmi2Error (see fmus/base.py): a refused call is therefore fmi2Fatal here, and
+the instance keeps working after it (the calls that follow prove it did not crash)."""
+from __future__ import annotations
+
+import os
+
+import numpy as np
+import pytest
+from fmpy import extract, read_model_description, simulate_fmu
+from fmpy.fmi1 import FMICallException
+from fmpy.fmi2 import FMU2Slave
+
+from robomould.fmus.build import build_fmu
+
+OK, DISCARD, ERROR, FATAL = 0, 2, 3, 4
+H = 0.005
+
+#: every FMU the project builds, with a start that builds it and a parameter value it refuses
+FMUS = {
+    "RobotArm": ("robomould.fmus.robot_arm:RobotArm", {}, ("robot.drive", "turbo")),
+    "PowderDEM": ("robomould.fmus.powder_dem:PowderDEM", None, ("interpolation", "linear")),
+    "LumpedLoad": ("robomould.fmus.lumped_load:LumpedLoad", {}, ("load.mass", -1.0)),
+    "Mass1": ("robomould.fmus.oscillator:Mass1", {}, ("m1", -1.0)),
+    "Mass2": ("robomould.fmus.oscillator:Mass2", {}, ("m2", -1.0)),
+}
+
+
+def _powder_start(tmp):
+    from tests.test_fmu_powder import POSE_IN, TINY, at_rest
+    return dict(TINY, **dict(zip(POSE_IN, map(float, at_rest()))), **{"results.file": str(tmp / "powder.h5")})
+
+
+@pytest.fixture(scope="module")
+def built(tmp_path_factory):
+    out = tmp_path_factory.mktemp("conformance_fmus")
+    res = {}
+    for name, (spec, start, bad) in FMUS.items():
+        res[name] = (build_fmu(spec, out), start, bad)
+    return res
+
+
+class Raw:
+    """One FMU instance driven by raw FMI calls; ``call`` returns the status (no exception)."""
+
+    def __init__(self, path, name):
+        self.md = read_model_description(str(path))
+        self.vars = {v.name: v for v in self.md.modelVariables}
+        self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=extract(str(path)),
+                             modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
+        self.fmu.instantiate(loggingOn=False)
+
+    def call(self, fn, *args):
+        try:
+            fn(*args)
+            return OK
+        except FMICallException as e:
+            return e.status
+
+    def set(self, name, value):
+        v = self.vars[name]
+        f = {"Real": self.fmu.setReal, "Integer": self.fmu.setInteger, "Boolean": self.fmu.setBoolean,
+             "String": self.fmu.setString, "Enumeration": self.fmu.setInteger}[v.type]
+        return self.call(f, [v.valueReference], [value])
+
+    def get_real(self, name):
+        return self.fmu.getReal([self.vars[name].valueReference])[0]
+
+    def initialise(self, start):
+        assert self.call(self.fmu.setupExperiment, None, 0.0) == OK
+        for k, v in start.items():
+            assert self.set(k, v) == OK, k
+        assert self.call(self.fmu.enterInitializationMode) == OK
+        return self.call(self.fmu.exitInitializationMode)
+
+    def step(self, t, h=H):
+        return self.call(self.fmu.doStep, t, h)
+
+    def close(self):
+        self.fmu.fmi2FreeInstance(self.fmu.component)
+
+    def output(self):
+        return next(v.name for v in self.md.modelVariables if v.causality == "output" and v.type == "Real")
+
+    def fixed_real_parameter(self):
+        return fixed_real_parameter(self.md)
+
+
+def fixed_real_parameter(md):
+    return next(v for v in md.modelVariables if v.causality == "parameter" and v.variability == "fixed"
+                and v.type == "Real")
+
+
+@pytest.fixture(params=list(FMUS))
+def fmu(request, built, tmp_path):
+    path, start, bad = built[request.param]
+    start = _powder_start(tmp_path) if start is None else start  # a results file of its own
+    return request.param, path, start, bad
+
+
+def test_normal_sequence_is_all_ok(fmu):
+    name, path, start, _ = fmu
+    r = Raw(path, f"{name}_ok")
+    assert r.initialise(start) == OK
+    for k in range(3):
+        assert r.step(k * H) == OK
+    assert np.isfinite(r.get_real(r.output()))
+    assert r.call(r.fmu.terminate) == OK
+    r.close()
+
+
+def test_do_step_time_rule(fmu):
+    """currentCommunicationPoint must be the FMU's own time (within one 1 ns tick)."""
+    name, path, start, _ = fmu
+    r = Raw(path, f"{name}_time")
+    assert r.initialise(start) == OK
+    assert r.step(0.0) == OK
+    assert r.step(0.0) in (ERROR, FATAL)            # backwards: the FMU is at H
+    assert r.step(3 * H) in (ERROR, FATAL)          # a jump forwards
+    assert r.step(H, 0.0) in (ERROR, FATAL)         # a step size that is not positive
+    assert r.step(H + 1e-9) == OK                   # within a tick of the FMU's time: accepted
+    assert r.step(2 * H) == OK                      # and the instance goes on after the refusals
+    assert r.call(r.fmu.terminate) == OK
+    assert r.step(3 * H) in (ERROR, FATAL)          # after terminate
+    assert np.isfinite(r.get_real(r.output()))      # getting values stays allowed
+    assert r.call(r.fmu.terminate) in (ERROR, FATAL)
+    r.close()
+
+
+def test_step_before_initialisation_is_refused(fmu):
+    name, path, start, _ = fmu
+    r = Raw(path, f"{name}_early")
+    assert r.call(r.fmu.setupExperiment, None, 0.0) == OK
+    assert r.step(0.0) in (ERROR, FATAL)
+    assert r.call(r.fmu.enterInitializationMode) == OK
+    assert r.step(0.0) in (ERROR, FATAL)
+    r.close()
+
+
+def test_fixed_parameter_after_initialisation_is_refused(fmu):
+    """FMI 2.0 §2.2.7: a fixed parameter may only be set before initialisation ends."""
+    name, path, start, _ = fmu
+    r = Raw(path, f"{name}_fixed")
+    assert r.initialise(start) == OK
+    p = r.fixed_real_parameter()
+    before = r.get_real(p.name)
+    assert r.set(p.name, before + 1.0) in (ERROR, FATAL)
+    assert r.get_real(p.name) == before
+    assert r.step(0.0) == OK                        # a refused set is not a failure of the model
+    r.close()
+
+
+def test_unknown_value_reference_is_refused_and_the_instance_lives(fmu):
+    name, path, start, _ = fmu
+    r = Raw(path, f"{name}_vr")
+    assert r.initialise(start) == OK
+    bad = max(v.valueReference for v in r.md.modelVariables) + 1000
+    assert r.call(r.fmu.getReal, [bad]) in (ERROR, FATAL)
+    assert r.call(r.fmu.setReal, [bad], [1.0]) in (ERROR, FATAL)
+    string_vr = r.vars["robomould_version"].valueReference
+    assert r.call(r.fmu.getReal, [string_vr]) in (ERROR, FATAL)      # a String read as a Real
+    assert r.step(0.0) == OK
+    r.close()
+
+
+def test_garbage_fmu_state_is_refused_and_a_real_one_restores(fmu):
+    name, path, start, _ = fmu
+    r = Raw(path, f"{name}_state")
+    assert r.initialise(start) == OK
+    assert r.step(0.0) == OK
+    good = r.fmu.serializeFMUstate(r.fmu.getFMUstate())
+    y1 = [r.step(H), r.get_real(r.output())]
+    for garbage in (b"", os.urandom(257), good[:len(good) // 2], b"PK\x03\x04" + os.urandom(64)):
+        st = r.fmu.deSerializeFMUstate(garbage)
+        assert r.call(r.fmu.setFMUstate, st) in (ERROR, FATAL)
+    assert r.call(r.fmu.setFMUstate, r.fmu.deSerializeFMUstate(good)) == OK
+    assert [r.step(H), r.get_real(r.output())] == y1                # back at H, the same step again
+    r.close()
+
+
+def test_failed_initialisation_is_refused_there_and_after(fmu):
+    name, path, start, (key, value) = fmu
+    r = Raw(path, f"{name}_badinit")
+    assert r.call(r.fmu.setupExperiment, None, 0.0) == OK
+    for k, v in start.items():
+        assert r.set(k, v) == OK
+    assert r.set(key, value) == OK                   # checked at initialisation, where it is used
+    assert r.call(r.fmu.enterInitializationMode) == OK
+    assert r.call(r.fmu.exitInitializationMode) in (ERROR, FATAL)
+    assert r.step(0.0) in (ERROR, FATAL)
+    assert r.call(r.fmu.getReal, [r.vars[r.output()].valueReference]) in (ERROR, FATAL)
+    assert r.call(r.fmu.getFMUstate) in (ERROR, FATAL)
+    assert r.call(r.fmu.terminate) == OK
+    r.close()
+
+
+def test_simulate_fmu_with_an_absurd_start_value_raises(fmu, tmp_path):
+    name, path, start, (key, value) = fmu
+    with pytest.raises(FMICallException):
+        simulate_fmu(str(path), start_values=dict(start, **{key: value}), stop_time=4 * H, output_interval=H)
+
+
+# ------------------------------------------------------------------ libcosim
+# libcosim runs in a child process: it answers a failed initialisation of any FMU by throwing
+# cosim::error from a worker thread, which ends the process (std::terminate) -- a refusal as
+# well, but not one a test process survives.
+_LIBCOSIM = """
+import json, sys
+from libcosimpy.CosimExecution import CosimExecution
+from libcosimpy.CosimLogging import CosimLogLevel, log_output_level
+from libcosimpy.CosimManipulator import CosimManipulator
+from libcosimpy.CosimSlave import CosimLocalSlave
+log_output_level(CosimLogLevel.WARNING)
+path, start, override = sys.argv[1], json.loads(sys.argv[2]), json.loads(sys.argv[3])
+ex = CosimExecution.from_step_size(step_size=%d)
+idx = ex.add_local_slave(local_slave=CosimLocalSlave(fmu_path=path, instance_name="lc"))
+info = {v.name.decode(): v.reference for v in ex.slave_variables(idx)}
+for k, v in start.items():
+    if isinstance(v, bool):
+        ex.boolean_initial_value(idx, info[k], v)
+    elif isinstance(v, str):
+        ex.string_initial_value(idx, info[k], v)
+    else:
+        ex.real_initial_value(idx, info[k], float(v))
+manip = CosimManipulator.create_override()
+ex.add_manipulator(manipulator=manip)
+def steps(n):
+    try:
+        return bool(ex.step(step_count=n))
+    except Exception as e:
+        print("step raised", e, file=sys.stderr)
+        return False
+ok = steps(2)
+if ok and override:
+    (name, value), = override.items()
+    manip.slave_real_values(idx, [info[name]], [value])
+    ok = steps(2)
+print("RESULT", ok, ex.status().current_time, flush=True)
+""" % int(H * 1e9)
+
+
+def _libcosim(path, start, override=None):
+    pytest.importorskip("libcosimpy")
+    import json
+    import subprocess
+    import sys
+    proc = subprocess.run([sys.executable, "-c", _LIBCOSIM, str(path), json.dumps(start), json.dumps(override or {})],
+                          capture_output=True, text=True, timeout=300)
+    return proc.returncode, proc.stdout, proc.stderr
+
+
+def test_libcosim_runs_every_fmu(fmu):
+    name, path, start, _ = fmu
+    code, out, err = _libcosim(path, start)
+    assert code == 0 and f"RESULT True {2 * int(H * 1e9)}" in out, err[-2000:]
+
+
+def test_libcosim_stops_on_a_failed_initialisation(fmu):
+    name, path, start, (key, value) = fmu
+    code, out, err = _libcosim(path, dict(start, **{key: value}))
+    assert "RESULT True" not in out
+    assert code != 0 or "RESULT False 0" in out
+    log = out + err                                   # libcosim logs to stdout
+    assert key in log and "initialisation" in log     # the FMU's own message reached libcosim's log
+
+
+def test_libcosim_stops_on_a_fixed_parameter_changed_mid_run(fmu):
+    name, path, start, _ = fmu
+    p = fixed_real_parameter(read_model_description(str(path)))
+    code, out, err = _libcosim(path, start, {p.name: 1.0 + float(p.start or 0.0)})
+    assert f"RESULT False {2 * int(H * 1e9)}" in out, (out + err)[-2000:]   # stopped at the refused set
+    assert "is fixed" in out + err
