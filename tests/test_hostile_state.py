@@ -266,6 +266,13 @@ def test_code_carrying_fmu_state_is_refused_in_process(tmp_path):
     other = statefile.dumps({"class": "Mass2"}, kind="fmu-state", meta={"model": "Mass2", "version": "x"})
     with pytest.raises(FMUError, match="state of model 'Mass2'"):
         s.set_state(s.deserialize_state(other))
+    older = statefile.dumps({"class": "Mass1", "version": "0.0.0-old"}, kind="fmu-state",
+                            meta={"model": "Mass1", "version": "0.0.0-old"})
+    with pytest.raises(FMUError, match="a state of Mass1 0.0.0-old, this FMU is version"):
+        s.set_state(s.deserialize_state(older))
+    good = s.serialize_state(s.get_state())
+    s.set_state(s.deserialize_state(good))   # its own state is accepted
+    s.do_step(0.0, 0.01)
     assert not marker.exists()
 
 

@@ -195,8 +195,9 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, resume: bool = Fals
     ckpt_path = out / CHECKPOINT_FILE
     resume_state = load_checkpoint(ckpt_path, scenario)["master"] if resume else None
     out.mkdir(parents=True, exist_ok=True)
-    if not resume:  # on a resume the file already holds this very scenario (checked above)
-        (out / "scenario.toml").write_text(scenario.to_toml())
+    toml_path = out / "scenario.toml"
+    if not (toml_path.is_file() and toml_path.read_text() == scenario.to_toml()):  # no needless rewrite
+        toml_path.write_text(scenario.to_toml())
     fmus = ensure_fmus(fmu_dir or out / "fmus")
     system, scheme, interval = build_system(scenario, fmus, (out / "powder.h5").resolve(), one_way=one_way)
     layout, frames = series_layout()

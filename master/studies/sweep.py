@@ -45,7 +45,7 @@ __all__ = ["DEFAULT_RUN_FN", "split_values", "parse_vary", "RunSpec", "plan_swee
 
 DEFAULT_RUN_FN = "robomould.master.job.run:run_scenario"
 SEED_KEY = "powder.seed"
-RUN_CHECKPOINT = "checkpoint.pkl"  # written by master.run.run_scenario; resumed with resume=True
+RUN_CHECKPOINT = "checkpoint.rmstate"  # master.job.run.CHECKPOINT_FILE, written by run_scenario; resumed with resume=True
 ANGLE_METRICS = ("thickest_angle_deg", "thinnest_angle_deg", "thick_side_deg", "cmp_best_offset_deg",
                  "cmp_measured_thick_side_deg", "cmp_simulated_thick_side_deg")
 CMP_FIELDS = ("rms_diff", "correlation", "swapped", "side_offset_deg", "measured_thick_side_deg",
