@@ -252,6 +252,8 @@ class RobomouldSlave(Fmi2Slave):
         reals = self._real_vars()
         try:
             return [float(reals[vr].getter()) for vr in vrs]
+        except FmiRefusal:
+            raise
         except Exception as e:
             self._bad_reference("fmi2GetReal", vrs, "Real", e)
 
@@ -295,6 +297,8 @@ class RobomouldSlave(Fmi2Slave):
                     raise TypeError(kind)
                 out.append(v.getter())
             return out
+        except FmiRefusal:
+            raise
         except Exception as e:
             self._bad_reference(call, vrs, kind, e)
 
