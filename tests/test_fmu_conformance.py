@@ -199,9 +199,17 @@ def test_failed_initialisation_is_refused_there_and_after(fmu):
 
 
 def test_simulate_fmu_with_an_absurd_start_value_raises(fmu, tmp_path):
+    """fmpy's simulate_fmu ends in an exception at fmi2ExitInitializationMode (it used to
+    return two rows).  The instance is ours, so that it is freed after the exception (fmpy
+    does not free what it instantiated when initialisation raises)."""
     name, path, start, (key, value) = fmu
-    with pytest.raises(FMICallException):
-        simulate_fmu(str(path), start_values=dict(start, **{key: value}), stop_time=4 * H, output_interval=H)
+    r = Raw(path, f"{name}_simulate")
+    try:
+        with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
+            simulate_fmu(str(path), start_values=dict(start, **{key: value}), stop_time=4 * H, output_interval=H,
+                         fmu_instance=r.fmu, model_description=r.md)
+    finally:
+        r.close()
 
 
 # ------------------------------------------------------------------ libcosim
