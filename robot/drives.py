@@ -20,7 +20,12 @@ Extra physics, off by default, switched on by name (robot.extra_physics):
   the recorded tau is the motor-side drive torque.
 - ``gravity_balancer``: J2 spring torque -F(l) b r sin(q2) / l, F = F0 + k (l - |b - r|).
 - ``sensor_delay``: the servo sees the measurement of robot.sensor_delay_s ago (linear
-  interpolation in a history buffer).
+  interpolation in a history buffer); it is what the controller records as q (``q_sensor``).
+- ``drive_gain``: the recorded torque is drive_gain x the torque the drive applies (a torque
+  constant or current-sensor scale error; the servo itself is not affected).
+- ``rotor_inertia``: the reflected rotor inertia Jm = rotor x ratio^2 on a rigid joint: the
+  drive torque also accelerates it, (M(q) + diag Jm) q'' = tau - c - g (exclusive with
+  joint_elasticity, which has the rotor on its own side of the gear spring).
 The feed-forward never includes extra physics: the feedback rejects them, as on a robot
 whose controller model omits them (what the mismatch studies look for).
 """
@@ -37,7 +42,8 @@ from robomould.robot.errors import RobotInputError
 __all__ = ["Drive", "EXTRA_PHYSICS", "DRIVE_KINDS", "friction_torque", "balancer_torque"]
 
 DRIVE_KINDS = {"none": 0, "pd_feedforward": 1, "cascade": 2}
-EXTRA_PHYSICS = ("joint_elasticity", "joint_friction", "gravity_balancer", "sensor_delay")
+EXTRA_PHYSICS = ("joint_elasticity", "joint_friction", "gravity_balancer", "sensor_delay", "drive_gain",
+                 "rotor_inertia")
 
 
 @njit(cache=True)

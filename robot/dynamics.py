@@ -207,10 +207,13 @@ def chol_solve(A, b, x):
 
 
 @njit(cache=True)
-def fd_kernel(R, p, mass, com, inertia, grav, offset, q_d, tau, wrench, qdd):
-    """Forward dynamics: q'' = M^-1 (tau - RNEA(q, q', 0; w)) (RNEA already holds -J^T w)."""
+def fd_kernel(R, p, mass, com, inertia, grav, offset, q_d, tau, wrench, jadd, qdd):
+    """Forward dynamics: q'' = (M + diag jadd)^-1 (tau - RNEA(q, q', 0; w)) (RNEA already holds
+    -J^T w); jadd (6,) an inertia added on each joint's own axis (rigid rotors; zeros = none)."""
     M = np.zeros((6, 6))
     crba_kernel(R, p, mass, com, inertia, M)
+    for i in range(6):
+        M[i, i] += jadd[i]
     zero = np.zeros(6)
     b = np.zeros(6)
     rnea_kernel(R, p, mass, com, inertia, grav, offset, q_d, zero, wrench, True, b)
@@ -258,7 +261,7 @@ def forward_dynamics(model, q, qd, tau, wrench=None) -> np.ndarray:
     R, p = _pose(model, q)
     qdd = np.empty(6)
     fd_kernel(R, p, model.mass, model.com, model.inertia, model.gravity, model.flange_offset_m,
-              np.asarray(qd, dtype=float), np.asarray(tau, dtype=float), _w(wrench), qdd)
+              np.asarray(qd, dtype=float), np.asarray(tau, dtype=float), _w(wrench), np.zeros(6), qdd)
     return qdd
 
 

@@ -16,7 +16,7 @@ import numpy as np
 from robomould.robot.errors import RobotInputError
 from robomould.robot.payload import Payload, check_wrist_allowances
 
-__all__ = ["RobotModel", "load_model", "DATA_FILE", "with_payload"]
+__all__ = ["RobotModel", "load_model", "DATA_FILE", "with_payload", "with_drivetrain"]
 
 DATA_FILE = Path(__file__).with_name("data") / "fanuc_r2000ia_165f.toml"
 JOINTS = ("J1", "J2", "J3", "J4", "J5", "J6")
@@ -40,7 +40,9 @@ class RobotModel:
     moving bodies, body 6 including the payload.  link_*: the same without payload.
     Drive train (link side): motor_inertia (rotor x ratio^2), gear_stiffness, gear_damping
     (N m s/rad, from the damping ratio with the reduced inertia at q = 0), coulomb,
-    viscous, coulomb_smoothing, balancer (b, r, F0, k).
+    viscous, coulomb_smoothing, balancer (b, r, F0, k), drive_gain (recorded / true torque).
+    extra_mass [kg] at extra_com (flange frame = DH frame 6, m): a point mass merged into body 6
+    (see :func:`with_drivetrain`; may be negative as a correction of the mould's mass).
     """
 
     name: str
@@ -73,6 +75,9 @@ class RobotModel:
     balancer: np.ndarray
     j6_unlimited: bool = False
     payload_warnings: tuple[str, ...] = field(default=())
+    drive_gain: np.ndarray = field(default_factory=lambda: _ro(np.ones(6)))
+    extra_mass: float = 0.0
+    extra_com: np.ndarray = field(default_factory=lambda: _ro(np.zeros(3)))
 
     @property
     def d6(self) -> float:
@@ -183,3 +188,56 @@ def load_model(payload: Payload | None = None, path: str | Path | None = None, j
 def with_payload(model: RobotModel, payload: Payload | None, warn: bool = True) -> RobotModel:
     """The same robot data with another payload."""
     return load_model(payload, j6_unlimited=model.j6_unlimited, warn=warn)
+
+
+def with_drivetrain(model: RobotModel, coulomb=None, viscous=None, gear_stiffness=None, rotor_inertia=None,
+                    balancer_preload=None, balancer_stiffness=None, drive_gain=None, extra_mass: float = 0.0,
+                    extra_com=(0.0, 0.0, 0.0)) -> RobotModel:
+    """The model with drive-train data replaced (None = keep the data file's) and a point mass
+    ``extra_mass`` [kg] at ``extra_com`` (flange frame, m) merged into body 6.  Per-joint lists
+    must have six entries; rotor_inertia is motor side (link side = x gear_ratio^2).  The gear
+    damping keeps its damping ratio (D scales with sqrt(K J_red))."""
+    def six(name, v):
+        a = np.asarray(v, dtype=float)
+        if a.shape != (6,):
+            raise RobotInputError(f"robot.{name} = {list(np.ravel(a))!r}: expected 6 values (one per joint)")
+        return a
+    rep = {}
+    if coulomb is not None:
+        rep["coulomb"] = _ro(six("coulomb_Nm", coulomb))
+    if viscous is not None:
+        rep["viscous"] = _ro(six("viscous_Nm_s_rad", viscous))
+    if drive_gain is not None:
+        rep["drive_gain"] = _ro(six("drive_gain", drive_gain))
+    K, Jm = model.gear_stiffness, model.motor_inertia
+    K2 = six("gear_stiffness_Nm_rad", gear_stiffness) if gear_stiffness is not None else K
+    Jm2 = six("rotor_inertia_kgm2", rotor_inertia) * model.gear_ratio ** 2 if rotor_inertia is not None else Jm
+    if gear_stiffness is not None or rotor_inertia is not None:
+        from robomould.robot.dynamics import mass_matrix
+        jl = np.diag(mass_matrix(model, np.zeros(6)))
+        red_old, red_new = Jm * jl / (Jm + jl), Jm2 * jl / (Jm2 + jl)
+        rep["gear_damping"] = _ro(model.gear_damping * np.sqrt(K2 * red_new / (K * red_old)))
+        rep["gear_stiffness"] = _ro(K2)
+        rep["motor_inertia"] = _ro(Jm2)
+    bal = np.array(model.balancer)
+    if balancer_preload is not None:
+        bal[2] = float(balancer_preload)
+    if balancer_stiffness is not None:
+        bal[3] = float(balancer_stiffness)
+    rep["balancer"] = _ro(bal)
+    if extra_mass != 0.0:
+        c = np.asarray(extra_com, dtype=float)
+        m5, c5 = model.mass[5], model.com[5]
+        m = m5 + extra_mass
+        if m <= 0:
+            raise RobotInputError(f"robot.payload_extra_mass_kg = {extra_mass!r} kg: body 6 with the mould "
+                                  f"weighs {m5:.3f} kg; the sum must stay > 0")
+        com = (m5 * c5 + extra_mass * c) / m
+        d5, d = c5 - com, c - com
+        I = (model.inertia[5] + m5 * (d5 @ d5 * np.eye(3) - np.outer(d5, d5))
+             + extra_mass * (d @ d * np.eye(3) - np.outer(d, d)))
+        mass, coms, inert = np.array(model.mass), np.array(model.com), np.array(model.inertia)
+        mass[5], coms[5], inert[5] = m, com, I
+        rep.update(mass=_ro(mass), com=_ro(coms), inertia=_ro(inert), extra_mass=float(extra_mass),
+                   extra_com=_ro(c))
+    return replace(model, **rep)

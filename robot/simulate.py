@@ -25,7 +25,7 @@ from robomould.robot.motion import motion_ref
 __all__ = ["RobotSim", "SimOptions", "RobotState"]
 
 NX = 25
-F_ELASTIC, F_FRICTION, F_BALANCER, F_DELAY = 0, 1, 2, 3
+F_ELASTIC, F_FRICTION, F_BALANCER, F_DELAY, F_GAIN, F_ROTOR = 0, 1, 2, 3, 4, 5
 
 
 @dataclass(frozen=True)
@@ -47,6 +47,9 @@ class SimOptions:
             raise RobotInputError(f"robot.internal_step_s = {self.internal_step_s!r} s: allowed [1e-06, 0.01]")
         if not (0.0 <= self.sensor_delay_s <= 0.1):
             raise RobotInputError(f"robot.sensor_delay_s = {self.sensor_delay_s!r} s: allowed [0, 0.1]")
+        if "rotor_inertia" in self.extra_physics and "joint_elasticity" in self.extra_physics:
+            raise RobotInputError("robot.extra_physics: rotor_inertia (rigid rotor) and joint_elasticity (rotor "
+                                  "behind the gear spring) model the same rotor; choose one")
 
 
 @dataclass
@@ -67,7 +70,7 @@ class RobotState:
 @njit(cache=True)
 def _rhs(x, tau_m, wrench, flags, dh, mass, com, inertia, grav, off, ep, dx):
     """dx/dt of the plant with the drive torque tau_m and the wrench held.
-    ep rows: 0 K, 1 D, 2 Jm, 3 coulomb, 4 viscous, 5 [v_s, b, r, F0, k, 0]."""
+    ep rows: 0 K, 1 D, 2 Jm, 3 coulomb, 4 viscous, 5 [v_s, b, r, F0, k, 0], 6 drive gain."""
     R = np.empty((7, 3, 3))
     p = np.empty((7, 3))
     q = x[0:6]
@@ -88,7 +91,11 @@ def _rhs(x, tau_m, wrench, flags, dh, mass, com, inertia, grav, off, ep, dx):
         tl[1] += balancer_torque(ep[5, 1:5], q[1])
     fk_kernel(dh, q, R, p)
     qdd = np.empty(6)
-    fd_kernel(R, p, mass, com, inertia, grav, off, qd, tl, wrench, qdd)
+    jadd = np.zeros(6)
+    if flags[F_ROTOR]:
+        for i in range(6):
+            jadd[i] = ep[2, i]
+    fd_kernel(R, p, mass, com, inertia, grav, off, qd, tl, wrench, jadd, qdd)
     for i in range(6):
         dx[i] = qd[i]
         dx[6 + i] = qdd[i]
@@ -229,12 +236,16 @@ def _advance(t0, h, nsub, wrench, x, zi, hist_t, hist_y, hinfo, delay, min_gap, 
 
 @njit(cache=True)
 def _outputs(t, x, zi, hist_t, hist_y, hinfo, delay, mp, dkind, gains, flags,
-             dh, mass, com, inertia, grav, off, ep, wrench, tau, qdd, pos, quat, twist, acc):
+             dh, mass, com, inertia, grav, off, ep, wrench, tau, qdd, pos, quat, twist, acc, ysens):
     ev = np.empty(6)
     _control(t, x, zi, flags, delay, hist_t, hist_y, hinfo, mp, dkind, gains,
              dh, mass, com, inertia, grav, off, tau, ev)
+    _measure(t, x, flags, delay, hist_t, hist_y, hinfo, ysens)
     dx = np.empty(NX)
     _rhs(x, tau, wrench, flags, dh, mass, com, inertia, grav, off, ep, dx)
+    if flags[F_GAIN]:
+        for i in range(6):
+            tau[i] *= ep[6, i]
     for i in range(6):
         qdd[i] = dx[6 + i]
     R = np.empty((7, 3, 3))
@@ -274,11 +285,14 @@ class RobotSim:
         motion.check(model)
         ex = self.options.extra_physics
         self._flags = np.array([int(n in ex) for n in ("joint_elasticity", "joint_friction", "gravity_balancer",
-                                                       "sensor_delay")], dtype=np.int64)
+                                                       "sensor_delay", "drive_gain", "rotor_inertia")],
+                               dtype=np.int64)
         self.elastic = bool(self._flags[F_ELASTIC])
         self._mp = motion.params()
-        self._gains = self.drive.gains(model, np.asarray(motion.home, dtype=float), elastic=self.elastic)
-        ep = np.zeros((6, 6))
+        # the rotor inertia the servo moves (behind the spring or rigidly) is in its loop gains
+        self._gains = self.drive.gains(model, np.asarray(motion.home, dtype=float),
+                                       elastic=self.elastic or bool(self._flags[F_ROTOR]))
+        ep = np.zeros((7, 6))
         ep[0] = model.gear_stiffness
         ep[1] = model.gear_damping
         ep[2] = model.motor_inertia
@@ -286,6 +300,7 @@ class RobotSim:
         ep[4] = model.viscous
         ep[5, 0] = model.coulomb_smoothing
         ep[5, 1:5] = model.balancer
+        ep[6] = model.drive_gain
         self._ep = ep
         self._delay = float(self.options.sensor_delay_s) if self._flags[F_DELAY] else 0.0
         self._min_gap = 0.5 * self.options.internal_step_s
@@ -356,20 +371,23 @@ class RobotSim:
     def outputs(self) -> dict:
         """Mould pose/twist/acceleration and joint q, q', q'', tau at the current time.
 
-        tau: drive (motor-side) torque the servo applies from now on; q'' the resulting link
-        acceleration with the held wrench (so M q'' + c + g = tau + J^T w when rigid).
+        tau: drive (motor-side) torque the servo applies from now on, as recorded (x drive_gain
+        with 'drive_gain'); q'' the resulting link acceleration with the held wrench (so
+        M q'' + c + g = tau + J^T w when rigid).  q_sensor, qd_sensor: what the servo measures
+        (motor side with elasticity, delayed with sensor_delay): the controller's recorded q.
         """
         if self._out is None:
             tau, qdd, pos, quat, tw, acc = (np.empty(6), np.empty(6), np.empty(3), np.empty(4), np.empty(6),
                                             np.empty(6))
+            ysens = np.empty(12)
             dh, mass, com, inertia, grav, off = self._m
             _outputs(self.t, self.x, self.zi, self.hist_t, self.hist_y, self.hinfo, self._delay, self._mp,
                      self.drive.code, self._gains, self._flags, dh, mass, com, inertia, grav, off, self._ep,
-                     self.wrench, tau, qdd, pos, quat, tw, acc)
+                     self.wrench, tau, qdd, pos, quat, tw, acc, ysens)
             self._out = {
                 "mould_position": pos, "mould_quaternion": quat, "mould_twist": tw, "mould_acceleration": acc,
                 "q": self.x[0:6].copy(), "qd": self.x[6:12].copy(), "qdd": qdd, "tau": tau,
-                "interface_work": float(self.x[24]),
+                "interface_work": float(self.x[24]), "q_sensor": ysens[:6].copy(), "qd_sensor": ysens[6:].copy(),
             }
         return {k: (v.copy() if isinstance(v, np.ndarray) else v) for k, v in self._out.items()}
 

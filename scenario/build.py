@@ -16,7 +16,7 @@ from robomould.dem.params import DemParams
 from robomould.dem.simulate import DemSim
 from robomould.dem.walls import MeshWall
 from robomould.robot.drives import Drive
-from robomould.robot.model import RobotModel, load_model
+from robomould.robot.model import RobotModel, load_model, with_drivetrain
 from robomould.robot.motion import RockRoll
 from robomould.robot.payload import Payload, direct_payload, shell_payload
 from robomould.robot.simulate import RobotSim, SimOptions
@@ -44,7 +44,15 @@ def make_payload(scenario: Scenario) -> Payload:
 
 
 def make_model(scenario: Scenario, warn: bool = True) -> RobotModel:
-    return load_model(make_payload(scenario), j6_unlimited=scenario.robot.j6_unlimited, warn=warn)
+    """The robot data file's model with the scenario's mould and its [robot] drive-train keys."""
+    r = scenario.robot
+    model = load_model(make_payload(scenario), j6_unlimited=r.j6_unlimited, warn=warn)
+    auto = lambda v: None if v == "auto" else v  # noqa: E731
+    return with_drivetrain(model, coulomb=r.coulomb_Nm or None, viscous=r.viscous_Nm_s_rad or None,
+                           gear_stiffness=r.gear_stiffness_Nm_rad or None, rotor_inertia=r.rotor_inertia_kgm2 or None,
+                           balancer_preload=auto(r.balancer_preload_N), balancer_stiffness=auto(r.balancer_stiffness_N_m),
+                           drive_gain=r.drive_gain or None, extra_mass=r.payload_extra_mass_kg,
+                           extra_com=r.payload_extra_com_m)
 
 
 def make_motion(scenario: Scenario) -> RockRoll:

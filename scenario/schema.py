@@ -139,10 +139,33 @@ ROBOT = {
     "extra_physics": F([], "strs", "-",
                        "Switchable extra physics, off by default: joint_friction (Coulomb + viscous), "
                        "joint_elasticity (gear spring-damper between motor and link), gravity_balancer "
-                       "(J2 spring), sensor_delay.",
-                       choices=("joint_friction", "joint_elasticity", "gravity_balancer", "sensor_delay")),
+                       "(J2 spring), sensor_delay, drive_gain (recorded torque = drive_gain x true torque), "
+                       "rotor_inertia (reflected rotor inertia on a rigid joint, link side).",
+                       choices=("joint_friction", "joint_elasticity", "gravity_balancer", "sensor_delay",
+                                "drive_gain", "rotor_inertia")),
     "sensor_delay_s": F(0.002, "float", "s", "Measurement delay of the joint sensors (with extra_physics "
                         "'sensor_delay').", lo=0.0, hi=0.1),
+    "coulomb_Nm": F([], "floats", "N m", "Coulomb friction per joint, link side (with 'joint_friction'); "
+                    "empty = the robot data file's coulomb_Nm.", lo=0.0, hi=1e5),
+    "viscous_Nm_s_rad": F([], "floats", "N m s/rad", "Viscous friction per joint, link side (with "
+                          "'joint_friction'); empty = the data file's viscous_Nm_s_rad.", lo=0.0, hi=1e6),
+    "gear_stiffness_Nm_rad": F([], "floats", "N m/rad", "Drive-train torsional stiffness per joint, link side "
+                               "(with 'joint_elasticity'); empty = the data file's gear_stiffness_Nm_rad.",
+                               lo=1e2, hi=1e10),
+    "rotor_inertia_kgm2": F([], "floats", "kg m^2", "Rotor inertia per joint, motor side (link side = x "
+                            "gear_ratio^2; with 'joint_elasticity' or 'rotor_inertia'); empty = the data file's "
+                            "rotor_inertia_kgm2.", lo=0.0, hi=10.0),
+    "balancer_preload_N": F("auto", "float_or_auto", "N", "J2 balancer spring preload F0 (with "
+                            "'gravity_balancer'); 'auto' = the data file's preload_N.", lo=0.0, hi=1e6),
+    "balancer_stiffness_N_m": F("auto", "float_or_auto", "N/m", "J2 balancer spring rate k (with "
+                                "'gravity_balancer'); 'auto' = the data file's stiffness_N_m.", lo=0.0, hi=1e8),
+    "drive_gain": F([], "floats", "-", "Per joint recorded / true torque (with 'drive_gain': a torque "
+                    "constant or current-sensor scale error); empty = 1 for every joint.", lo=0.2, hi=5.0),
+    "payload_extra_mass_kg": F(0.0, "float", "kg", "A point mass on the flange beyond the mould (tooling, "
+                               "hoses, a payload error); negative = the mould model is too heavy. Always "
+                               "active (in-model), 0 = none.", lo=-1000.0, hi=1000.0),
+    "payload_extra_com_m": F([0.0, 0.0, 0.0], "floats", "m", "Position of payload_extra_mass_kg in the flange "
+                             "frame (DH frame 6: z along the J6 axis).", lo=-3.0, hi=3.0, length=3),
     "internal_step_s": F(5e-4, "float", "s", "Step of the robot's own integrator.", lo=1e-6, hi=1e-2),
     "j6_unlimited": F(False, "bool", "-", "true: J6 has no position limit (slip rings), needed for a "
                       "continuous roll (motion.alternate = false); false: the datasheet +-360 deg."),
