@@ -1,0 +1,317 @@
+"""Candidate effects: what physics the nominal model may have left out (one class each + a registry line).
+
+Each candidate adds a torque ``contribution(ctx, x)`` (Nd, n) [N m] to the nominal rigid model at
+the analysis samples, for parameter values ``x`` (their scenario keys, or for ``--urdf`` the
+parameter file's names, docs/detective.md); the value ``Param.off`` gives no contribution.  Linear
+candidates also give their regressor (the contribution's Jacobian is then constant); the others
+are fitted by bounded nonlinear least squares with re-evaluation of their model (finite-difference
+Jacobian).  Only the joints a recording moves get friction and rotor parameters: a joint at rest
+shows none of them.  Effect names are the contract (``robot.extra_physics``).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from robomould.robot.chain import Chain
+
+__all__ = ["Param", "Context", "Candidate", "CANDIDATES", "candidate"]
+
+
+@dataclass(frozen=True)
+class Param:
+    """One fitted number: key (scenario key / parameter name), index into a per-joint list or None,
+    bounds [lo, hi], ``off`` (no effect), ``scale`` (typical magnitude, for steps and reports)."""
+
+    key: str
+    index: int | None
+    lo: float
+    hi: float
+    off: float
+    scale: float
+
+    @property
+    def label(self) -> str:
+        return self.key if self.index is None else f"{self.key}[J{self.index + 1}]"
+
+
+class Context:
+    """What candidates see: plant, conditioned data, analysis-sample arrays, the nominal rigid
+    torque ``tau_rigid`` and the nominal model's torque ``tau_nominal`` (rigid + effects already on)."""
+
+    def __init__(self, plant, data):
+        self.plant, self.data = plant, data
+        self.q, self.qd, self.qdd = data.at("q"), data.at("qd"), data.at("qdd")
+        self.tau = data.at("tau")
+        self.tau_rigid = plant.rigid_torque(self.q, self.qd, self.qdd)
+        self.moving = np.sqrt(np.mean(self.qd ** 2, axis=0)) > 1e-3
+        self.tau_nominal = self.tau_rigid.copy()
+        for name in sorted(plant.on):
+            c = CANDIDATES.get(name)
+            if c is not None and c.applicable(self) is None:
+                self.tau_nominal += c.contribution(self, self.x_nominal(c))
+
+    def value(self, p: Param) -> float:
+        v = self.plant.values.get(p.key)
+        if v is None:
+            return p.off
+        return float(v if p.index is None else v[p.index])
+
+    def x_nominal(self, cand) -> np.ndarray:
+        """The candidate's parameters as the nominal model has them (``off`` where it is switched off)."""
+        on = cand.name in self.plant.on or cand.always_on
+        return np.array([self.value(p) if on else p.off for p in cand.params(self)])
+
+
+class Candidate:
+    """Base class: name, doc, ``linear``; subclasses give params, contribution (and regressor)."""
+
+    name = ""
+    doc = ""
+    linear = True
+    always_on = False   # in-model quantities (payload): their nominal values always act
+
+    def applicable(self, ctx) -> str | None:
+        return None
+
+    def params(self, ctx) -> list[Param]:
+        raise NotImplementedError
+
+    def regressor(self, ctx) -> tuple[np.ndarray, np.ndarray]:
+        """(Phi (Nd, n, k), phi0 (Nd, n)): contribution = Phi x + phi0 (linear candidates)."""
+        raise NotImplementedError
+
+    def contribution(self, ctx, x) -> np.ndarray:
+        Phi, phi0 = self.regressor(ctx)
+        return Phi @ np.asarray(x, float) + phi0
+
+    def jacobian(self, ctx, x) -> np.ndarray:
+        if self.linear:
+            return self.regressor(ctx)[0]
+        x = np.asarray(x, float)
+        out = []
+        for i, p in enumerate(self.params(ctx)):
+            h = 1e-4 * max(abs(x[i]), p.scale)
+            xp, xm = x.copy(), x.copy()
+            xp[i] += h
+            xm[i] -= h
+            out.append((self.contribution(ctx, xp) - self.contribution(ctx, xm)) / (2 * h))
+        return np.stack(out, axis=2)
+
+    def initial(self, ctx, target) -> np.ndarray:
+        """A start for the fit (default: the nominal values) given the torque it should explain."""
+        return ctx.x_nominal(self)
+
+    def joints_of(self, ctx) -> list[int]:
+        return sorted({p.index for p in self.params(ctx) if p.index is not None})
+
+
+def _moving(ctx):
+    return [j for j in range(ctx.plant.n) if ctx.moving[j]]
+
+
+class JointFriction(Candidate):
+    name = "joint_friction"
+    doc = ("Coulomb + viscous friction per moving joint, link side: tau_f = tau_c tanh(q'/v_s) + b q' "
+           "(v_s the data file's coulomb_smoothing_rad_s)")
+
+    def applicable(self, ctx):
+        return None if _moving(ctx) else "no joint moves"
+
+    def params(self, ctx):
+        k1, k2 = ctx.plant.key("coulomb_Nm"), ctx.plant.key("viscous_Nm_s_rad")
+        tr = np.sqrt(np.mean(ctx.tau ** 2, axis=0)) + 1.0
+        out = []
+        for j in _moving(ctx):
+            vmax = float(np.max(np.abs(ctx.qd[:, j]))) + 1e-6
+            out += [Param(k1, j, 0.0, 1e5, 0.0, float(tr[j])), Param(k2, j, 0.0, 1e6, 0.0, float(tr[j]) / vmax)]
+        return out
+
+    def regressor(self, ctx):
+        N, n = ctx.qd.shape
+        mv = _moving(ctx)
+        Phi = np.zeros((N, n, 2 * len(mv)))
+        for i, j in enumerate(mv):
+            Phi[:, j, 2 * i] = np.tanh(ctx.qd[:, j] / ctx.plant.smoothing)
+            Phi[:, j, 2 * i + 1] = ctx.qd[:, j]
+        return Phi, np.zeros((N, n))
+
+
+class GravityBalancer(Candidate):
+    name = "gravity_balancer"
+    doc = ("J2 spring balancer of the data file's geometry (anchor b, arm r): drive torque lowered by "
+           "F(l) b r sin(q2) / l, F = F0 + k (l - |b - r|); linear in preload F0 and rate k")
+
+    def applicable(self, ctx):
+        if ctx.plant.balancer is None or ctx.plant.n < 2:
+            return "the model has no J2 balancer geometry (robot data file)"
+        return None
+
+    def params(self, ctx):
+        return [Param(ctx.plant.key("balancer_preload_N"), None, 0.0, 1e6, 0.0, 3000.0),
+                Param(ctx.plant.key("balancer_stiffness_N_m"), None, 0.0, 1e8, 0.0, 2e4)]
+
+    def regressor(self, ctx):
+        b, r = ctx.plant.balancer
+        q2 = ctx.q[:, 1]
+        l = np.sqrt(b * b + r * r - 2 * b * r * np.cos(q2))
+        lever = b * r * np.sin(q2) / l
+        N, n = ctx.q.shape
+        Phi = np.zeros((N, n, 2))
+        # the spring helps the drive: recorded = rigid - balancer torque = rigid + F lever
+        Phi[:, 1, 0] = lever
+        Phi[:, 1, 1] = (l - abs(b - r)) * lever
+        return Phi, np.zeros((N, n))
+
+
+class RotorInertia(Candidate):
+    name = "rotor_inertia"
+    doc = "reflected rotor inertia on each moving rigid joint: tau += rotor x ratio^2 q''"
+
+    def applicable(self, ctx):
+        return None if _moving(ctx) else "no joint moves"
+
+    def _ratio2(self, ctx):
+        g = ctx.plant.gear_ratio
+        return np.ones(ctx.plant.n) if g is None else g ** 2
+
+    def params(self, ctx):
+        key = ctx.plant.key("rotor_inertia_kgm2" if ctx.plant.gear_ratio is not None else "rotor_inertia_link_kgm2")
+        r2 = self._ratio2(ctx)
+        out = []
+        for j in _moving(ctx):
+            amax = float(np.max(np.abs(ctx.qdd[:, j]))) + 1e-9
+            tr = float(np.sqrt(np.mean(ctx.tau[:, j] ** 2))) + 1.0
+            out.append(Param(key, j, 0.0, 10.0 if ctx.plant.gear_ratio is not None else 1e5, 0.0, tr / amax / r2[j]))
+        return out
+
+    def regressor(self, ctx):
+        N, n = ctx.q.shape
+        r2 = self._ratio2(ctx)
+        mv = _moving(ctx)
+        Phi = np.zeros((N, n, len(mv)))
+        for i, j in enumerate(mv):
+            Phi[:, j, i] = r2[j] * ctx.qdd[:, j]
+        return Phi, np.zeros((N, n))
+
+
+class DriveGain(Candidate):
+    name = "drive_gain"
+    doc = "per joint recorded / true torque g: the recorded torque is g x the model's"
+
+    def params(self, ctx):
+        key = ctx.plant.key("drive_gain")
+        return [Param(key, j, 0.2, 5.0, 1.0, 1.0) for j in range(ctx.plant.n)
+                if np.any(np.abs(ctx.tau_nominal[:, j]) > 0)]
+
+    def regressor(self, ctx):
+        N, n = ctx.q.shape
+        js = [p.index for p in self.params(ctx)]
+        base = self._base(ctx)
+        Phi = np.zeros((N, n, len(js)))
+        phi0 = np.zeros((N, n))
+        for i, j in enumerate(js):
+            Phi[:, j, i] = base[:, j]
+            phi0[:, j] = -base[:, j]
+        return Phi, phi0
+
+    def _base(self, ctx):
+        # the true torque the gain scales: the nominal one without a gain already on
+        if self.name in ctx.plant.on:
+            g = ctx.x_nominal(self)
+            js = [p.index for p in self.params(ctx)]
+            base = ctx.tau_nominal.copy()
+            base[:, js] = base[:, js] / g[None, :]
+            return base
+        return ctx.tau_nominal
+
+
+class SensorDelay(Candidate):
+    name = "sensor_delay"
+    doc = ("the recorded positions lag the recorded torques by d: tau(t) = ID(q_rec(t + d)); fitted by "
+           "re-evaluating the model at shifted samples")
+    linear = False
+
+    def applicable(self, ctx):
+        return None if _moving(ctx) else "no joint moves"
+
+    def params(self, ctx):
+        return [Param(ctx.plant.key("sensor_delay_s"), None, 0.0, 0.1, 0.0, 0.002)]
+
+    def contribution(self, ctx, x):
+        d = float(x[0])
+        if d == 0.0:
+            return np.zeros_like(ctx.tau_rigid)
+        q, qd, qdd = ctx.data.shifted(d)
+        q0, qd0, qdd0 = ctx.data.shifted(0.0)
+        return ctx.plant.rigid_torque(q, qd, qdd) - ctx.plant.rigid_torque(q0, qd0, qdd0)
+
+    def initial(self, ctx, target):
+        # linearised: contribution ~ d * d/dt tau_rigid; a bounded least-squares start
+        J = self.jacobian(ctx, np.array([1e-3]))[:, :, 0]
+        s = ctx.sigma[None, :]
+        d = float(np.sum(J / s * target / s) / max(1e-300, np.sum((J / s) ** 2)))
+        return np.array([min(0.1, max(0.0, d))])
+
+
+class Payload(Candidate):
+    name = "payload"
+    doc = ("in-model: a point mass m at c (flange frame) beyond the nominal payload (m < 0: the nominal is "
+           "too heavy); exact re-evaluation of the chain's inverse dynamics")
+    linear = False
+    always_on = True
+
+    def params(self, ctx):
+        km, kc = ctx.plant.key("payload_extra_mass_kg"), ctx.plant.key("payload_extra_com_m")
+        if ctx.plant.keyspace == "urdf":
+            km, kc = "payload_mass_kg", "payload_com_m"
+        return [Param(km, None, -1000.0, 1000.0, 0.0, 10.0)] + [Param(kc, i, -3.0, 3.0, 0.0, 0.1) for i in range(3)]
+
+    def _point(self, ctx, m, c_flange):
+        ch = ctx.plant.chain
+        F = ctx.plant.flange
+        n = ch.n
+        mass = np.zeros(n)
+        com = np.zeros((n, 3))
+        mass[-1] = m
+        com[-1] = F[:3, :3] @ np.asarray(c_flange, float) + F[:3, 3]
+        pt = Chain(ch.joints, ch.links, ch.origin, ch.axis, mass, com, np.zeros((n, 3, 3)), ch.base, ch.source)
+        return pt.inverse_dynamics(ctx.q, ctx.qd, ctx.qdd, ctx.plant.gravity)
+
+    def contribution(self, ctx, x):
+        x0 = ctx.x_nominal(self)
+        return self._point(ctx, x[0], x[1:4]) - self._point(ctx, x0[0], x0[1:4])
+
+    def jacobian(self, ctx, x):
+        x = np.asarray(x, float)
+        if abs(x[0]) < 1e-3:   # at zero mass the centre is undefined: use the first moments
+            x = x.copy()
+            x[0] = 1e-3
+        return super().jacobian(ctx, x)
+
+    def initial(self, ctx, target):
+        # linear in (m, m c): unit mass at the flange origin and unit first moments
+        x0 = ctx.x_nominal(self)
+        base = self._point(ctx, 1.0, np.zeros(3))
+        cols = [base]
+        for i in range(3):
+            e = np.zeros(3)
+            e[i] = 1e-3
+            cols.append((self._point(ctx, 1.0, e) - base) / 1e-3)
+        s = ctx.sigma[None, :]
+        A = np.stack([(c / s).ravel() for c in cols], axis=1)
+        sol = np.linalg.lstsq(A, (target / s).ravel(), rcond=None)[0]
+        m = x0[0] + sol[0]
+        c = sol[1:] / sol[0] if abs(sol[0]) > 1e-6 else np.zeros(3)
+        return np.concatenate([[np.clip(m, -1000, 1000)], np.clip(c, -3, 3)])
+
+
+CANDIDATES: dict[str, Candidate] = {c.name: c for c in (
+    JointFriction(), GravityBalancer(), RotorInertia(), DriveGain(), SensorDelay(), Payload())}
+
+
+def candidate(name: str) -> Candidate:
+    return CANDIDATES[name]
+
+

@@ -1,0 +1,141 @@
+"""Explain a located mismatch: fit candidate effects, judge them on held-out time, combine greedily.
+
+For a set S of candidates, the target is the recorded torque minus the nominal rigid model minus
+the effects the nominal has on and S does not refit; the parameters of S minimise the whitened
+squared residual on the FIT blocks (bounded least squares, scipy's trust-region reflective;
+exact for linear candidates, with re-evaluation for the others).  The decision uses the HOLD-OUT
+blocks only, by a penalised criterion C = N_h log(SSE_h / N_h) + k log(N_f) (BIC form on
+held-out data: SSE_h whitened, k fitted parameters, N_f fit samples).  95 % intervals come from
+the Jacobian at the solution, s^2 (J^T J)^-1, s^2 inflated by (1 + rho)/(1 - rho) for the
+residual's lag-1 autocorrelation rho; a parameter is identifiable when the half-width is under
+15 % of its value.  Greedy search: add the candidate that lowers C most, keep it only if C drops
+by more than GAIN; two sets whose C differ by less than GAIN are indistinguishable on this
+recording.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+from scipy.optimize import least_squares
+
+from robomould.master.detective.candidates import CANDIDATES, Context
+
+__all__ = ["Fit", "fit_set", "greedy", "GAIN", "IDENTIFIABLE"]
+
+GAIN = 10.0          # criterion units (log-likelihood x 2): "strong" evidence in BIC terms
+IDENTIFIABLE = 0.15
+
+
+@dataclass
+class Fit:
+    """The fitted set ``names`` with parameters x (per candidate), their 95 % half-widths, the
+    whitened residual (Nd, n) over all analysis samples, and the criterion."""
+
+    names: tuple
+    x: dict
+    half: dict
+    resid_w: np.ndarray
+    criterion: float
+    k: int
+    params: dict = field(default_factory=dict)
+
+
+def _target(ctx: Context, names) -> np.ndarray:
+    y = ctx.tau - ctx.tau_rigid
+    for name in ctx.plant.on:
+        c = CANDIDATES.get(name)
+        if c is not None and name not in names and c.applicable(ctx) is None:
+            y = y - c.contribution(ctx, ctx.x_nominal(c))
+    return y
+
+
+def criterion(resid_w, hold, fit, k) -> float:
+    Nh = int(hold.sum()) * resid_w.shape[1]
+    Nf = int(fit.sum()) * resid_w.shape[1]
+    sse = float(np.sum(resid_w[hold] ** 2))
+    return Nh * math.log(max(1e-300, sse / Nh)) + k * math.log(Nf)
+
+
+def fit_set(ctx: Context, names) -> Fit:
+    """Fit the candidates ``names`` together (module doc)."""
+    names = tuple(names)
+    fitm, hold = ctx.data.fit, ctx.data.hold
+    s = ctx.sigma[None, :]
+    y = _target(ctx, names)
+    cands = [CANDIDATES[nm] for nm in names]
+    plist = [c.params(ctx) for c in cands]
+    sizes = [len(p) for p in plist]
+    if sum(sizes) == 0:
+        r = y / s
+        return Fit(names, {}, {}, r, criterion(r, hold, fitm, 0), 0)
+    cuts = np.cumsum([0] + sizes)
+    lo = np.array([p.lo for ps in plist for p in ps])
+    hi = np.array([p.hi for ps in plist for p in ps])
+    scale = np.array([p.scale for ps in plist for p in ps])
+    # start: each candidate's own start against the target, then the joint fit
+    x0 = np.concatenate([c.initial(ctx, y) for c in cands])
+    x0 = np.clip(x0, lo + 1e-12 * (hi - lo), hi - 1e-12 * (hi - lo))
+
+    def model(x):
+        return sum(c.contribution(ctx, x[cuts[i]:cuts[i + 1]]) for i, c in enumerate(cands))
+
+    def fun(x):
+        return ((y - model(x)) / s)[fitm].ravel()
+
+    def jac(x):
+        J = np.concatenate([c.jacobian(ctx, x[cuts[i]:cuts[i + 1]]) for i, c in enumerate(cands)], axis=2)
+        return -(J / s[:, :, None])[fitm].reshape(-1, J.shape[2])
+
+    all_linear = all(c.linear for c in cands)
+    sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale=scale, method="trf",
+                        max_nfev=50 if all_linear else 30, xtol=1e-10, ftol=1e-10)
+    x = sol.x
+    r = (y - model(x)) / s
+    J = jac(x)
+    k = x.size
+    e = r[fitm]
+    N = e.size
+    rho = float(np.clip(np.sum(e[1:] * e[:-1]) / max(1e-300, np.sum(e * e)), 0.0, 0.95))
+    s2 = float(np.sum(e * e)) / max(1, N - k) * (1 + rho) / (1 - rho)
+    cov = s2 * np.linalg.pinv(J.T @ J)
+    half = 1.96 * np.sqrt(np.maximum(0.0, np.diag(cov)))
+    f = Fit(names, {nm: x[cuts[i]:cuts[i + 1]] for i, nm in enumerate(names)},
+            {nm: half[cuts[i]:cuts[i + 1]] for i, nm in enumerate(names)}, r, criterion(r, hold, fitm, k), k)
+    f.params = {nm: plist[i] for i, nm in enumerate(names)}
+    return f
+
+
+def greedy(ctx: Context, max_effects: int = 4):
+    """Greedy combination search (module doc).  Returns (nominal Fit, [kept Fits in order],
+    {candidate: reason not applicable}, indistinguishable groups [[name, ...]])."""
+    skipped = {nm: c.applicable(ctx) for nm, c in CANDIDATES.items()}
+    pool = [nm for nm, why in skipped.items() if why is None]
+    skipped = {nm: why for nm, why in skipped.items() if why is not None}
+    nominal = fit_set(ctx, ())
+    kept: list[Fit] = []
+    current = nominal
+    trials: dict[tuple, Fit] = {}
+    while len(kept) < max_effects:
+        best = None
+        for nm in pool:
+            if nm in current.names:
+                continue
+            f = fit_set(ctx, current.names + (nm,))
+            trials[current.names + (nm,)] = f
+            if best is None or f.criterion < best.criterion:
+                best = f
+        if best is None or best.criterion > current.criterion - GAIN:
+            break
+        kept.append(best)
+        current = best
+    groups = []
+    for i, f in enumerate(kept):
+        added = f.names[-1]
+        before = f.names[:-1]
+        rivals = [nm for (names, g) in trials.items() if names[:-1] == before and names[-1] != added
+                  and g.criterion - f.criterion < GAIN for nm in [names[-1]]]
+        if rivals:
+            groups.append([added] + rivals)
+    return nominal, kept, skipped, groups

@@ -1,0 +1,223 @@
+"""The detective's first stages: align and condition, noise model, detect, locate.
+
+Conditioning (``condition``): the recording is put on a uniform grid at its median rate (linear
+interpolation: irregular sampling tolerated; the time origin is dropped -- an inverse-dynamics
+residual needs none, so an unknown clock offset does not matter without a powder run); q, q', q''
+come from a Savitzky-Golay filter (quintic, window ``window_s`` >= 7 samples) and the recorded
+torque is passed through the SAME smoothing, so both sides of tau = ID(q, q', q'') see one filter.
+The analysis then uses every ``window``-th filtered sample (``idx``): for white noise those are
+independent (disjoint filter supports), so least squares and its statistics apply.
+
+Noise (``noise_sigma``): per joint, from the recording itself -- the robust spread (MAD) of the raw
+torque minus its smoothed self, scaled to the filtered samples (for the projection filter with
+centre weight c0: var(raw - smooth) = (1 - c0) s^2, var(smooth) = c0 s^2), or, if larger, the
+robust spread of the nominal residual's second differences over the analysis samples / sqrt(6)
+(what enters through q); a floor of 0.1 % of the channel's RMS torque plus 0.01 % of the largest
+channel's (a torque signal resolves no better).
+
+Detect (``detect``): per joint, an F-test of the whitened residual against the span of every
+candidate's regressor on that joint (and a constant), with the degrees of freedom shrunk by the
+residual's lag-1 autocorrelation (coloured noise); a mismatch is claimed when a joint's p-value is
+below ALPHA / n (Bonferroni: at most ALPHA false alarms over all joints).
+
+Locate (``locate``): per joint the whitened RMS, the residual in motion phases (moving +/-,
+reversals, acceleration peaks) and its dominant frequencies against the motion's fundamental.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from scipy import signal, stats
+
+from robomould.scenario.errors import UserError
+
+__all__ = ["Conditioned", "condition", "noise_sigma", "detect", "locate", "ALPHA", "N_BLOCKS"]
+
+ALPHA = 0.05
+N_BLOCKS = 8
+POLY = 5
+
+
+@dataclass
+class Conditioned:
+    """Fine uniform grid: t (Tf,) [s from the first sample], q, qd, qdd, tau (filtered), tau_raw
+    (resampled) (Tf, n); fs [Hz]; window [samples]; idx (Nd,) analysis samples; block (Nd,) their
+    hold-out block (0..N_BLOCKS-1), fit = even blocks, hold = odd; sigma (n,) filtered-noise std."""
+
+    t: np.ndarray
+    q: np.ndarray
+    qd: np.ndarray
+    qdd: np.ndarray
+    tau: np.ndarray
+    tau_raw: np.ndarray
+    fs: float
+    window: int
+    idx: np.ndarray
+    block: np.ndarray
+    c0: float
+    sigma: np.ndarray | None = None
+
+    @property
+    def fit(self) -> np.ndarray:
+        return self.block % 2 == 0
+
+    @property
+    def hold(self) -> np.ndarray:
+        return self.block % 2 == 1
+
+    def at(self, name: str) -> np.ndarray:
+        return getattr(self, name)[self.idx]
+
+    def shifted(self, d: float):
+        """(q, qd, qdd) at the analysis times + d [s] (linear interpolation in the fine grid)."""
+        ts = self.t[self.idx] + d
+        out = []
+        for a in (self.q, self.qd, self.qdd):
+            out.append(np.column_stack([np.interp(ts, self.t, a[:, j]) for j in range(a.shape[1])]))
+        return out
+
+
+def condition(t, q, tau, qd=None, window_s: float = 0.08) -> Conditioned:
+    """Uniform grid, Savitzky-Golay derivatives and matched torque smoothing (module doc)."""
+    t = np.asarray(t, float)
+    t = t - t[0]
+    fs = 1.0 / float(np.median(np.diff(t)))
+    nT = int(math.floor(t[-1] * fs)) + 1
+    tu = np.arange(nT) / fs
+    def res(a):
+        return np.column_stack([np.interp(tu, t, a[:, j]) for j in range(a.shape[1])])
+    qu, tauu = res(np.asarray(q, float)), res(np.asarray(tau, float))
+    w = max(11, int(round(window_s * fs)) | 1)
+    if nT < 4 * N_BLOCKS * w:
+        raise UserError(f"recording too short for its rate: {nT} samples at {fs:.4g} Hz; the analysis needs at least "
+                        f"{4 * N_BLOCKS * w} (8 hold-out blocks of 4 filter windows of {w} samples)")
+    dt = 1.0 / fs
+    sg = lambda a, d: signal.savgol_filter(a, w, POLY, deriv=d, delta=dt, axis=0, mode="interp")  # noqa: E731
+    qs = sg(qu, 0)
+    if qd is not None:
+        qdu = res(np.asarray(qd, float))
+        qds, qdds = sg(qdu, 0), sg(qdu, 1)
+    else:
+        qds, qdds = sg(qu, 1), sg(qu, 2)
+    taus = sg(tauu, 0)
+    c0 = float(signal.savgol_coeffs(w, POLY)[w // 2])
+    idx = np.arange(w, nT - w, w)
+    block = np.minimum((np.arange(idx.size) * N_BLOCKS) // idx.size, N_BLOCKS - 1)
+    return Conditioned(tu, qs, qds, qdds, taus, tauu, fs, w, idx, block, c0)
+
+
+def noise_sigma(data: Conditioned, resid=None) -> np.ndarray:
+    """Std [N m] of the noise at the analysis samples, per joint (module doc).  With ``resid``
+    (Nd, n), the nominal residual there, the larger of the torque-only estimate and the spread of
+    the residual's second differences (var = 6 s^2 for independent samples; a model error that
+    varies slowly over the motion cancels): noise that enters through q (encoder noise through q'')
+    shows only there."""
+    e = data.tau_raw - data.tau
+    e = e[data.window:-data.window]
+    mad = 1.4826 * np.median(np.abs(e - np.median(e, axis=0)), axis=0)
+    s_raw = mad / math.sqrt(max(1e-12, 1.0 - data.c0))
+    s = s_raw * math.sqrt(data.c0)
+    if resid is not None:
+        d2 = resid[2:] - 2 * resid[1:-1] + resid[:-2]
+        s = np.maximum(s, 1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) / math.sqrt(6.0))
+    rms = np.sqrt(np.mean(data.tau ** 2, axis=0))
+    floor = 1e-3 * rms + 1e-4 * float(rms.max()) + 1e-12
+    return np.maximum(s, floor)
+
+
+def _ftest(y, X):
+    """p-value that the columns of X explain y beyond noise (AR(1)-corrected F-test), and rank."""
+    N = y.size
+    X = np.column_stack([np.ones(N), X]) if X.size else np.ones((N, 1))
+    U, s, _ = np.linalg.svd(X, full_matrices=False)
+    r = int(np.sum(s > 1e-9 * s[0]))
+    r = min(r, max(1, N // 5))
+    U = U[:, :r]
+    fit = U @ (U.T @ y)
+    e = y - fit
+    sse1 = float(e @ e)
+    ss_model = float(fit @ fit)
+    rho = float(np.clip((e[1:] @ e[:-1]) / max(1e-300, e @ e), 0.0, 0.95))
+    neff = N * (1 - rho) / (1 + rho)
+    dfd = max(5.0, neff - r)
+    F = (ss_model / r) / max(1e-300, sse1 / (N - r)) * (neff / N)
+    return float(stats.f.sf(F, r, dfd)), r
+
+
+def detect(resid_w, columns, alpha: float = ALPHA):
+    """resid_w (Nd, n) whitened residual; columns: list of (Nd, n, k) regressors.  Returns
+    (mismatch: bool, p (n,), threshold) -- see module doc."""
+    n = resid_w.shape[1]
+    p = np.ones(n)
+    for j in range(n):
+        X = np.concatenate([c[:, j, :] for c in columns], axis=1) if columns else np.zeros((resid_w.shape[0], 0))
+        keep = np.any(np.abs(X) > 0, axis=0)
+        X = X[:, keep]
+        if X.size:
+            X = X / np.maximum(1e-300, np.linalg.norm(X, axis=0))
+        p[j], _ = _ftest(resid_w[:, j], X)
+    thr = alpha / n
+    return bool(np.any(p < thr)), p, thr
+
+
+def locate(data: Conditioned, resid_w, p, thr, smoothing: float) -> dict:
+    """Where the whitened residual sits: per joint, phases and frequencies (module doc)."""
+    qd, qdd = data.at("qd"), data.at("qdd")
+    n = resid_w.shape[1]
+    fs_d = data.fs / data.window
+    moving = np.sqrt(np.mean(qd ** 2, axis=0))
+    j_main = int(np.argmax(moving))
+    f0 = _dominant(data.q[:, j_main] - data.q[:, j_main].mean(), data.fs, 1)[0] if moving.max() > 0 else 0.0
+    per = []
+    for j in range(n):
+        r = resid_w[:, j]
+        vth = max(2 * smoothing, 0.05 * float(np.max(np.abs(qd[:, j]))))
+        phases = {}
+        masks = {"moving_positive": qd[:, j] > vth, "moving_negative": qd[:, j] < -vth,
+                 "reversal_or_rest": np.abs(qd[:, j]) <= vth,
+                 "acceleration_peaks": np.abs(qdd[:, j]) >= np.quantile(np.abs(qdd[:, j]), 0.9)}
+        for name, m in masks.items():
+            if m.sum() >= 5:
+                phases[name] = {"mean_whitened": float(r[m].mean()), "rms_whitened": float(np.sqrt(np.mean(r[m] ** 2))),
+                                "fraction": float(m.mean())}
+        freqs = _dominant(r - r.mean(), fs_d, 3)
+        per.append({"joint": j + 1, "whitened_rms": float(np.sqrt(np.mean(r ** 2))), "p_value": float(p[j]),
+                    "flagged": bool(p[j] < thr), "moving": bool(moving[j] > 1e-3), "phases": phases,
+                    "dominant_frequencies_hz": [float(f) for f in freqs],
+                    "harmonics_of_motion": [float(f / f0) if f0 > 0 else None for f in freqs]})
+    flagged = [d["joint"] for d in per if d["flagged"]]
+    words = []
+    for d in per:
+        if not d["flagged"]:
+            continue
+        ph = d["phases"]
+        where = max(ph, key=lambda k: ph[k]["rms_whitened"]) if ph else "everywhere"
+        pos, neg = ph.get("moving_positive"), ph.get("moving_negative")
+        sign_flip = pos and neg and pos["mean_whitened"] * neg["mean_whitened"] < 0 and \
+            min(abs(pos["mean_whitened"]), abs(neg["mean_whitened"])) > 1.0
+        txt = f"J{d['joint']}: whitened RMS {d['whitened_rms']:.2f}, largest in {where.replace('_', ' ')}"
+        if sign_flip:
+            txt += ", changes sign with the velocity"
+        if d["dominant_frequencies_hz"] and f0 > 0:
+            txt += f", at {d['harmonics_of_motion'][0]:.2g} x the motion's fundamental {f0:.3g} Hz"
+        words.append(txt)
+    return {"joints": flagged, "motion_fundamental_hz": float(f0), "per_joint": per,
+            "words": "; ".join(words) if words else "no joint differs beyond noise"}
+
+
+def _dominant(x, fs, k):
+    """The k largest peaks of the periodogram of x (Hz), DC excluded."""
+    if x.size < 8:
+        return [0.0] * k
+    f, P = signal.periodogram(x, fs, window="hann")
+    P[0] = 0.0
+    order = np.argsort(P)[::-1]
+    out = []
+    for i in order:
+        if all(abs(f[i] - g) > 2 * (f[1] - f[0]) for g in out):
+            out.append(float(f[i]))
+        if len(out) == k:
+            break
+    return out

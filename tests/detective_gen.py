@@ -1,0 +1,183 @@
+"""Recordings with concealed effects for the detective's tests and bench/detective.py.
+
+Two generators of the true joint torques along a known link trajectory:
+- ``robomould``: this package's DH dynamics (robot/dynamics.py) with the effects of robot/drives.py
+  and robot/model.py (with_drivetrain);
+- ``pinocchio``: Pinocchio's RNEA on the exported URDF, with every effect written here, apart from
+  robot/ and from the detective.
+Then concealment: a sensor delay of the positions (effect ``sensor_delay``), a per-joint gain of the
+torques (``drive_gain``), irregular resampling, a clock shift, white noise of a given SNR (effect RMS
+on the most affected joint over sigma) with a floor, and a small encoder noise on q.
+Trajectories: the scenario's rock-and-roll (only J5, J6 move) and ``excitation`` (a five-harmonic
+Fourier series on every joint, base period 10 s, the usual identification trajectory).
+"""
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from robomould.robot.dynamics import inverse_dynamics
+from robomould.robot.model import with_drivetrain
+from robomould.scenario.build import make_model, make_motion
+from robomould.scenario.schema import Scenario
+
+EFFECTS = ("joint_friction", "gravity_balancer", "rotor_inertia", "drive_gain", "sensor_delay", "payload")
+EXC_AMP = np.array([0.5, 0.35, 0.3, 1.0, 0.8, 1.5])
+EXC_HOME = np.array([0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
+
+
+def excitation(t, seed=0):
+    """Fourier excitation (q, qd, qdd) at times t: per joint sum_l a_l sin(l w t + phi_l) / l,
+    normalised to EXC_AMP (rad), w = 2 pi / 10 s."""
+    rng = np.random.default_rng(1000 + seed)
+    w = 2 * math.pi / 10.0
+    t = np.asarray(t, float)[:, None]
+    q = np.zeros((t.shape[0], 6))
+    qd, qdd = np.zeros_like(q), np.zeros_like(q)
+    for j in range(6):
+        a = rng.uniform(0.3, 1.0, 5)
+        ph = rng.uniform(0, 2 * math.pi, 5)
+        norm = EXC_AMP[j] / np.sum(a / np.arange(1, 6))
+        for l in range(1, 6):
+            arg = l * w * t[:, 0] + ph[l - 1]
+            c = norm * a[l - 1] / l
+            q[:, j] += c * np.sin(arg)
+            qd[:, j] += c * l * w * np.cos(arg)
+            qdd[:, j] -= c * (l * w) ** 2 * np.sin(arg)
+    return q + EXC_HOME, qd, qdd
+
+
+def rockroll(t, scenario):
+    m = make_motion(scenario)
+    out = [m.reference(float(x)) for x in t]
+    return tuple(np.array([o[k] for o in out]) for k in range(3))
+
+
+def trajectory(kind, t, scenario, seed=0):
+    return excitation(t, seed) if kind == "excitation" else rockroll(t, scenario)
+
+
+def random_params(effect, rng, model, traj_kind):
+    """Effect parameters drawn in physical ranges (the truth of a concealed case)."""
+    if effect == "joint_friction":
+        return {"coulomb": np.asarray(model.coulomb) * rng.uniform(0.5, 2.0, 6),
+                "viscous": np.asarray(model.viscous) * rng.uniform(0.5, 2.0, 6)}
+    if effect == "gravity_balancer":
+        return {"preload": rng.uniform(1500, 6000), "stiffness": rng.uniform(1e4, 4e4)}
+    if effect == "rotor_inertia":
+        return {"rotor": np.asarray(model.motor_inertia) / np.asarray(model.gear_ratio) ** 2 * rng.uniform(0.5, 2.0, 6)}
+    if effect == "drive_gain":
+        return {"gain": 1.0 + rng.choice([-1, 1], 6) * rng.uniform(0.03, 0.15, 6)}
+    if effect == "sensor_delay":
+        return {"delay": rng.uniform(0.004, 0.03)}
+    if effect == "payload":
+        return {"mass": rng.choice([-1, 1]) * rng.uniform(5.0, 30.0),
+                "com": np.array([rng.uniform(-0.1, 0.1), rng.uniform(-0.1, 0.1), rng.uniform(0.1, 0.8)])}
+    raise KeyError(effect)
+
+
+def _pin_model(model):
+    import pinocchio as pin
+    from robomould.robot.urdf import urdf_text
+    pm = pin.buildModelFromXML(urdf_text(model))
+    pm.gravity.linear = np.asarray(model.gravity, float)
+    return pm, pm.createData()
+
+
+def true_torque(generator, model, q, qd, qdd, effects: dict):
+    """Recorded-side torques (before gain and noise) of ``model`` along (q, qd, qdd) with the
+    effects (name -> params) of the truth; generator 'robomould' or 'pinocchio'."""
+    extra = effects.get("payload")
+    if generator == "robomould":
+        m = with_drivetrain(model, extra_mass=extra["mass"], extra_com=extra["com"]) if extra else model
+        tau = np.array([inverse_dynamics(m, q[k], qd[k], qdd[k]) for k in range(q.shape[0])])
+        if "joint_friction" in effects:
+            from robomould.robot.drives import friction_torque
+            p = effects["joint_friction"]
+            out = np.empty(6)
+            for k in range(q.shape[0]):
+                friction_torque(p["coulomb"], p["viscous"], model.coulomb_smoothing, qd[k], out)
+                tau[k] += out
+        if "gravity_balancer" in effects:
+            from robomould.robot.drives import balancer_torque
+            p = effects["gravity_balancer"]
+            bal = np.array([model.balancer[0], model.balancer[1], p["preload"], p["stiffness"]])
+            tau[:, 1] -= np.array([balancer_torque(bal, x) for x in q[:, 1]])
+        if "rotor_inertia" in effects:
+            tau += effects["rotor_inertia"]["rotor"] * np.asarray(model.gear_ratio) ** 2 * qdd
+        return tau
+    import pinocchio as pin
+    pm, pd = _pin_model(model)
+    nq = pm.nq
+    tau = np.zeros((q.shape[0], 6))
+    for k in range(q.shape[0]):
+        tau[k] = pin.rnea(pm, pd, q[k, :nq], qd[k, :nq], qdd[k, :nq])
+    if extra:
+        # a point mass on the flange, written out: Newton-Euler of a particle carried by the flange
+        for k in range(q.shape[0]):
+            pin.forwardKinematics(pm, pd, q[k], qd[k], qdd[k])
+            pin.updateFramePlacements(pm, pd)
+            fid = pm.getFrameId("flange")
+            Tf = pd.oMf[fid]
+            p_w = Tf.translation + Tf.rotation @ extra["com"]
+            pin.computeJointJacobians(pm, pd, q[k])
+            Jf = pin.getFrameJacobian(pm, pd, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            r = p_w - Tf.translation
+            Jv = Jf[:3] + np.cross(Jf[3:].T, r).T          # v_p = v_f + w x r
+            a_f = pin.getFrameClassicalAcceleration(pm, pd, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            v_f = pin.getFrameVelocity(pm, pd, fid, pin.ReferenceFrame.LOCAL_WORLD_ALIGNED)
+            w, al = v_f.angular, a_f.angular
+            acc = a_f.linear + np.cross(al, r) + np.cross(w, np.cross(w, r))
+            tau[k] += Jv.T @ (extra["mass"] * (acc - np.asarray(model.gravity)))
+    if "joint_friction" in effects:
+        p = effects["joint_friction"]
+        tau += p["coulomb"] * np.tanh(qd / model.coulomb_smoothing) + p["viscous"] * qd
+    if "gravity_balancer" in effects:
+        p = effects["gravity_balancer"]
+        b, r = model.balancer[0], model.balancer[1]
+        l = np.sqrt(b * b + r * r - 2 * b * r * np.cos(q[:, 1]))
+        force = p["preload"] + p["stiffness"] * (l - abs(b - r))
+        tau[:, 1] += force * b * r * np.sin(q[:, 1]) / l
+    if "rotor_inertia" in effects:
+        tau += effects["rotor_inertia"]["rotor"] * np.asarray(model.gear_ratio) ** 2 * qdd
+    return tau
+
+
+def make_case(effects, generator="robomould", traj="excitation", duration=30.0, rate=250.0, snr=5.0,
+              seed=0, scenario=None, main=None, irregular=True, clock_shift=True):
+    """A concealed recording: (t, q_rec, tau_rec) and the SNR's sigma per joint.  ``effects``:
+    name -> params (random_params); ``main`` the effect whose RMS sets the SNR (default: first)."""
+    sc = scenario or Scenario()
+    model = make_model(sc, warn=False)
+    rng = np.random.default_rng(seed)
+    n = int(duration * rate)
+    t = np.arange(n) / rate
+    if irregular:
+        t = t + rng.uniform(-0.3, 0.3, n) / rate
+    delay = effects.get("sensor_delay", {}).get("delay", 0.0)
+    q, qd, qdd = trajectory(traj, t, sc, seed)
+    tau = true_torque(generator, model, q, qd, qdd, effects)
+    if "drive_gain" in effects:
+        tau = tau * effects["drive_gain"]["gain"]
+    qrec = trajectory(traj, t - delay, sc, seed)[0] if delay else q
+    # SNR: the main effect's RMS on its most affected joint over sigma
+    main = main or next(iter(effects), None)
+    floor = 0.002 * np.sqrt(np.mean(tau ** 2, axis=0)) + 0.2
+    if main is not None:
+        rest = {k: v for k, v in effects.items() if k != main}
+        tau0 = true_torque(generator, model, q, qd, qdd, rest)
+        if "drive_gain" in rest:
+            tau0 = tau0 * rest["drive_gain"]["gain"]
+        if main == "sensor_delay":   # what a model without the delay sees at the recorded positions
+            eff = tau - true_torque(generator, model, qrec, *trajectory(traj, t - delay, sc, seed)[1:], rest)
+        else:
+            eff = tau - tau0
+        amp = float(np.max(np.sqrt(np.mean((eff - eff.mean(axis=0)) ** 2 + eff.mean(axis=0) ** 2, axis=0))))
+        sigma = np.maximum(floor, amp / snr)
+    else:
+        sigma = floor
+    tau_rec = tau + rng.normal(0.0, 1.0, tau.shape) * sigma
+    qrec = qrec + rng.normal(0.0, 2e-7, qrec.shape)   # encoder noise: ~22 bit per link turn
+    t0 = rng.uniform(-1e3, 1e3) if clock_shift else 0.0
+    return t + t0, qrec, tau_rec, sigma
