@@ -32,7 +32,7 @@ ALLOWED: dict[str, set[str]] = {
     "robomould.fmus": {"robomould.robot", "robomould.dem", "robomould.scenario"},
     "robomould.master": {"robomould.robot", "robomould.dem", "robomould.scenario", "robomould.fmus"},
 }
-MASTER_ROOMS = ["cosim", "analysis", "job", "studies", "cli"]  # bottom to top
+MASTER_ROOMS = ["cosim", "analysis", "job", "studies", "detective", "cli"]  # bottom to top
 OLD_ROOTS = ("robot", "dem", "scenario", "fmus", "master")
 
 

@@ -27,6 +27,7 @@ COMMANDS: dict[str, str] = {
     "build-fmus": "build_fmus_cmd",
     "drum": "drum_cmd",
     "calibrate": "calibrate_cmd",
+    "diagnose": "diagnose_cmd",
 }
 
 

@@ -1,7 +1,7 @@
 """The detective's first stages: align and condition, noise model, detect, locate.
 
-Conditioning (``condition``): the recording is put on a uniform grid at its median rate (linear
-interpolation: irregular sampling tolerated; the time origin is dropped -- an inverse-dynamics
+Conditioning (``condition``): the recording is put on a uniform grid at its median rate (cubic
+spline interpolation: irregular sampling tolerated; the time origin is dropped -- an inverse-dynamics
 residual needs none, so an unknown clock offset does not matter without a powder run); q, q', q''
 come from a Savitzky-Golay filter (quintic, window ``window_s`` >= 7 samples) and the recorded
 torque is passed through the SAME smoothing, so both sides of tau = ID(q, q', q'') see one filter.
@@ -30,6 +30,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy import signal, stats
+from scipy.interpolate import CubicSpline
 
 from robomould.scenario.errors import UserError
 
@@ -86,8 +87,12 @@ def condition(t, q, tau, qd=None, window_s: float = 0.08) -> Conditioned:
     fs = 1.0 / float(np.median(np.diff(t)))
     nT = int(math.floor(t[-1] * fs)) + 1
     tu = np.arange(nT) / fs
+    regular = t.size == nT and bool(np.allclose(t, tu, rtol=0.0, atol=1e-6 / fs))
+
     def res(a):
-        return np.column_stack([np.interp(tu, t, a[:, j]) for j in range(a.shape[1])])
+        # cubic spline: linear interpolation of jittered samples would add noise ~ q'' dt^2 / 8 to q,
+        # which q'' of the filter amplifies
+        return a if regular else CubicSpline(t, a, axis=0)(tu)
     qu, tauu = res(np.asarray(q, float)), res(np.asarray(tau, float))
     w = max(11, int(round(window_s * fs)) | 1)
     if nT < 4 * N_BLOCKS * w:
