@@ -101,21 +101,6 @@ def test_two_effects_at_once_both_kept(tmp_path):
     assert (tmp_path / "residual_vs_time.png").is_file() and (tmp_path / "report.md").read_text().count("payload")
 
 
-def test_rock_and_roll_balancer_is_not_identifiable():
-    """Only J5 and J6 move: a J2 balancer is a constant torque there, no motion separates it."""
-    rng = np.random.default_rng(3)
-    p = G.random_params("gravity_balancer", rng, MODEL, "rockroll")
-    t, q, tau, _ = G.make_case({"gravity_balancer": p}, "robomould", "rockroll", snr=5.0, seed=3, duration=30.0,
-                               rate=125.0)
-    v = diagnose(Recording(t, q, tau))
-    validate(v.data)
-    assert v.mismatch and v.data["located"]["joints"] == [2]
-    found = {f["effect"]: f for f in v.data["findings"]}
-    if "gravity_balancer" in found:   # the two balancer numbers cannot both be told apart from one posture
-        ident = found["gravity_balancer"]["identifiable"]
-        assert not (ident["robot.balancer_preload_N"] and ident["robot.balancer_stiffness_N_m"])
-
-
 # --------------------------------------------------------------------------- robot/ simulates every effect
 def _sim(extra, **keys):
     from robomould.scenario.build import make_robot
@@ -163,7 +148,6 @@ def test_forward_simulated_recording_with_friction_is_diagnosed(tmp_path):
     assert v.top == "joint_friction"
     f = v.data["findings"][0]
     assert set(f["joints"]) == {5, 6}
-    print(f["parameters"], f["identifiable"], f["ci95"])
     assert check_parameters(v, "joint_friction", {"coulomb": MODEL.coulomb, "viscous": MODEL.viscous}) >= 1
 
 

@@ -37,14 +37,19 @@ class Param:
 
 
 class Context:
-    """What candidates see: plant, conditioned data, analysis-sample arrays, the nominal rigid
-    torque ``tau_rigid`` and the nominal model's torque ``tau_nominal`` (rigid + effects already on)."""
+    """What candidates see: plant, conditioned data, the motion (q, qd, qdd) on the evaluation grid
+    (data.ev), the recorded torque ``tau`` at the analysis samples, and there the smoothed nominal
+    rigid torque ``tau_rigid`` and the nominal model's ``tau_nominal`` (rigid + effects already on).
+    Every contribution is a model torque on the evaluation grid passed through ``data.smooth``: the
+    filter the recorded torque went through (stages.py)."""
 
     def __init__(self, plant, data):
         self.plant, self.data = plant, data
-        self.q, self.qd, self.qdd = data.at("q"), data.at("qd"), data.at("qdd")
+        ev = data.ev
+        self.q, self.qd, self.qdd = data.q[ev], data.qd[ev], data.qdd[ev]
         self.tau = data.at("tau")
-        self.tau_rigid = plant.rigid_torque(self.q, self.qd, self.qdd)
+        self.rigid_ev = plant.rigid_torque(self.q, self.qd, self.qdd)
+        self.tau_rigid = data.smooth(self.rigid_ev)
         self.moving = np.sqrt(np.mean(self.qd ** 2, axis=0)) > 1e-3
         self.tau_nominal = self.tau_rigid.copy()
         for name in sorted(plant.on):
@@ -107,6 +112,12 @@ class Candidate:
         return sorted({p.index for p in self.params(ctx) if p.index is not None})
 
 
+def _smoothed(ctx, Phi):
+    """(Phi, phi0) of a regressor on the evaluation grid, at the analysis samples after the filter."""
+    S = ctx.data.smooth(Phi)
+    return S, np.zeros(S.shape[:2])
+
+
 def _moving(ctx):
     return [j for j in range(ctx.plant.n) if ctx.moving[j]]
 
@@ -135,7 +146,7 @@ class JointFriction(Candidate):
         for i, j in enumerate(mv):
             Phi[:, j, 2 * i] = np.tanh(ctx.qd[:, j] / ctx.plant.smoothing)
             Phi[:, j, 2 * i + 1] = ctx.qd[:, j]
-        return Phi, np.zeros((N, n))
+        return _smoothed(ctx, Phi)
 
 
 class GravityBalancer(Candidate):
@@ -162,7 +173,7 @@ class GravityBalancer(Candidate):
         # the spring helps the drive: recorded = rigid - balancer torque = rigid + F lever
         Phi[:, 1, 0] = lever
         Phi[:, 1, 1] = (l - abs(b - r)) * lever
-        return Phi, np.zeros((N, n))
+        return _smoothed(ctx, Phi)
 
 
 class RotorInertia(Candidate):
@@ -193,7 +204,7 @@ class RotorInertia(Candidate):
         Phi = np.zeros((N, n, len(mv)))
         for i, j in enumerate(mv):
             Phi[:, j, i] = r2[j] * ctx.qdd[:, j]
-        return Phi, np.zeros((N, n))
+        return _smoothed(ctx, Phi)
 
 
 class DriveGain(Candidate):
@@ -201,12 +212,17 @@ class DriveGain(Candidate):
     doc = "per joint recorded / true torque g: the recorded torque is g x the model's"
 
     def params(self, ctx):
+        # a gain is testable only on a channel whose model torque is signal, not q's noise
         key = ctx.plant.key("drive_gain")
-        return [Param(key, j, 0.2, 5.0, 1.0, 1.0) for j in range(ctx.plant.n)
-                if np.any(np.abs(ctx.tau_nominal[:, j]) > 0)]
+        base = getattr(ctx, "tau_nominal", None)
+        if base is None or getattr(ctx, "sigma", None) is None:
+            return [Param(key, j, 0.2, 5.0, 1.0, 1.0) for j in range(ctx.plant.n)]
+        from robomould.master.detective.stages import noise_dominated
+        bad = noise_dominated(base)
+        return [Param(key, j, 0.2, 5.0, 1.0, 1.0) for j in range(ctx.plant.n) if not bad[j]]
 
     def regressor(self, ctx):
-        N, n = ctx.q.shape
+        N, n = ctx.tau.shape
         js = [p.index for p in self.params(ctx)]
         base = self._base(ctx)
         Phi = np.zeros((N, n, len(js)))
@@ -243,9 +259,8 @@ class SensorDelay(Candidate):
         d = float(x[0])
         if d == 0.0:
             return np.zeros_like(ctx.tau_rigid)
-        q, qd, qdd = ctx.data.shifted(d)
-        q0, qd0, qdd0 = ctx.data.shifted(0.0)
-        return ctx.plant.rigid_torque(q, qd, qdd) - ctx.plant.rigid_torque(q0, qd0, qdd0)
+        q, qd, qdd = ctx.data.shifted_ev(d)
+        return ctx.data.smooth(ctx.plant.rigid_torque(q, qd, qdd)) - ctx.tau_rigid
 
     def initial(self, ctx, target):
         # linearised: contribution ~ d * d/dt tau_rigid; a bounded least-squares start
@@ -277,7 +292,7 @@ class Payload(Candidate):
         mass[-1] = m
         com[-1] = F[:3, :3] @ np.asarray(c_flange, float) + F[:3, 3]
         pt = Chain(ch.joints, ch.links, ch.origin, ch.axis, mass, com, np.zeros((n, 3, 3)), ch.base, ch.source)
-        return pt.inverse_dynamics(ctx.q, ctx.qd, ctx.qdd, ctx.plant.gravity)
+        return ctx.data.smooth(pt.inverse_dynamics(ctx.q, ctx.qd, ctx.qdd, ctx.plant.gravity))
 
     def contribution(self, ctx, x):
         x0 = ctx.x_nominal(self)

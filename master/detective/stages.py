@@ -2,21 +2,24 @@
 
 Conditioning (``condition``): the recording is put on a uniform grid at its median rate (cubic
 spline interpolation: irregular sampling tolerated; the time origin is dropped -- an inverse-dynamics
-residual needs none, so an unknown clock offset does not matter without a powder run); q, q', q''
-come from a Savitzky-Golay filter (quintic, window ``window_s`` >= 7 samples) and the recorded
-torque is passed through the SAME smoothing, so both sides of tau = ID(q, q', q'') see one filter.
-The analysis then uses every ``window``-th filtered sample (``idx``): for white noise those are
-independent (disjoint filter supports), so least squares and its statistics apply.
+residual needs none, so an unknown clock offset does not matter without a powder run).  q', q''
+come from a quintic Savitzky-Golay filter of SG_WINDOW_S (low bias; its noise is averaged next).
+One smoothing filter h (a Gaussian of std WIDTH_S = 20 ms, at least 2 samples) is then applied to
+BOTH sides: to the recorded torque, and to the model's torque evaluated along (q, q', q'') on a grid
+of >= EVAL_RATE_HZ -- so every term, linear or not (centrifugal qd^2, friction tanh), sees the same
+filter, and kinks of the jerk or friction steps cancel.  The analysis then uses samples 4 std apart
+(``idx``): white noise there is decorrelated to e^-4, so least squares and its statistics apply.
 
 Noise (``noise_sigma``): per joint, from the recording itself -- the robust spread (MAD) of the raw
-torque minus its smoothed self, scaled to the filtered samples (for the projection filter with
-centre weight c0: var(raw - smooth) = (1 - c0) s^2, var(smooth) = c0 s^2), or, if larger, the
+torque minus its smoothed self, scaled to the filtered samples (for the kernel h with
+centre weight h0: var(raw - smooth) = (1 - 2 h0 + sum h^2) s^2, var(smooth) = sum h^2 s^2), or, if larger, the
 robust spread of the nominal residual's second differences over the analysis samples / sqrt(6)
 (what enters through q); a floor of 0.1 % of the channel's RMS torque plus 0.01 % of the largest
 channel's (a torque signal resolves no better).
 
 Detect (``detect``): per joint, an F-test of the whitened residual against the span of every
-candidate's regressor on that joint (and a constant), with the degrees of freedom shrunk by the
+candidate's regressor on that joint (and a constant; regressors that are mostly noise themselves
+are left out, ``noise_dominated``), with the degrees of freedom shrunk by the
 residual's lag-1 autocorrelation (coloured noise); a mismatch is claimed when a joint's p-value is
 below ALPHA / n (Bonferroni: at most ALPHA false alarms over all joints).
 
@@ -38,7 +41,9 @@ __all__ = ["Conditioned", "condition", "noise_sigma", "detect", "locate", "ALPHA
 
 ALPHA = 0.05
 N_BLOCKS = 8
-POLY = 5
+WIDTH_S = 0.02      # std of the Gaussian smoothing [s] (at least 2 samples)
+EVAL_RATE_HZ = 1e9   # the model is evaluated on the full grid (a coarser one smooths differently), then smoothed
+SG_WINDOW_S = 0.044  # quintic Savitzky-Golay window of the position derivatives [s]
 
 
 @dataclass
@@ -57,8 +62,23 @@ class Conditioned:
     window: int
     idx: np.ndarray
     block: np.ndarray
-    c0: float
+    c0: float            # sum h^2: variance of smoothed white noise / variance of the raw noise
+    h0: float = 0.0      # centre weight of h
+    ev: np.ndarray | None = None     # model-evaluation samples (fine-grid indices, ~EVAL_RATE_HZ)
+    pos: np.ndarray | None = None    # the analysis samples as positions in ev
+    h_ev: np.ndarray | None = None   # h sampled on the evaluation grid
     sigma: np.ndarray | None = None
+
+    def smooth(self, a: np.ndarray) -> np.ndarray:
+        """A model quantity on the evaluation grid (ne, ...) -> smoothed by h, at the analysis samples."""
+        return _filt(a, self.h_ev)[self.pos]
+
+    def shifted_ev(self, d: float):
+        """(q, qd, qdd) at the evaluation times + d [s] (cubic interpolation in the fine grid)."""
+        if getattr(self, "_splines", None) is None:
+            self._splines = [CubicSpline(self.t, a, axis=0) for a in (self.q, self.qd, self.qdd)]
+        ts = self.t[self.ev] + d
+        return [f(ts) for f in self._splines]
 
     @property
     def fit(self) -> np.ndarray:
@@ -71,17 +91,34 @@ class Conditioned:
     def at(self, name: str) -> np.ndarray:
         return getattr(self, name)[self.idx]
 
-    def shifted(self, d: float):
-        """(q, qd, qdd) at the analysis times + d [s] (linear interpolation in the fine grid)."""
-        ts = self.t[self.idx] + d
-        out = []
-        for a in (self.q, self.qd, self.qdd):
-            out.append(np.column_stack([np.interp(ts, self.t, a[:, j]) for j in range(a.shape[1])]))
-        return out
+
+def gaussian_kernels(fs: float, width_s: float):
+    """The smoothing kernel h (Gaussian, std ``width_s``, cut at 4 std) and its first and second
+    time derivatives h', h'' sampled at rate fs, normalised on the discrete grid so that h keeps a
+    constant, h' gives the slope of a ramp and h'' the curvature of a parabola exactly."""
+    dt = 1.0 / fs
+    half = max(3, int(math.ceil(4.0 * width_s * fs)))
+    k = np.arange(-half, half + 1)
+    x = k * dt
+    g = np.exp(-0.5 * (x / width_s) ** 2)
+    h = g / g.sum()
+    h1 = -x / width_s ** 2 * g
+    h2 = (x ** 2 / width_s ** 4 - 1.0 / width_s ** 2) * g
+    h2 = h2 - h2.sum() / g.sum() * g            # no response to a constant
+    # (h1 * q)(t) = sum_k h1[k] q(t - x_k): a ramp q = t gives -sum h1 x, a parabola t^2/2 gives sum h2 x^2 / 2
+    h1 = h1 / (-(h1 * x).sum())
+    h2 = h2 / ((h2 * x ** 2).sum() / 2.0)
+    return h, h1, h2
 
 
-def condition(t, q, tau, qd=None, window_s: float = 0.08) -> Conditioned:
-    """Uniform grid, Savitzky-Golay derivatives and matched torque smoothing (module doc)."""
+def _filt(a, w):
+    """(h * a) along time for a kernel w indexed -half..half (see gaussian_kernels)."""
+    from scipy.ndimage import convolve1d
+    return convolve1d(a, w, axis=0, mode="nearest")
+
+
+def condition(t, q, tau, qd=None, width_s: float | None = None) -> Conditioned:
+    """Uniform grid, low-bias derivatives, matched Gaussian smoothing (module doc)."""
     t = np.asarray(t, float)
     t = t - t[0]
     fs = 1.0 / float(np.median(np.diff(t)))
@@ -91,26 +128,31 @@ def condition(t, q, tau, qd=None, window_s: float = 0.08) -> Conditioned:
 
     def res(a):
         # cubic spline: linear interpolation of jittered samples would add noise ~ q'' dt^2 / 8 to q,
-        # which q'' of the filter amplifies
+        # which q'' amplifies
         return a if regular else CubicSpline(t, a, axis=0)(tu)
     qu, tauu = res(np.asarray(q, float)), res(np.asarray(tau, float))
-    w = max(11, int(round(window_s * fs)) | 1)
-    if nT < 4 * N_BLOCKS * w:
-        raise UserError(f"recording too short for its rate: {nT} samples at {fs:.4g} Hz; the analysis needs at least "
-                        f"{4 * N_BLOCKS * w} (8 hold-out blocks of 4 filter windows of {w} samples)")
-    dt = 1.0 / fs
-    sg = lambda a, d: signal.savgol_filter(a, w, POLY, deriv=d, delta=dt, axis=0, mode="interp")  # noqa: E731
-    qs = sg(qu, 0)
+    width = width_s if width_s is not None else max(WIDTH_S, 2.0 / fs)
+    m = max(1, int(fs // EVAL_RATE_HZ))
+    ev = np.arange(0, nT, m)
+    h_ev = gaussian_kernels(fs / m, width)[0]
+    h = gaussian_kernels(fs, width)[0]
+    half_ev = h_ev.size // 2
+    sp = max(1, int(round(4 * width * fs / m)))   # analysis spacing: white noise decorrelated to exp(-4)
+    pos = np.arange(half_ev + 1, ev.size - half_ev - 1, sp)
+    if pos.size < 4 * N_BLOCKS:
+        raise UserError(f"recording too short for its rate: {nT} samples at {fs:.4g} Hz give {pos.size} analysis "
+                        f"samples; at least {4 * N_BLOCKS} are needed (8 hold-out blocks)")
+    wsg = max(11, int(round(SG_WINDOW_S * fs)) | 1)
+    sg = lambda a, d: signal.savgol_filter(a, wsg, 5, deriv=d, delta=1.0 / fs, axis=0, mode="interp")  # noqa: E731
     if qd is not None:
         qdu = res(np.asarray(qd, float))
-        qds, qdds = sg(qdu, 0), sg(qdu, 1)
+        qs, qds, qdds = sg(qu, 0), sg(qdu, 0), sg(qdu, 1)
     else:
-        qds, qdds = sg(qu, 1), sg(qu, 2)
-    taus = sg(tauu, 0)
-    c0 = float(signal.savgol_coeffs(w, POLY)[w // 2])
-    idx = np.arange(w, nT - w, w)
-    block = np.minimum((np.arange(idx.size) * N_BLOCKS) // idx.size, N_BLOCKS - 1)
-    return Conditioned(tu, qs, qds, qdds, taus, tauu, fs, w, idx, block, c0)
+        qs, qds, qdds = sg(qu, 0), sg(qu, 1), sg(qu, 2)
+    taus = _filt(tauu, h)
+    block = np.minimum((np.arange(pos.size) * N_BLOCKS) // pos.size, N_BLOCKS - 1)
+    return Conditioned(tu, qs, qds, qdds, taus, tauu, fs, int(sp * m), ev[pos], block, float(np.sum(h ** 2)),
+                       float(h[h.size // 2]), ev=ev, pos=pos, h_ev=h_ev)
 
 
 def noise_sigma(data: Conditioned, resid=None) -> np.ndarray:
@@ -122,7 +164,7 @@ def noise_sigma(data: Conditioned, resid=None) -> np.ndarray:
     e = data.tau_raw - data.tau
     e = e[data.window:-data.window]
     mad = 1.4826 * np.median(np.abs(e - np.median(e, axis=0)), axis=0)
-    s_raw = mad / math.sqrt(max(1e-12, 1.0 - data.c0))
+    s_raw = mad / math.sqrt(max(1e-12, 1.0 - 2.0 * data.h0 + data.c0))
     s = s_raw * math.sqrt(data.c0)
     if resid is not None:
         d2 = resid[2:] - 2 * resid[1:-1] + resid[:-2]
@@ -151,6 +193,22 @@ def _ftest(y, X):
     return float(stats.f.sf(F, r, dfd)), r
 
 
+def noise_dominated(X, ratio: float | None = None) -> np.ndarray:
+    """Columns of X (N, k) whose RMS is under ``ratio`` x their own sample-to-sample noise (robust
+    spread of second differences / sqrt 6): such a regressor carries the noise of q that the
+    residual carries too, and a test or fit on it measures that noise against itself (errors in
+    variables: correlation ~ noise/RMS).  Default ratio max(5, sqrt(N) / 1.5), which keeps that
+    correlation under about 1.5 standard errors of a correlation over N samples."""
+    if X.shape[0] < 5 or X.shape[1] == 0:
+        return np.zeros(X.shape[1], bool)
+    if ratio is None:
+        ratio = max(5.0, math.sqrt(X.shape[0]) / 1.5)
+    d2 = X[2:] - 2 * X[1:-1] + X[:-2]
+    noise = 1.4826 * np.median(np.abs(d2 - np.median(d2, axis=0)), axis=0) / math.sqrt(6.0)
+    rms = np.sqrt(np.mean(X ** 2, axis=0))
+    return rms < ratio * noise
+
+
 def detect(resid_w, columns, alpha: float = ALPHA):
     """resid_w (Nd, n) whitened residual; columns: list of (Nd, n, k) regressors.  Returns
     (mismatch: bool, p (n,), threshold) -- see module doc."""
@@ -158,7 +216,7 @@ def detect(resid_w, columns, alpha: float = ALPHA):
     p = np.ones(n)
     for j in range(n):
         X = np.concatenate([c[:, j, :] for c in columns], axis=1) if columns else np.zeros((resid_w.shape[0], 0))
-        keep = np.any(np.abs(X) > 0, axis=0)
+        keep = np.any(np.abs(X) > 0, axis=0) & ~noise_dominated(X)
         X = X[:, keep]
         if X.size:
             X = X / np.maximum(1e-300, np.linalg.norm(X, axis=0))
