@@ -45,17 +45,23 @@ class Context:
 
     def __init__(self, plant, data):
         self.plant, self.data = plant, data
+        self.cache: dict = {}
         ev = data.ev
         self.q, self.qd, self.qdd = data.q[ev], data.qd[ev], data.qdd[ev]
         self.tau = data.at("tau")
         self.rigid_ev = plant.rigid_torque(self.q, self.qd, self.qdd)
         self.tau_rigid = data.smooth(self.rigid_ev)
         self.moving = np.sqrt(np.mean(self.qd ** 2, axis=0)) > 1e-3
-        self.tau_nominal = self.tau_rigid.copy()
-        for name in sorted(plant.on):
+        # tau_true: what the arm needs; tau_nominal: what the nominal model says is recorded (x gain)
+        self.tau_true = self.tau_rigid.copy()
+        for name in sorted(plant.on - {"drive_gain"}):
             c = CANDIDATES.get(name)
             if c is not None and c.applicable(self) is None:
-                self.tau_nominal += c.contribution(self, self.x_nominal(c))
+                self.tau_true += c.contribution(self, self.x_nominal(c))
+        self.tau_nominal = self.tau_true.copy()
+        if "drive_gain" in plant.on:
+            c = CANDIDATES["drive_gain"]
+            self.tau_nominal += c.contribution(self, self.x_nominal(c))
 
     def value(self, p: Param) -> float:
         v = self.plant.values.get(p.key)
@@ -87,13 +93,20 @@ class Candidate:
         """(Phi (Nd, n, k), phi0 (Nd, n)): contribution = Phi x + phi0 (linear candidates)."""
         raise NotImplementedError
 
+    def cached_regressor(self, ctx):
+        """regressor(ctx), computed once per context (it depends on the recording only)."""
+        key = ("regressor", self.name)
+        if key not in ctx.cache:
+            ctx.cache[key] = self.regressor(ctx)
+        return ctx.cache[key]
+
     def contribution(self, ctx, x) -> np.ndarray:
-        Phi, phi0 = self.regressor(ctx)
+        Phi, phi0 = self.cached_regressor(ctx)
         return Phi @ np.asarray(x, float) + phi0
 
     def jacobian(self, ctx, x) -> np.ndarray:
         if self.linear:
-            return self.regressor(ctx)[0]
+            return self.cached_regressor(ctx)[0]
         x = np.asarray(x, float)
         out = []
         for i, p in enumerate(self.params(ctx)):
@@ -214,7 +227,7 @@ class DriveGain(Candidate):
     def params(self, ctx):
         # a gain is testable only on a channel whose model torque is signal, not q's noise
         key = ctx.plant.key("drive_gain")
-        base = getattr(ctx, "tau_nominal", None)
+        base = getattr(ctx, "tau_true", None)
         if base is None or getattr(ctx, "sigma", None) is None:
             return [Param(key, j, 0.2, 5.0, 1.0, 1.0) for j in range(ctx.plant.n)]
         from robomould.master.detective.stages import noise_dominated
@@ -224,23 +237,13 @@ class DriveGain(Candidate):
     def regressor(self, ctx):
         N, n = ctx.tau.shape
         js = [p.index for p in self.params(ctx)]
-        base = self._base(ctx)
+        base = ctx.tau_true      # the torque the gain scales
         Phi = np.zeros((N, n, len(js)))
         phi0 = np.zeros((N, n))
         for i, j in enumerate(js):
             Phi[:, j, i] = base[:, j]
             phi0[:, j] = -base[:, j]
         return Phi, phi0
-
-    def _base(self, ctx):
-        # the true torque the gain scales: the nominal one without a gain already on
-        if self.name in ctx.plant.on:
-            g = ctx.x_nominal(self)
-            js = [p.index for p in self.params(ctx)]
-            base = ctx.tau_nominal.copy()
-            base[:, js] = base[:, js] / g[None, :]
-            return base
-        return ctx.tau_nominal
 
 
 class SensorDelay(Candidate):
@@ -256,11 +259,14 @@ class SensorDelay(Candidate):
         return [Param(ctx.plant.key("sensor_delay_s"), None, 0.0, 0.1, 0.0, 0.002)]
 
     def contribution(self, ctx, x):
+        # ID(q(t + d), q'(t + d), q''(t + d)) is the rigid-torque series itself at t + d: interpolate it
         d = float(x[0])
         if d == 0.0:
             return np.zeros_like(ctx.tau_rigid)
-        q, qd, qdd = ctx.data.shifted_ev(d)
-        return ctx.data.smooth(ctx.plant.rigid_torque(q, qd, qdd)) - ctx.tau_rigid
+        if "rigid_spline" not in ctx.cache:
+            from scipy.interpolate import CubicSpline
+            ctx.cache["rigid_spline"] = CubicSpline(ctx.data.t[ctx.data.ev], ctx.rigid_ev, axis=0)
+        return ctx.data.smooth(ctx.cache["rigid_spline"](ctx.data.t[ctx.data.ev] + d)) - ctx.tau_rigid
 
     def initial(self, ctx, target):
         # linearised: contribution ~ d * d/dt tau_rigid; a bounded least-squares start
@@ -294,9 +300,32 @@ class Payload(Candidate):
         pt = Chain(ch.joints, ch.links, ch.origin, ch.axis, mass, com, np.zeros((n, 3, 3)), ch.base, ch.source)
         return ctx.data.smooth(pt.inverse_dynamics(ctx.q, ctx.qd, ctx.qdd, ctx.plant.gravity))
 
+    def _basis(self, ctx):
+        """A point mass's torque is m (A + sum c_i B_i + sum_{i<=j} c_i c_j C_ij) (its acceleration and
+        Jacobian are linear in c): the ten smoothed series, from ten exact evaluations, once."""
+        if "payload_basis" not in ctx.cache:
+            E = np.eye(3)
+            A = self._point(ctx, 1.0, np.zeros(3))
+            P = {i: self._point(ctx, 1.0, E[i]) for i in range(3)}
+            M = {i: self._point(ctx, 1.0, -E[i]) for i in range(3)}
+            B = [(P[i] - M[i]) / 2 for i in range(3)]
+            C = {(i, i): (P[i] + M[i]) / 2 - A for i in range(3)}
+            for i in range(3):
+                for j in range(i + 1, 3):
+                    C[(i, j)] = self._point(ctx, 1.0, E[i] + E[j]) - A - B[i] - B[j] - C[(i, i)] - C[(j, j)]
+            ctx.cache["payload_basis"] = (A, B, C)
+        return ctx.cache["payload_basis"]
+
+    def _poly(self, ctx, m, c):
+        A, B, C = self._basis(ctx)
+        out = A + sum(c[i] * B[i] for i in range(3))
+        for (i, j), Cij in C.items():
+            out = out + c[i] * c[j] * Cij
+        return m * out
+
     def contribution(self, ctx, x):
         x0 = ctx.x_nominal(self)
-        return self._point(ctx, x[0], x[1:4]) - self._point(ctx, x0[0], x0[1:4])
+        return self._poly(ctx, x[0], x[1:4]) - self._poly(ctx, x0[0], x0[1:4])
 
     def jacobian(self, ctx, x):
         x = np.asarray(x, float)
@@ -308,12 +337,8 @@ class Payload(Candidate):
     def initial(self, ctx, target):
         # linear in (m, m c): unit mass at the flange origin and unit first moments
         x0 = ctx.x_nominal(self)
-        base = self._point(ctx, 1.0, np.zeros(3))
-        cols = [base]
-        for i in range(3):
-            e = np.zeros(3)
-            e[i] = 1e-3
-            cols.append((self._point(ctx, 1.0, e) - base) / 1e-3)
+        A0, B, _ = self._basis(ctx)
+        cols = [A0] + list(B)
         s = ctx.sigma[None, :]
         A = np.stack([(c / s).ravel() for c in cols], axis=1)
         sol = np.linalg.lstsq(A, (target / s).ravel(), rcond=None)[0]

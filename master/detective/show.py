@@ -162,7 +162,8 @@ def _figures(verdict, out: Path) -> list[str]:
     n = ctx.plant.n
     before, after = verdict.nominal.resid_w, verdict.final.resid_w
     names = []
-    for tag, xs, xlabel in (("time", [t] * n, "time [s]"), ("velocity", [ctx.qd[:, j] for j in range(n)],
+    qd = data.at("qd")
+    for tag, xs, xlabel in (("time", [t] * n, "time [s]"), ("velocity", [qd[:, j] for j in range(n)],
                                                              "joint velocity [rad/s]")):
         fig, axes = plt.subplots(n, 1, figsize=(8, 1.6 * n), sharex=(tag == "time"))
         axes = np.atleast_1d(axes)
