@@ -82,12 +82,18 @@ def test_concealed_effect_is_named_fitted_and_improves_the_holdout(effect, gener
     assert v.data["improved"]["holdout_rms_reevaluated"] == pytest.approx(v.data["holdout_rms_final"], rel=0.02)
 
 
-@pytest.mark.parametrize("seed", [101, 102, 103])
-def test_null_recording_claims_no_mismatch(seed, tmp_path):
-    t, q, tau, _ = G.make_case({}, "pinocchio" if seed % 2 else "robomould", "excitation", seed=seed, **FAST)
-    v = diagnose(Recording(t, q, tau), out=tmp_path, figures=False)
-    validate(v.data)
-    assert not v.mismatch and v.data["findings"] == []
+def test_null_recordings_rarely_claim_a_mismatch(tmp_path):
+    """Ten recordings of the nominal model (both generators, both motions): a 5 % false-alarm rate
+    claims three or more of ten with probability 1.2 %; the bench measures the rate on 200."""
+    claims = 0
+    for i, seed in enumerate(range(101, 111)):
+        traj = "rockroll" if i % 4 == 3 else "excitation"
+        t, q, tau, _ = G.make_case({}, "pinocchio" if seed % 2 else "robomould", traj, seed=seed, **FAST)
+        v = diagnose(Recording(t, q, tau), out=tmp_path / str(seed), figures=False)
+        validate(json.loads((tmp_path / str(seed) / "verdict.json").read_text()))
+        claims += v.mismatch
+        assert v.mismatch or v.data["findings"] == []
+    assert claims <= 2
 
 
 def test_two_effects_at_once_both_kept(tmp_path):
