@@ -40,14 +40,17 @@ FMU_SECTIONS: dict[str, dict[str, tuple[str, ...] | None]] = {
 # FMU names that do not follow the suffix rule
 _RENAME = {"cosim.settle_time_s": "powder.settle_time"}
 _COMPONENTS = {"robot.home_pose_deg": tuple(f"j{i}" for i in range(1, 7)),
-               "mould.inertia_kgm2": ("xx", "yy", "zz")}
+               "mould.inertia_kgm2": ("xx", "yy", "zz"),
+               **{f"robot.{k}": tuple(f"j{i}" for i in range(1, 7)) for k in (
+                   "coulomb_Nm", "viscous_Nm_s_rad", "gear_stiffness_Nm_rad", "rotor_inertia_kgm2", "drive_gain")},
+               "robot.payload_extra_com_m": ("x", "y", "z")}
 # suffix -> (FMU unit, factor FMU value = factor x scenario value); longest first
 _SUFFIX = [("_kg_m3", "kg/m3", 1.0), ("_kgm2", "kg.m2", 1.0), ("_deg", "rad", math.pi / 180.0),
            ("_rpm", "rad/s", 2.0 * math.pi / 60.0), ("_hz", "Hz", 1.0), ("_pa", "Pa", 1.0),
            ("_kg", "kg", 1.0), ("_m", "m", 1.0), ("_s", "s", 1.0), ("_j", "J", 1.0)]
 # units of suffix-less keys, scenario text -> FMU unit string (fmus/build.py syntax)
 _UNIT = {"-": "1", "J/m^3": "J/m3", "kg/m^3": "kg/m3", "kg m^2": "kg.m2", "Pa": "Pa", "s": "s", "m": "m",
-         "kg": "kg", "Hz": "Hz", "J": "J"}
+         "kg": "kg", "Hz": "Hz", "J": "J", "N m": "N.m", "N m s/rad": "N.m.s/rad", "N m/rad": "N.m/rad"}
 
 
 @dataclass(frozen=True)

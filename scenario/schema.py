@@ -151,7 +151,7 @@ ROBOT = {
                           "'joint_friction'); empty = the data file's viscous_Nm_s_rad.", lo=0.0, hi=1e6),
     "gear_stiffness_Nm_rad": F([], "floats", "N m/rad", "Drive-train torsional stiffness per joint, link side "
                                "(with 'joint_elasticity'); empty = the data file's gear_stiffness_Nm_rad.",
-                               lo=1e2, hi=1e10),
+                               lo=0.0, hi=1e10, lo_open=True),
     "rotor_inertia_kgm2": F([], "floats", "kg m^2", "Rotor inertia per joint, motor side (link side = x "
                             "gear_ratio^2; with 'joint_elasticity' or 'rotor_inertia'); empty = the data file's "
                             "rotor_inertia_kgm2.", lo=0.0, hi=10.0),
@@ -160,7 +160,8 @@ ROBOT = {
     "balancer_stiffness_N_m": F("auto", "float_or_auto", "N/m", "J2 balancer spring rate k (with "
                                 "'gravity_balancer'); 'auto' = the data file's stiffness_N_m.", lo=0.0, hi=1e8),
     "drive_gain": F([], "floats", "-", "Per joint recorded / true torque (with 'drive_gain': a torque "
-                    "constant or current-sensor scale error); empty = 1 for every joint.", lo=0.2, hi=5.0),
+                    "constant or current-sensor scale error); empty = 1 for every joint.", lo=0.0, hi=5.0,
+                    lo_open=True),
     "payload_extra_mass_kg": F(0.0, "float", "kg", "A point mass on the flange beyond the mould (tooling, "
                                "hoses, a payload error); negative = the mould model is too heavy. Always "
                                "active (in-model), 0 = none.", lo=-1000.0, hi=1000.0),
