@@ -8,7 +8,7 @@ and J6 move; effects it cannot show are scored as 'indistinguishable' or 'not de
 apart); concealed by irregular resampling, a random clock shift, a small encoder noise, white torque
 noise at SNR 1, 2, 5 (effect RMS on the most affected joint over sigma; sigma per joint at least
 0.2 % of the channel's RMS + 0.2 N m), and in a third of the cases a second effect at a quarter of
-the first's SNR.  Top-1 counts when the first finding is the truth or an indistinguishable set of at
+the first's effect RMS (most affected joint).  Top-1 counts when the first finding is the truth or an indistinguishable set of at
 most two effects holding it.  Null recordings (no effect) give the false-positive rate.
 
 Usage: python bench/detective.py [--cases-per-effect N] [--nulls N] [--duration S] [--rate HZ]
@@ -63,16 +63,15 @@ def main(argv=None):
             gen = "pinocchio" if k % 2 else "robomould"
             snr = [1.0, 2.0, 5.0][c % 3]
             p = {e: G.random_params(e, rng, model, traj)}
+            second = None
             if c % 3 == 1:
                 other = effects[(effects.index(e) + 1 + c) % len(effects)]
                 if other != e:
+                    second = other
                     p[other] = G.random_params(other, rng, model, traj)
-                    # the second effect small: scale its size down
-                    for kk, vv in p[other].items():
-                        if other in ("drive_gain",):
-                            p[other][kk] = 1.0 + 0.25 * (np.asarray(vv) - 1.0)
-                        elif other != "sensor_delay" or kk == "delay":
-                            p[other][kk] = 0.25 * np.asarray(vv) if kk != "com" else vv
+            if second is not None:   # the second effect small: a quarter of the main effect's RMS
+                p[second] = G.scaled(second, p[second], 0.25 * G.effect_rms(e, p[e], traj, gen, model)
+                                     / max(1e-12, G.effect_rms(second, p[second], traj, gen, model)))
             t, q, tau, _ = G.make_case(p, gen, traj, duration=a.duration, rate=a.rate, snr=snr, seed=10_000 + k,
                                        main=e)
             v = diagnose(Recording(t, q, tau))

@@ -181,3 +181,29 @@ def make_case(effects, generator="robomould", traj="excitation", duration=30.0, 
     qrec = qrec + rng.normal(0.0, 2e-7, qrec.shape)   # encoder noise: ~22 bit per link turn
     t0 = rng.uniform(-1e3, 1e3) if clock_shift else 0.0
     return t + t0, qrec, tau_rec, sigma
+
+
+def effect_rms(effect, params, traj, generator, model, duration=20.0, rate=100.0):
+    """RMS torque of one effect on its most affected joint along ``traj`` (what sets its size)."""
+    from robomould.scenario.schema import Scenario
+    sc = Scenario()
+    t = np.arange(int(duration * rate)) / rate
+    q, qd, qdd = trajectory(traj, t, sc, 0)
+    base = true_torque(generator, model, q, qd, qdd, {})
+    if effect == "drive_gain":
+        eff = base * (np.asarray(params["gain"]) - 1.0)
+    elif effect == "sensor_delay":
+        qs = trajectory(traj, t - params["delay"], sc, 0)
+        eff = base - true_torque(generator, model, *qs, {})
+    else:
+        eff = true_torque(generator, model, q, qd, qdd, {effect: params}) - base
+    return float(np.max(np.sqrt(np.mean(eff ** 2, axis=0))))
+
+
+def scaled(effect, params, s):
+    """The effect's parameters with its size scaled by s (about linearly in its torque)."""
+    if effect == "drive_gain":
+        return {"gain": 1.0 + s * (np.asarray(params["gain"]) - 1.0)}
+    if effect == "payload":
+        return {"mass": s * params["mass"], "com": params["com"]}
+    return {k: s * np.asarray(v) for k, v in params.items()}

@@ -180,8 +180,11 @@ def _ftest(y, X):
     X = np.column_stack([np.ones(N), X]) if X.size else np.ones((N, 1))
     U, s, _ = np.linalg.svd(X, full_matrices=False)
     r = int(np.sum(s > 1e-9 * s[0]))
-    r = min(r, max(1, N // 5))
     U = U[:, :r]
+    # directions of the span that are mostly noise (small differences of near-collinear regressors
+    # carry q's noise, which the residual carries too) are no test of an effect
+    U = U[:, ~noise_dominated(U)][:, :max(1, N // 5)]
+    r = U.shape[1]
     fit = U @ (U.T @ y)
     e = y - fit
     sse1 = float(e @ e)
