@@ -8,7 +8,7 @@ Packages, bottom to top (each may import those below it and itself, never one ab
     robomould.master                   the master: imports all
 
 Inside master the rooms point one way too: cosim (generic co-simulation) < analysis (results)
-< job (the main job) < studies (many runs) < cli.
+< job (the main job) < studies (many runs) < detective (mismatch diagnosis) < cli.
 
 ``violations(root)`` walks every ``.py`` file of the five top-level folders under ``root`` with
 Python's ``ast`` module, resolves relative imports, and returns one line per import against
@@ -35,7 +35,7 @@ ALLOWED: dict[str, set[str]] = {
     "robomould.master": {"robomould.robot", "robomould.dem", "robomould.thermal", "robomould.scenario",
                          "robomould.fmus"},
 }
-MASTER_ROOMS = ["cosim", "analysis", "job", "studies", "cli"]  # bottom to top
+MASTER_ROOMS = ["cosim", "analysis", "job", "studies", "detective", "cli"]  # bottom to top
 OLD_ROOTS = ("robot", "dem", "thermal", "scenario", "fmus", "master")
 
 

@@ -28,6 +28,7 @@ COMMANDS: dict[str, str] = {
     "drum": "drum_cmd",
     "calibrate": "calibrate_cmd",
     "keys": "keys_cmd",
+    "diagnose": "diagnose_cmd",
 }
 
 
