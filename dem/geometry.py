@@ -14,7 +14,7 @@ import trimesh
 
 from robomould.dem.errors import DemInputError
 
-__all__ = ["liner_mesh", "drum_mesh", "box_mesh", "load_mesh", "check_container", "as_container"]
+__all__ = ["liner_mesh", "drum_mesh", "box_mesh", "load_mesh", "check_size", "check_container", "as_container"]
 
 
 def _inward(mesh: trimesh.Trimesh) -> trimesh.Trimesh:
@@ -79,6 +79,13 @@ def check_container(mesh: trimesh.Trimesh, name: str = "mesh") -> None:
     areas = mesh.area_faces
     if np.any(areas <= 1e-14 * max(areas.max(), 1e-30)):
         raise DemInputError(f"{name}: {int(np.sum(areas <= 0))} degenerate (zero-area) triangles")
+    # an edge shared by more than two faces: no inside/outside there (two bodies touching along
+    # an edge, a fin); the winding and hole tests below would report it as something else
+    _, counts = np.unique(mesh.edges_sorted, axis=0, return_counts=True)
+    n_multi = int(np.sum(counts > 2))
+    if n_multi:
+        raise DemInputError(f"{name}: not manifold ({n_multi} edges shared by more than two faces); a container "
+                            "must be one closed surface")
     if not mesh.is_winding_consistent:
         raise DemInputError(f"{name}: faces are not consistently wound (normals flip between neighbours)")
     if not mesh.is_watertight:
@@ -98,18 +105,56 @@ def as_container(mesh: trimesh.Trimesh, name: str = "mesh") -> trimesh.Trimesh:
     return mesh
 
 
-def load_mesh(path: str | Path, scale: float = 1.0) -> trimesh.Trimesh:
-    """Load an STL/OBJ/PLY container mesh given in frame M (metres after ``scale``) and check it."""
+# Units a mesh file is commonly written in by mistake, with their factor to metres.
+_LENGTH_UNITS = (("millimetres", 1e-3), ("centimetres", 1e-2), ("inches", 0.0254))
+
+
+def check_size(mesh: trimesh.Trimesh, name: str, max_extent_m: float, min_extent_m: float = 1e-3) -> None:
+    """Refuse a container whose size is off by orders of magnitude (a file in other units):
+    its largest bounding-box extent must lie in [min_extent_m, max_extent_m]; the message names
+    the unit whose conversion would bring it inside."""
+    ext = float(np.max(mesh.extents)) if len(mesh.vertices) else 0.0
+    if not np.isfinite(ext):
+        raise DemInputError(f"{name}: vertex coordinates are not finite")
+    if min_extent_m <= ext <= max_extent_m:
+        return
+    hint = ""
+    for unit, f in _LENGTH_UNITS:
+        if min_extent_m <= ext * f <= max_extent_m:
+            hint = f"; the file is likely in {unit} (x {f:g} gives {ext * f:.3g} m): convert it to metres"
+            break
+    raise DemInputError(f"{name}: largest extent {ext:.4g} m lies outside the plausible [{min_extent_m:g}, "
+                        f"{max_extent_m:g}] m (coordinates must be in metres){hint}")
+
+
+def load_mesh(path: str | Path, scale: float = 1.0, max_extent_m: float | None = None) -> trimesh.Trimesh:
+    """Load an STL/OBJ/PLY container mesh given in frame M (metres after ``scale``) and check it
+    (closed, inward, and, with ``max_extent_m``, of plausible size: :func:`check_size`)."""
     p = Path(path)
+    if p.is_dir():
+        raise DemInputError(f"mesh file {str(p)[:200]!r} is a folder; give the .stl, .obj or .ply file")
     if not p.is_file():
-        raise DemInputError(f"mesh file {str(p)!r} does not exist")
+        raise DemInputError(f"mesh file {str(p)[:200]!r} does not exist")
     if p.suffix.lower() not in (".stl", ".obj", ".ply"):
         raise DemInputError(f"mesh file {str(p)!r}: format {p.suffix!r} not supported, use .stl, .obj or .ply")
     try:
-        mesh = trimesh.load(p, force="mesh", process=True)
-    except Exception as e:  # trimesh raises many types for corrupt files
-        raise DemInputError(f"mesh file {str(p)!r} could not be read: {e}") from None
+        if p.stat().st_size == 0:
+            raise DemInputError(f"mesh file {str(p)!r} is empty")
+        with np.errstate(all="ignore"):
+            mesh = trimesh.load(p, force="mesh", process=True)
+    except DemInputError:
+        raise
+    except Exception as e:  # noqa: BLE001 - trimesh raises many types for corrupt files
+        # trimesh falls back to guessing a text encoding (and may then complain of a missing
+        # charset module): the cause is the file's content, not the installation
+        raise DemInputError(f"mesh file {str(p)!r} could not be read as {p.suffix[1:].upper()} "
+                            f"({type(e).__name__}); the file is damaged or not a mesh of that format") from None
+    if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
+        raise DemInputError(f"mesh file {str(p)!r} holds no triangles; the file is damaged or not a "
+                            f"{p.suffix[1:].upper()} mesh")
     if scale != 1.0:
         mesh.apply_scale(scale)
+    if max_extent_m is not None:
+        check_size(mesh, f"mesh file {str(p)!r}", max_extent_m)
     check_container(mesh, f"mesh file {str(p)!r}")
     return mesh

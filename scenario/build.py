@@ -22,26 +22,53 @@ from robomould.robot.motion import RockRoll
 from robomould.robot.payload import Payload, direct_payload, shell_payload
 from robomould.robot.simulate import RobotSim, SimOptions
 
-from robomould.scenario.schema import Scenario
+from robomould.scenario.schema import SCHEMA, Scenario, ScenarioError
 
 __all__ = ["make_robot", "make_model", "make_payload", "make_motion", "make_options", "mould_mesh", "make_dem",
            "dem_params", "home_q"]
 
 
+def max_mould_extent_m() -> float:
+    """The largest plausible mould: the largest built-in liner the schema allows (2 radii + the
+    cylinder).  A mesh beyond it is a unit mistake (a file in mm is 1000x too large)."""
+    return 2.0 * SCHEMA["mould"]["liner_radius_m"].hi + SCHEMA["mould"]["liner_length_m"].hi
+
+
+def max_payload_inertia_kgm2() -> float:
+    """Largest principal payload inertia accepted: the bound of mould.inertia_kgm2 (1e4 kg m^2, some 100x the
+    wrist rating of the largest industrial robots); beyond it the mould's size or mass is in wrong units."""
+    return SCHEMA["mould"]["inertia_kgm2"].hi
+
+
 def mould_mesh(scenario: Scenario):
-    """The mould mesh in frame M: the built-in liner or mould.mesh_path."""
+    """The mould mesh in frame M: the built-in liner or mould.mesh_path (refused when its size is
+    off by orders of magnitude: a DemInputError naming the likely unit)."""
+    from robomould.dem.errors import DemInputError
     from robomould.dem.geometry import liner_mesh, load_mesh
     m = scenario.mould
     if m.geometry == "mesh":
-        return load_mesh(m.mesh_path)
+        try:
+            return load_mesh(m.mesh_path, max_extent_m=max_mould_extent_m())
+        except DemInputError as e:
+            raise ScenarioError(f"mould.mesh_path: {e}") from None
     return liner_mesh(m.liner_radius_m, m.liner_length_m, m.mesh_segments)
 
 
 def make_payload(scenario: Scenario) -> Payload:
+    """The mould payload; a principal inertia beyond :func:`max_payload_inertia_kgm2` is refused."""
     m = scenario.mould
     if m.inertia_kgm2:
-        return direct_payload(m.mass_kg, m.inertia_kgm2, m.flange_offset_m)
-    return shell_payload(mould_mesh(scenario), m.mass_kg, m.flange_offset_m)
+        p = direct_payload(m.mass_kg, m.inertia_kgm2, m.flange_offset_m)
+        what = "mould.inertia_kgm2"
+    else:
+        p = shell_payload(mould_mesh(scenario), m.mass_kg, m.flange_offset_m)
+        what = f"the shell inertia of mould.mass_kg = {m.mass_kg:g} kg over the mould"
+    big = float(np.max(np.linalg.eigvalsh(p.inertia_com_M))) + m.mass_kg * float(np.dot(p.com_M, p.com_M))
+    lim = max_payload_inertia_kgm2()
+    if not big <= lim:
+        raise ScenarioError(f"{what}: principal inertia {big:.3g} kg m^2 exceeds {lim:g} kg m^2, beyond any robot's "
+                            "wrist rating; check the units of the mould's size (metres, not millimetres) and mass (kg)")
+    return p
 
 
 def make_model(scenario: Scenario, warn: bool = True) -> RobotModel:

@@ -21,11 +21,22 @@ from typing import Any, Mapping
 
 import tomli_w
 
-__all__ = ["Field", "Scenario", "ScenarioError", "SCHEMA", "parse_value"]
+__all__ = ["Field", "Scenario", "ScenarioError", "SCHEMA", "parse_value", "short"]
 
 
 class ScenarioError(ValueError):
     """A scenario key is unknown, mistyped or out of range (message names it)."""
+
+
+SHORT = 60  # characters of a bad value a message quotes (a 50 MB value is not echoed in full)
+
+
+def short(value: Any, limit: int = SHORT) -> str:
+    """``repr(value)``, cut to ``limit`` characters with the total length said when longer."""
+    text = repr(value)
+    if len(text) <= limit:
+        return text
+    return f"{text[:limit]}... ({len(text)} characters)"
 
 
 @dataclass(frozen=True)
@@ -64,17 +75,20 @@ class Field:
 
     def _check_number(self, key: str, x: Any, whole: Any) -> float:
         if isinstance(x, bool) or not isinstance(x, (int, float)):
-            raise ScenarioError(f"{key} = {whole!r}: expected a number in {self.unit}, allowed {self.range_text()}")
-        x = float(x)
+            raise ScenarioError(f"{key} = {short(whole)}: expected a number in {self.unit}, allowed {self.range_text()}")
+        try:
+            x = float(x)
+        except OverflowError:  # an integer beyond any float
+            raise ScenarioError(f"{key} = {short(whole)} {self.unit}: out of range, allowed {self.range_text()}") from None
         if not math.isfinite(x):
-            raise ScenarioError(f"{key} = {whole!r}: not finite; allowed {self.range_text()}")
+            raise ScenarioError(f"{key} = {short(whole)}: not finite; allowed {self.range_text()}")
         bad = False
         if self.lo is not None and (x < self.lo or (self.lo_open and x == self.lo)):
             bad = True
         if self.hi is not None and (x > self.hi or (self.hi_open and x == self.hi)):
             bad = True
         if bad:
-            raise ScenarioError(f"{key} = {whole!r} {self.unit}: out of range, allowed {self.range_text()}")
+            raise ScenarioError(f"{key} = {short(whole)} {self.unit}: out of range, allowed {self.range_text()}")
         return x
 
     def validate(self, key: str, value: Any) -> Any:
@@ -90,31 +104,31 @@ class Field:
                 if isinstance(value, float) and value.is_integer():
                     value = int(value)
                 else:
-                    raise ScenarioError(f"{key} = {value!r}: expected an integer, allowed {self.range_text()}")
+                    raise ScenarioError(f"{key} = {short(value)}: expected an integer, allowed {self.range_text()}")
             self._check_number(key, value, value)
             return int(value)
         if k == "bool":
             if not isinstance(value, bool):
-                raise ScenarioError(f"{key} = {value!r}: expected true or false")
+                raise ScenarioError(f"{key} = {short(value)}: expected true or false")
             return value
         if k == "str":
             if not isinstance(value, str):
-                raise ScenarioError(f"{key} = {value!r}: expected a string")
+                raise ScenarioError(f"{key} = {short(value)}: expected a string")
             if self.choices is not None and value not in self.choices:
-                raise ScenarioError(f"{key} = {value!r}: unknown option, allowed {self.range_text()}")
+                raise ScenarioError(f"{key} = {short(value)}: unknown option, allowed {self.range_text()}")
             return value
         if k == "floats":
             if not isinstance(value, (list, tuple)):
-                raise ScenarioError(f"{key} = {value!r}: expected a list of numbers, allowed {self.range_text()}")
+                raise ScenarioError(f"{key} = {short(value)}: expected a list of numbers, allowed {self.range_text()}")
             if self.length is not None and len(value) != self.length:
-                raise ScenarioError(f"{key} = {value!r}: expected {self.length} values, got {len(value)}")
+                raise ScenarioError(f"{key} = {short(value)}: expected {self.length} values, got {len(value)}")
             return [self._check_number(key, v, value) for v in value]
         if k == "strs":
             if not isinstance(value, (list, tuple)) or not all(isinstance(v, str) for v in value):
-                raise ScenarioError(f"{key} = {value!r}: expected a list of names, allowed {self.range_text()}")
+                raise ScenarioError(f"{key} = {short(value)}: expected a list of names, allowed {self.range_text()}")
             for v in value:
                 if self.choices is not None and v not in self.choices:
-                    raise ScenarioError(f"{key}: unknown option {v!r}, allowed {self.range_text()}")
+                    raise ScenarioError(f"{key}: unknown option {short(v)}, allowed {self.range_text()}")
             return list(value)
         raise AssertionError(f"bad field kind {k}")
 
@@ -252,10 +266,14 @@ SCHEMA: dict[str, dict[str, Field]] = {
 def parse_value(key: str, text: str) -> Any:
     """Parse a CLI string for ``key`` (e.g. from ``--set key=value``) with TOML syntax rules."""
     field = _field(key)
+    if "\n" in text or "\r" in text:
+        raise ScenarioError(f"{key} = {short(text)}: one line expected (a value, not TOML text)")
     try:
         value = tomllib.loads(f"v = {text}")["v"]
     except tomllib.TOMLDecodeError:
         value = text  # bare word: a string option
+    except RecursionError:
+        raise ScenarioError(f"{key} = {short(text)}: nested too deeply") from None
     return field.validate(key, value)
 
 
@@ -288,30 +306,79 @@ class _Section:
         return dict(self._values)
 
 
-class Scenario:
-    """Immutable, validated scenario.  ``sc.motion.rocking_angle_deg`` or ``sc["motion.rocking_angle_deg"]``."""
+# Options that act only under a switch: (key, switch key, the switch's values that enable it).
+# A key the user set explicitly to a value other than its default while its switch is off has
+# no effect, and silently ignoring it would hide a mistake: it is refused, naming the switch.
+NEEDS_SWITCH: tuple[tuple[str, str, tuple], ...] = (
+    ("powder.rolling_friction", "powder.rolling_model", ("epsd2",)),
+    ("powder.cohesion_energy_density", "powder.cohesion_model", ("sjkr",)),
+    ("robot.sensor_delay_s", "robot.extra_physics", ("sensor_delay",)),
+    ("cosim.adaptive_tolerance_j", "cosim.adaptive", (True,)),
+    ("cosim.min_interval_s", "cosim.adaptive", (True,)),
+    ("cosim.max_interval_s", "cosim.adaptive", (True,)),
+    ("cosim.max_iterations", "cosim.algorithm", ("iterative",)),
+    ("cosim.iteration_rtol", "cosim.algorithm", ("iterative",)),
+    ("cosim.iteration_atol", "cosim.algorithm", ("iterative",)),
+    ("mould.mesh_path", "mould.geometry", ("mesh",)),
+    ("mould.liner_radius_m", "mould.geometry", ("liner",)),
+    ("mould.liner_length_m", "mould.geometry", ("liner",)),
+    ("mould.mesh_segments", "mould.geometry", ("liner",)),
+)
 
-    def __init__(self, data: Mapping[str, Mapping[str, Any]] | None = None, source: str = "<defaults>"):
+
+def _switched_on(switch_value: Any, enabling: tuple) -> bool:
+    if isinstance(switch_value, list):  # a list of names (robot.extra_physics): any of them
+        return any(v in switch_value for v in enabling)
+    return switch_value in enabling
+
+
+class Scenario:
+    """Immutable, validated scenario.  ``sc.motion.rocking_angle_deg`` or ``sc["motion.rocking_angle_deg"]``.
+
+    ``explicit`` is the set of dotted keys the user gave (in the file, ``--set``, a sweep's
+    ``--vary``); every other key holds its default.  The checks that refuse an option without
+    effect, and a value a scheme would otherwise clamp, apply to explicit keys only, so a
+    default never turns a valid scenario into an error.  Default ``explicit``: the keys in
+    ``data``.
+    """
+
+    def __init__(self, data: Mapping[str, Mapping[str, Any]] | None = None, source: str = "<defaults>",
+                 explicit: frozenset[str] | set[str] | None = None):
+        if data is not None and not isinstance(data, Mapping):
+            raise ScenarioError(f"scenario {source}: expected tables of keys, got {type(data).__name__}")
         data = dict(data or {})
         values: dict[str, dict[str, Any]] = {}
         for sec in data:
             if sec not in SCHEMA:
-                raise ScenarioError(f"unknown scenario section [{sec}] in {source}; sections: {', '.join(SCHEMA)}")
+                raise ScenarioError(f"unknown scenario section [{str(sec)[:SHORT]}] in {source}; sections: {', '.join(SCHEMA)}")
             if not isinstance(data[sec], Mapping):
                 raise ScenarioError(f"[{sec}] in {source} must be a table")
+        given_keys = set()
         for sec, fields in SCHEMA.items():
             given = dict(data.get(sec, {}))
             for name in given:
                 if name not in fields:
-                    raise ScenarioError(f"unknown scenario key {sec}.{name} in {source}; "
+                    raise ScenarioError(f"unknown scenario key {sec}.{str(name)[:SHORT]} in {source}; "
                                         f"keys of [{sec}]: {', '.join(fields)}")
+                given_keys.add(f"{sec}.{name}")
             values[sec] = {name: f.validate(f"{sec}.{name}", given.get(name, f.default))
                            for name, f in fields.items()}
+        self.explicit: frozenset[str] = frozenset(given_keys if explicit is None else explicit)
+        c = values["cosim"]
+        if c["adaptive"] and "cosim.coupling_interval_s" not in self.explicit:
+            # the initial adaptive interval's default is the fixed default brought into [min, max]
+            # (a derived default, not a clamp of a value the user gave)
+            c["coupling_interval_s"] = min(max(c["coupling_interval_s"], c["min_interval_s"]), c["max_interval_s"])
         self._values = values
         self.source = source
         for sec in SCHEMA:
             setattr(self, sec, _Section(sec, values[sec]))
         self._check_consistency()
+
+    def is_explicit(self, key: str) -> bool:
+        """True when the user gave ``key`` (file, --set, --vary); False when it holds its default."""
+        _field(key)
+        return key in self.explicit
 
     def _check_consistency(self) -> None:
         c = self._values["cosim"]
@@ -322,7 +389,21 @@ class Scenario:
         if m["geometry"] == "mesh" and not m["mesh_path"]:
             raise ScenarioError("mould.geometry = 'mesh' needs mould.mesh_path")
         if m["inertia_kgm2"] and len(m["inertia_kgm2"]) != 3:
-            raise ScenarioError(f"mould.inertia_kgm2 = {m['inertia_kgm2']!r}: expected 3 values or an empty list")
+            raise ScenarioError(f"mould.inertia_kgm2 = {short(m['inertia_kgm2'])}: expected 3 values or an empty list")
+        for key, switch, enabling in NEEDS_SWITCH:
+            if key not in self.explicit or self[key] == _field(key).default:
+                continue
+            if not _switched_on(self[switch], enabling):
+                want = enabling[0]
+                how = (f"add {want!r} to {switch}" if isinstance(self[switch], list)
+                       else f"set {switch} = {_toml_word(want)}")
+                raise ScenarioError(f"{key} = {short(self[key])} has no effect with {switch} = "
+                                    f"{_toml_word(self[switch])}; {how} to use it, or remove {key}")
+        if (c["adaptive"] and "cosim.coupling_interval_s" in self.explicit
+                and not c["min_interval_s"] <= c["coupling_interval_s"] <= c["max_interval_s"]):
+            raise ScenarioError(f"cosim.coupling_interval_s = {c['coupling_interval_s']!r} s (the adaptive scheme's "
+                                f"initial interval) lies outside [cosim.min_interval_s, cosim.max_interval_s] = "
+                                f"[{c['min_interval_s']!r}, {c['max_interval_s']!r}] s")
 
     # --- construction ---------------------------------------------------------------
     @classmethod
@@ -332,25 +413,29 @@ class Scenario:
         source = "<defaults>"
         if path is not None:
             p = Path(path)
-            if not p.is_file():
-                raise ScenarioError(f"scenario file {str(p)!r} does not exist")
+            if str(path) == "":
+                raise ScenarioError("scenario file '': empty path; give a scenario TOML file or leave it out")
+            if p.is_dir():
+                raise ScenarioError(f"scenario file {short(str(p))} is a folder; give the scenario TOML file "
+                                    f"inside it (e.g. {str(p / 'scenario.toml')!r})")
+            if not p.exists():
+                raise ScenarioError(f"scenario file {short(str(p))} does not exist")
             try:
-                data = tomllib.loads(p.read_text())
-            except tomllib.TOMLDecodeError as e:
-                raise ScenarioError(f"scenario file {str(p)!r} is not valid TOML: {e}") from None
+                raw = p.read_bytes()
+            except OSError as e:
+                raise ScenarioError(f"scenario file {short(str(p))} cannot be read ({e.strerror or e})") from None
+            data = _parse_toml(raw, f"scenario file {short(str(p))}")
             source = str(p)
         sc = cls(data, source)
         return sc.with_values(overrides) if overrides else sc
 
     @classmethod
     def from_toml_text(cls, text: str, source: str = "<text>") -> "Scenario":
-        try:
-            return cls(tomllib.loads(text), source)
-        except tomllib.TOMLDecodeError as e:
-            raise ScenarioError(f"scenario {source} is not valid TOML: {e}") from None
+        return cls(_parse_toml(text, f"scenario {source}"), source)
 
-    def with_values(self, overrides: Mapping[str, Any]) -> "Scenario":
-        """A new scenario with dotted keys replaced (values validated, strings parsed as TOML)."""
+    def with_values(self, overrides: Mapping[str, Any], explicit: bool = True) -> "Scenario":
+        """A new scenario with dotted keys replaced (values validated, strings parsed as TOML).
+        ``explicit``: the keys count as given by the user (False for values a study derives)."""
         data = {sec: dict(v) for sec, v in self._values.items()}
         for key, value in overrides.items():
             _field(key)
@@ -358,7 +443,8 @@ class Scenario:
                 value = parse_value(key, value)
             sec, _, name = key.partition(".")
             data[sec][name] = value
-        return Scenario(data, self.source + " + overrides")
+        new = set(self.explicit) | (set(overrides) if explicit else set())
+        return Scenario(data, self.source + " + overrides", explicit=new)
 
     # --- access and identity ----------------------------------------------------------
     def __getitem__(self, key: str) -> Any:
@@ -393,6 +479,28 @@ class Scenario:
         if c != "auto":
             return float(c)
         return 2.0 * self.half_rock_time_s() * self._values["motion"]["periods"]
+
+
+def _toml_word(v: Any) -> str:
+    return ("true" if v else "false") if isinstance(v, bool) else repr(v)
+
+
+def _parse_toml(raw: bytes | str, what: str) -> dict:
+    """TOML text (bytes: UTF-8, a leading BOM allowed) -> tables; anything else a ScenarioError."""
+    if isinstance(raw, bytes):
+        if b"\x00" in raw:
+            raise ScenarioError(f"{what} is a binary file, not TOML text; give the scenario's .toml file")
+        try:
+            raw = raw.decode("utf-8-sig")
+        except UnicodeDecodeError as e:
+            raise ScenarioError(f"{what} is not UTF-8 text (byte {e.start}: {short(e.object[e.start:e.start + 4])}); "
+                                "save it as UTF-8") from None
+    try:
+        return tomllib.loads(raw)
+    except tomllib.TOMLDecodeError as e:
+        raise ScenarioError(f"{what} is not valid TOML: {short(str(e), 200)}") from None
+    except RecursionError:
+        raise ScenarioError(f"{what} is not valid TOML: nested too deeply") from None
 
 
 def describe_schema(section: str | None = None) -> str:

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from robomould.master.cli.main import build_parser, main
-from robomould.scenario.schema import Scenario
+from robomould.scenario.schema import Scenario, ScenarioError
 
 
 def _one_line_error(capsys, rc, *words):
@@ -98,7 +98,9 @@ def test_drum_and_calibrate_set_reaches_the_powder():
         assert cell.diameter_m == pytest.approx(0.05)
     args = build_parser().parse_args(["drum", "--set", "powder.rolling_friction=0.1", "--set",
                                       "powder.rolling_model=off"])
-    assert study_inputs(args)[0].powder.rolling_model == "off"  # an explicit model is kept
+    # an explicit model is kept, so the coefficient has no effect: refused, naming the switch (issue 17 part 5)
+    with pytest.raises(ScenarioError, match="powder.rolling_model"):
+        study_inputs(args)
 
 
 # ------------------------------------------------------------------ good use, through main()
