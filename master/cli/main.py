@@ -58,11 +58,40 @@ def main(argv: list[str] | None = None) -> int:
     try:
         return int(args._run(args) or 0)
     except (ScenarioError, UserError, RobotInputError, DemInputError) as e:
-        print(f"robomould {args.command}: error: {e}", file=sys.stderr)
-        return 2
+        return _fail(args.command, str(e))
+    except IsADirectoryError as e:
+        return _fail(args.command, f"{_name(e)} is a folder; give a file path")
+    except NotADirectoryError as e:
+        return _fail(args.command, f"{_name(e)}: a part of the path is a file, not a folder; give a folder path")
+    except PermissionError as e:
+        return _fail(args.command, f"{_name(e)}: permission denied; choose a path you may read or write (e.g. "
+                                   "another --out)")
+    except FileNotFoundError as e:
+        return _fail(args.command, f"{_name(e)} does not exist; check the path")
+    except OSError as e:  # disk full, read-only file system, ...
+        return _fail(args.command, f"{_name(e)}: {e.strerror or type(e).__name__}; check the path and the disk")
+    except UnicodeDecodeError as e:
+        return _fail(args.command, f"an input file is not UTF-8 text ({e.reason} at byte {e.start}); save it as UTF-8")
     except KeyboardInterrupt:
         print(f"robomould {args.command}: interrupted; results written so far are kept", file=sys.stderr)
         return 130
+
+
+MAX_MESSAGE = 1000  # characters of an error line: a message quoting a huge value stays readable
+
+
+def _fail(command: str, message: str) -> int:
+    """Print one line ``robomould CMD: error: MESSAGE`` (newlines folded, cut to MAX_MESSAGE); status 2."""
+    line = " ".join(message.split())
+    if len(line) > MAX_MESSAGE:
+        line = line[:MAX_MESSAGE] + f"... ({len(line)} characters)"
+    print(f"robomould {command}: error: {line}", file=sys.stderr)
+    return 2
+
+
+def _name(e: OSError) -> str:
+    name = e.filename if e.filename is not None else "a path"
+    return repr(str(name)[:200])
 
 
 if __name__ == "__main__":

@@ -11,9 +11,9 @@ import argparse
 from typing import Any, Sequence
 
 from robomould.scenario.errors import UserError
-from robomould.scenario.schema import SCHEMA, ScenarioError, parse_value
+from robomould.scenario.schema import SCHEMA, ScenarioError, parse_value, short
 
-__all__ = ["add_set_argument", "add_vary_argument", "parse_sets", "parse_varies"]
+__all__ = ["add_set_argument", "add_vary_argument", "parse_sets", "parse_varies", "check_values", "check_out_dir"]
 
 SET_EXAMPLE = "motion.rocking_angle_deg=70"
 
@@ -68,3 +68,46 @@ def parse_varies(items: Sequence[str]) -> list[tuple[str, list]]:
     """``--vary KEY=V1,V2,...`` items -> [(key, validated values)], in the given order."""
     from robomould.master.studies.sweep import parse_vary
     return [parse_vary(it) for it in items or []]
+
+
+def check_values(flag: str, values: Sequence[float], key: str | None = None, *, lo: float | None = None,
+                 hi: float | None = None, lo_open: bool = False, unit: str = "") -> list[float]:
+    """Every value of a list-valued option, checked before any work: each against the scenario
+    key ``key``'s field (its range and unit), or the bounds given; a bad one is a UserError naming
+    the option, the value's position and the allowed range."""
+    from robomould.scenario.schema import Field
+    f = SCHEMA[key.partition(".")[0]][key.partition(".")[2]] if key else Field(0.0, "float", unit, "", lo=lo, hi=hi,
+                                                                                lo_open=lo_open)
+    if not values:
+        raise UserError(f"{flag}: no value given")
+    out = []
+    for i, v in enumerate(values):
+        try:
+            out.append(f.validate(key or flag, v))
+        except ScenarioError:
+            raise UserError(f"{flag}: value {i + 1} = {short(v)} {f.unit}: allowed {f.range_text()}"
+                            + (f" (as {key})" if key else "")) from None
+    return out
+
+
+def check_out_dir(path: str, flag: str = "--out") -> "Path":
+    """An output folder, checked before any work and without creating anything: not empty, not an
+    existing file, and (the folder or its nearest existing parent) writable."""
+    import os
+    from pathlib import Path
+    if path is None or not str(path).strip():
+        raise UserError(f"{flag} {short(path)}: empty; give an output folder (e.g. {flag} runs/mine)")
+    p = Path(path)
+    if p.exists() and not p.is_dir():
+        raise UserError(f"{flag} {short(str(p))}: exists and is a file, not a folder; give a folder")
+    q = p
+    while not q.exists():
+        if q.parent == q:
+            break
+        q = q.parent
+    if q.exists() and not q.is_dir():
+        raise UserError(f"{flag} {short(str(p))}: {short(str(q))} is a file, so the folder cannot be created there")
+    if q.exists() and not os.access(q, os.W_OK | os.X_OK):
+        raise UserError(f"{flag} {short(str(p))}: folder {short(str(q))} is not writable; choose a folder you can "
+                        "write to")
+    return p

@@ -10,6 +10,8 @@ from pathlib import Path
 import numpy as np
 
 from robomould.master.cli.options import add_set_argument, parse_sets
+from robomould.scenario.schema import parse_value
+from robomould.scenario.ticks import exact_ticks
 from robomould.scenario.errors import UserError
 
 HELP = "run the robot alone over the motion (zero or a given constant wrench); writes DIR/results.h5"
@@ -30,10 +32,17 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="constant external wrench on the mould: force [N] and torque about M's origin [N m], "
                         "world axes")
     add_set_argument(p)
-    p.add_argument("--output-interval-s", type=float, default=None,
-                   help="sampling interval of the results [s] (default: cosim.output_interval_s)")
-    p.add_argument("--end-time-s", type=float, default=None,
-                   help="end time [s] (default: cosim.end_time_s; 'auto' = motion.periods periods)")
+    p.add_argument("--output-interval-s", default=None,
+                   help="sampling interval of the results [s], as cosim.output_interval_s (default: its value)")
+    p.add_argument("--end-time-s", default=None,
+                   help="end time [s] or 'auto' (motion.periods periods), as cosim.end_time_s (default: its value)")
+
+
+# Largest constant wrench accepted (N, N m): far beyond any load a robot wrist carries (the
+# R-2000iA/165F is rated 165 kg, 1.6 kN); a larger one is a unit mistake, and the servo
+# integration would overflow on it.
+MAX_FORCE_N = 1e6
+MAX_TORQUE_NM = 1e6
 
 
 def run(args) -> int:
@@ -41,26 +50,36 @@ def run(args) -> int:
     from robomould.scenario.build import make_robot
     from robomould.scenario.schema import Scenario
 
-    sc = Scenario.load(args.scenario, parse_sets(args.set))
+    from robomould.master.cli.options import check_out_dir
+    from robomould.scenario.schema import ScenarioError
+    out = check_out_dir(args.out)
+    wrench = np.asarray(args.wrench, dtype=float)
+    for i, (name, lim, unit) in enumerate((("FX", MAX_FORCE_N, "N"), ("FY", MAX_FORCE_N, "N"), ("FZ", MAX_FORCE_N, "N"),
+                                           ("TX", MAX_TORQUE_NM, "N m"), ("TY", MAX_TORQUE_NM, "N m"),
+                                           ("TZ", MAX_TORQUE_NM, "N m"))):
+        if not abs(wrench[i]) <= lim:
+            raise UserError(f"--wrench {name} = {wrench[i]:g} {unit}: allowed [-{lim:g}, {lim:g}] {unit}, beyond "
+                            "any load a robot wrist carries (a unit mistake?)")
+    sets = parse_sets(args.set)
+    for opt, key in ((args.output_interval_s, "cosim.output_interval_s"), (args.end_time_s, "cosim.end_time_s")):
+        if opt is not None:  # the option is the scenario key, checked by its field
+            try:
+                sets[key] = parse_value(key, opt)
+            except ScenarioError as e:
+                raise UserError(f"--{key.split('.')[1].replace('_', '-')}: {e}") from None
+    sc = Scenario.load(args.scenario, sets)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         sim = make_robot(sc)
     for w in caught:
         print(f"robomould robot: warning: {w.message}", file=sys.stderr)
-    dt = args.output_interval_s if args.output_interval_s is not None else sc.cosim.output_interval_s
-    end = args.end_time_s if args.end_time_s is not None else sc.end_time_s()
-    if not (dt > 0 and math.isfinite(dt)):
-        raise UserError(f"--output-interval-s = {dt!r}: must be > 0")
-    if not (end > 0 and math.isfinite(end)):
-        raise UserError(f"--end-time-s = {end!r}: must be > 0")
+    dt = sc.cosim.output_interval_s
+    end = sc.end_time_s()
     # integer ticks of 1 ns: t_k = k * dt exactly, the last step lands on the end time
     tick = 1e-9
-    dt_ticks = max(1, round(dt / tick))
-    end_ticks = round(end / tick)
+    dt_ticks = exact_ticks(dt, "cosim.output_interval_s")
+    end_ticks = round(end / tick)  # 'auto' is derived from the motion: the nearest tick
     n_steps = -(-end_ticks // dt_ticks)
-    wrench = np.asarray(args.wrench, dtype=float)
-    out = Path(args.out)
-    out.mkdir(parents=True, exist_ok=True)
     path = out / "results.h5"
     names = ["robot/q", "robot/qd", "robot/qdd", "robot/tau", "robot/q_ref", "robot/interface_work",
              "mould/position", "mould/quaternion", "mould/twist", "mould/acceleration", "powder/wrench"]
@@ -83,11 +102,17 @@ def run(args) -> int:
         sim.reset(0.0)
         sim.set_wrench(wrench)
         record(0.0)
-        for k in range(n_steps):
-            t0 = k * dt_ticks * tick
-            t1 = min((k + 1) * dt_ticks, end_ticks) * tick
-            sim.do_step(t0, t1 - t0, wrench)
-            record(t1)
+        t1 = 0.0
+        try:
+            with np.errstate(over="raise", invalid="raise"):
+                for k in range(n_steps):
+                    t0 = k * dt_ticks * tick
+                    t1 = min((k + 1) * dt_ticks, end_ticks) * tick
+                    sim.do_step(t0, t1 - t0, wrench)
+                    record(t1)
+        except FloatingPointError as e:
+            raise UserError(f"the robot simulation diverged near t = {t1:g} s ({e}); check --wrench and the "
+                            f"mould's mass and size; {path} holds the samples before it") from None
         wr.set_attr("samples", wr.n)
     print(f"robomould robot: {n_steps} steps to t = {end:g} s -> {path}")
     print("  joint   peak |tau| [N m]   limit [N m]   use    peak |qd| [deg/s]  limit   max |q - q_ref| [deg]")

@@ -25,9 +25,21 @@ def add_arguments(p) -> None:
 
 
 def run(args) -> int:
+    from robomould.master.cli.options import check_out_dir
     from robomould.master.job.run import run_scenario
     from robomould.scenario.schema import Scenario
+    out = check_out_dir(args.out)
     sc = Scenario.load(args.scenario, parse_sets(args.set))
-    out = run_scenario(sc, Path(args.out), resume=args.resume, progress=not args.quiet, one_way=args.one_way)
-    print(f"results in {out}: results.h5, thickness.csv, ring.csv, *.png")
+    out = run_scenario(sc, out, resume=args.resume, progress=not args.quiet, one_way=args.one_way)
+    print(f"results in {out}: {written_files(Path(out))}")
     return 0
+
+
+def written_files(out: Path) -> str:
+    """The result files the run left in ``out`` (thickness.csv and ring.csv only when the powder
+    reached the measured zone and the mould is the liner), for the success line."""
+    names = [n for n in ("results.h5", "thickness.csv", "ring.csv") if (out / n).is_file()]
+    if any(out.glob("*.png")):
+        names.append("*.png")
+    missing = [n for n in ("thickness.csv", "ring.csv") if not (out / n).is_file()]
+    return ", ".join(names) + (f" (no {' or '.join(missing)}: see the warning above)" if missing else "")

@@ -22,13 +22,19 @@ def run(args) -> int:
     from robomould.scenario.schema import Scenario
     from robomould.robot.urdf import urdf_text
 
+    from robomould.scenario.errors import UserError
+    path = Path(args.file)
+    if not args.file.strip():
+        raise UserError("FILE '': empty; give the URDF file to write, e.g. robot.urdf")
+    if path.is_dir():
+        raise UserError(f"FILE {str(path)[:200]!r} is a folder; give the URDF file to write, e.g. "
+                        f"{str(path / 'robot.urdf')!r}")
     sc = Scenario.load(args.scenario)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")
         model = make_model(sc)
     for w in caught:
         print(f"robomould export-urdf: warning: {w.message}", file=sys.stderr)
-    path = Path(args.file)
     if path.parent and not path.parent.exists():
         path.parent.mkdir(parents=True, exist_ok=True)
     path.write_text(urdf_text(model))
