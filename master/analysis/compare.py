@@ -141,6 +141,16 @@ def to_mould_angle(angle_deg, offset_deg: float = 0.0, mirror: bool = False) -> 
     return np.mod(offset_deg + (-a if mirror else a), 360.0)
 
 
+def _flat(rel: np.ndarray) -> bool:
+    """No spread: every relative thickness equal to round-off (or not finite at all)."""
+    return not (np.all(np.isfinite(rel)) and float(np.ptp(rel)) > 1e-9)
+
+
+def _f(x, spec: str) -> str:
+    """``x`` formatted by ``spec``, or 'undefined' for None (no spread)."""
+    return "undefined" if x is None else format(x, spec)
+
+
 def _corr(a: np.ndarray, b: np.ndarray) -> float:
     a = a - a.mean()
     b = b - b.mean()
@@ -154,26 +164,29 @@ def _circ_dist(a: float, b: float) -> float:
 
 @dataclass(frozen=True)
 class Comparison:
+    """Metrics of one comparison; None = undefined (the measured or simulated thickness has no spread:
+    no correlation, no thick or thin zone)."""
+
     angle_offset_deg: float
     mirror: bool
     n_points: int
     rms_diff: float
     max_abs_diff: float
-    correlation: float
-    measured_thick_side_deg: float
-    simulated_thick_side_deg: float
-    measured_thickest_deg: float
-    measured_thinnest_deg: float
-    simulated_thickest_deg: float
-    simulated_thinnest_deg: float
+    correlation: float | None
+    measured_thick_side_deg: float | None
+    simulated_thick_side_deg: float | None
+    measured_thickest_deg: float | None
+    measured_thinnest_deg: float | None
+    simulated_thickest_deg: float | None
+    simulated_thinnest_deg: float | None
     measured_contrast: float
     simulated_contrast: float
-    side_offset_deg: float
-    swapped: bool
-    best_offset_deg: float
-    best_mirror: bool
-    best_correlation: float
-    best_correlation_other_mirror: float
+    side_offset_deg: float | None
+    swapped: bool | None
+    best_offset_deg: float | None
+    best_mirror: bool | None
+    best_correlation: float | None
+    best_correlation_other_mirror: float | None
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -212,18 +225,24 @@ def compare(sim: SimulatedRun, meas_pts: Points, meas_mm: np.ndarray, angle_offs
     _, sp = circumference_profile(pts_m, sim_rel)
     if pa.size < 3:
         raise UserError(f"measured points cover only {pa.size} distinct angle(s); thick/thin zones need >= 3")
-    zm, zs = profile_zones(pa, mp), profile_zones(pa, sp)
-    side = _circ_dist(zm.side_deg, zs.side_deg)
-    diag = best_alignment(sim, meas_pts, meas_rel)
+    # a thickness with no spread (a constant scan, a run whose wall is uniform) has no correlation
+    # and no thick or thin zone: those are reported undefined (None), the absolute RMS stays
+    flat_m, flat_s = _flat(meas_rel), _flat(sim_rel)
+    zm = None if flat_m else profile_zones(pa, mp)
+    zs = None if flat_s else profile_zones(pa, sp)
+    side = None if (zm is None or zs is None) else _circ_dist(zm.side_deg, zs.side_deg)
+    diag = (dict.fromkeys(("best_offset_deg", "best_mirror", "best_correlation", "best_correlation_other_mirror"))
+            if flat_m or flat_s else best_alignment(sim, meas_pts, meas_rel))
+    z = lambda zone, name: None if zone is None else getattr(zone, name)  # noqa: E731
     cmp_ = Comparison(
         angle_offset_deg=float(angle_offset_deg), mirror=bool(mirror), n_points=len(meas_pts),
         rms_diff=float(np.sqrt(np.mean(diff ** 2))), max_abs_diff=float(np.max(np.abs(diff))),
-        correlation=_corr(meas_rel, sim_rel),
-        measured_thick_side_deg=zm.side_deg, simulated_thick_side_deg=zs.side_deg,
-        measured_thickest_deg=zm.thickest_deg, measured_thinnest_deg=zm.thinnest_deg,
-        simulated_thickest_deg=zs.thickest_deg, simulated_thinnest_deg=zs.thinnest_deg,
-        measured_contrast=zm.contrast, simulated_contrast=zs.contrast,
-        side_offset_deg=side, swapped=bool(side > 90.0), **diag)
+        correlation=None if flat_m or flat_s else _corr(meas_rel, sim_rel),
+        measured_thick_side_deg=z(zm, "side_deg"), simulated_thick_side_deg=z(zs, "side_deg"),
+        measured_thickest_deg=z(zm, "thickest_deg"), measured_thinnest_deg=z(zm, "thinnest_deg"),
+        simulated_thickest_deg=z(zs, "thickest_deg"), simulated_thinnest_deg=z(zs, "thinnest_deg"),
+        measured_contrast=0.0 if zm is None else zm.contrast, simulated_contrast=0.0 if zs is None else zs.contrast,
+        side_offset_deg=side, swapped=None if side is None else bool(side > 90.0), **diag)
     table = {"axial_m": meas_pts.axial_m, "angle_deg": meas_pts.angle_deg, "angle_m_deg": ang_m,
              "measured_rel": meas_rel, "simulated_rel": sim_rel, "difference": diff,
              "profile_angle_m_deg": pa, "profile_measured": mp, "profile_simulated": sp}
@@ -258,14 +277,14 @@ def write_comparison(out_dir: str | Path, cmp_: Comparison, table: dict, title: 
     plots.heatmap(axs[2], pts_m, table["difference"], -d, d, cmap="RdBu_r", title="simulated - measured",
                   label="difference")
     fig.suptitle(title or f"offset {cmp_.angle_offset_deg:g} deg, mirror {cmp_.mirror}: RMS diff "
-                 f"{cmp_.rms_diff:.3f}, correlation {cmp_.correlation:.2f}")
+                 f"{cmp_.rms_diff:.3f}, correlation {_f(cmp_.correlation, '.2f')}")
     files.append(plots.save(fig, out / "compare_heatmaps.png"))
     files.append(plots.profiles_figure(
         [(table["profile_angle_m_deg"], table["profile_measured"], "measured"),
          (table["profile_angle_m_deg"], table["profile_simulated"], "simulated")],
         out / "compare_profiles.png",
-        title=f"circumference (mean over axial); thick side measured {cmp_.measured_thick_side_deg:.0f} deg, "
-              f"simulated {cmp_.simulated_thick_side_deg:.0f} deg" + (" — SWAPPED" if cmp_.swapped else "")))
+        title=f"circumference (mean over axial); thick side measured {_f(cmp_.measured_thick_side_deg, '.0f')} deg, "
+              f"simulated {_f(cmp_.simulated_thick_side_deg, '.0f')} deg" + (" — SWAPPED" if cmp_.swapped else "")))
     return files
 
 
@@ -282,16 +301,21 @@ def compare_run(run_dir: str | Path, measured_csv: str | Path, out_dir: str | Pa
 
 
 def summary_text(c: Comparison) -> str:
+    flat = [w for w, v in (("measured", c.measured_thick_side_deg), ("simulated", c.simulated_thick_side_deg))
+            if v is None]
+    why = f" ({' and '.join(flat)} thickness has no spread)" if flat else ""
+    verdict = ("zones undefined" + why if c.swapped is None else
+               "SWAPPED thick/thin sides" if c.swapped else "zones match")
     lines = [
         f"points compared: {c.n_points}; given angle offset {c.angle_offset_deg:g} deg, mirror {c.mirror}",
         f"RMS difference of relative thickness: {c.rms_diff:.4f} (max {c.max_abs_diff:.4f}); "
-        f"correlation {c.correlation:.3f}",
-        f"thick side: measured {c.measured_thick_side_deg:.1f} deg, simulated {c.simulated_thick_side_deg:.1f} deg "
-        f"({c.side_offset_deg:.1f} deg apart) -> {'SWAPPED thick/thin sides' if c.swapped else 'zones match'}",
-        f"thickest/thinnest: measured {c.measured_thickest_deg:.0f}/{c.measured_thinnest_deg:.0f} deg, "
-        f"simulated {c.simulated_thickest_deg:.0f}/{c.simulated_thinnest_deg:.0f} deg",
-        f"diagnostic (not applied): best offset {c.best_offset_deg:.1f} deg, mirror {c.best_mirror}, "
-        f"correlation {c.best_correlation:.3f} (other sense {c.best_correlation_other_mirror:.3f})",
+        f"correlation {_f(c.correlation, '.3f')}{why if c.correlation is None else ''}",
+        f"thick side: measured {_f(c.measured_thick_side_deg, '.1f')} deg, simulated "
+        f"{_f(c.simulated_thick_side_deg, '.1f')} deg ({_f(c.side_offset_deg, '.1f')} deg apart) -> {verdict}",
+        f"thickest/thinnest: measured {_f(c.measured_thickest_deg, '.0f')}/{_f(c.measured_thinnest_deg, '.0f')} deg, "
+        f"simulated {_f(c.simulated_thickest_deg, '.0f')}/{_f(c.simulated_thinnest_deg, '.0f')} deg",
+        f"diagnostic (not applied): best offset {_f(c.best_offset_deg, '.1f')} deg, mirror {c.best_mirror}, "
+        f"correlation {_f(c.best_correlation, '.3f')} (other sense {_f(c.best_correlation_other_mirror, '.3f')})",
     ]
     return "\n".join(lines)
 

@@ -16,7 +16,7 @@ import numpy as np
 
 from robomould.scenario.errors import UserError
 from robomould.scenario.thickness import Points
-from robomould.master.analysis.tables import number
+from robomould.master.analysis.tables import csv_rows, number
 
 __all__ = ["write_points_csv", "read_points_csv", "Zones", "profile_zones", "circumference_profile",
            "thickness_metrics"]
@@ -48,15 +48,8 @@ def read_points_csv(path: str | Path, column: str, positive: bool | str = True,
     (the cylindrical part), an angle outside ``angle_range`` or a repeated point (angles
     mod 360) is a :class:`UserError` naming the file's line, the column and the value."""
     p = Path(path)
-    if not p.is_file():
-        raise UserError(f"thickness file {str(p)!r} does not exist")
     need = ("axial_m", "angle_deg", column)
-    try:
-        with open(p, newline="") as fh:
-            reader = csv.reader(fh)
-            rows = [(reader.line_num, r) for r in reader if any(c.strip() for c in r)]
-    except (UnicodeDecodeError, csv.Error) as e:
-        raise UserError(f"{p}: not a readable CSV text file ({e})") from None
+    rows = csv_rows(p, "thickness file")
     if not rows:
         raise UserError(f"{p}: empty file; expected a header {','.join(need)}")
     hline, header = rows[0][0], [c.strip() for c in rows[0][1]]

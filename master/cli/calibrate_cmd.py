@@ -48,6 +48,8 @@ def run(args: argparse.Namespace) -> int:
     from robomould.master.cli.options import parse_sets
     from robomould.master.studies.calibrate import calibrate, parse_bounds, parse_fit, read_measured
     from robomould.scenario.errors import UserError
+    from robomould.master.cli.options import check_out_dir
+    check_out_dir(args.out)
     meas = read_measured(args.measured)
     names = parse_fit(args.fit, len(meas.rpm))
     bounds = parse_bounds(args.bounds, names)

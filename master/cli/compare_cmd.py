@@ -25,6 +25,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 
 def run(args: argparse.Namespace) -> int:
     from robomould.master.analysis.compare import compare_run, summary_text
+    from robomould.master.cli.options import check_out_dir
+    if args.out is not None:
+        check_out_dir(args.out)
     cmp_, out = compare_run(args.run_dir, args.measured, args.out, args.angle_offset, args.mirror)
     print(summary_text(cmp_))
     print(f"written to {out}")

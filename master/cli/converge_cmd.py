@@ -1,9 +1,11 @@
 """robomould converge: convergence of a scenario's co-simulation in the coupling interval."""
 from __future__ import annotations
 
+import math
 from pathlib import Path
 
 from robomould.master.cli.options import add_set_argument, parse_sets
+from robomould.master.studies.converge import check_plan
 
 HELP = "convergence study in the coupling interval (table + plot)"
 DESCRIPTION = ("Run the scenario at halving coupling intervals (seconds), sampled at one fixed rate, plus "
@@ -35,18 +37,26 @@ def run(args) -> int:
     from robomould.master.studies.converge import plot, study, write_table
     from robomould.scenario.errors import UserError
     from robomould.scenario.schema import Scenario
+    from robomould.master.cli.options import check_out_dir, check_values
     if args.seeds < 1:
         raise UserError(f"--seeds = {args.seeds}: must be >= 1")
+    # every interval checked (range, whole ticks, halving) before the first run
+    intervals = check_values("--intervals", args.intervals, "cosim.coupling_interval_s")
+    if args.reference is not None:
+        check_values("--reference", [args.reference], "cosim.coupling_interval_s")
+    if not (args.skip_s >= 0 and math.isfinite(args.skip_s)):
+        raise UserError(f"--skip-s = {args.skip_s!r}: allowed [0, inf) s")
+    out = check_out_dir(args.out)
     sc = Scenario.load(args.scenario, parse_sets(args.set))
-    out = Path(args.out)
+    check_plan(sc, intervals, args.reference, args.seeds)
     kw = dict(seeds=args.seeds, reference=args.reference, one_way=not args.no_one_way, skip_s=args.skip_s)
     if args.workers is None and args.scheduler is None:
-        res = study(sc, args.intervals, out, progress=True, **kw)
+        res = study(sc, intervals, out, progress=True, **kw)
     else:
         from robomould.master.studies.runner import Runner
         with Runner(scheduler=args.scheduler, n_workers=args.workers, threads=sc.powder.threads,
                     connect_timeout_s=args.connect_timeout_s) as runner:
-            res = study(sc, args.intervals, out, runner=runner, **kw)
+            res = study(sc, intervals, out, runner=runner, **kw)
     write_table(res, out / "converge.csv")
     plot(res, out / "converge.png")
     for k, d in res.differences().items():

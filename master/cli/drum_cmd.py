@@ -68,10 +68,17 @@ def run(args: argparse.Namespace) -> int:
     from robomould.master.studies.drum import drum_powder, match_froude_rpm, run_study
     from robomould.scenario.provenance import provenance_attrs
     from robomould.scenario.schema import Scenario
+    from robomould.master.cli.options import check_out_dir, check_values
+    from robomould.scenario.errors import UserError
+    check_out_dir(args.out)
+    rpm = [] if args.match_froude else check_values("--rpm", args.rpm, lo=0.0, hi=200.0, lo_open=True, unit="rpm")
+    if len(set(rpm)) != len(rpm):
+        raise UserError(f"--rpm {' '.join(f'{r:g}' for r in rpm)}: a speed is given twice")
+    if args.match_froude and args.n_speeds < 1:
+        raise UserError(f"--n-speeds = {args.n_speeds}: must be >= 1")
     sc, cell, proto = study_inputs(args)
     params = drum_powder(sc, 1e-3 * args.radius_mm)
     extra = {}
-    rpm = list(args.rpm)
     if args.match_froude:
         rpm, mf = match_froude_rpm(Scenario.load(args.match_froude), cell.diameter_m, args.n_speeds)
         extra["match_froude"] = {"scenario": args.match_froude, "mould": mf.__dict__, "rpm": rpm}

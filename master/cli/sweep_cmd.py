@@ -44,6 +44,8 @@ def run(args: argparse.Namespace) -> int:
     from robomould.master.studies.sweep import run_sweep
     if args.workers is not None and args.workers < 1:
         raise UserError(f"--workers = {args.workers}: expected an integer >= 1")
+    from robomould.master.cli.options import check_out_dir
+    check_out_dir(args.out)
     fixed = parse_sets(args.set)
     varies = parse_varies(args.vary)
     if not varies:
@@ -58,6 +60,9 @@ def run(args: argparse.Namespace) -> int:
                     mirror=args.mirror, connect_timeout_s=args.connect_timeout_s)
     n = len(res.outcomes)
     print(f"{n - len(res.failed)} of {n} runs complete; results in {res.csv_path}")
+    for o in res.outcomes:
+        if o.status == "no_thickness":
+            print(f"  no thickness: run {o.spec.index} ({o.spec.label()}): {o.error}")
     for o in res.failed:
         print(f"  failed: run {o.spec.index} ({o.spec.label()}): {o.error}")
     return 1 if res.failed else 0

@@ -187,9 +187,9 @@ class System:
         sample = {}
         for ob in observers:
             if ob.interval is not None:
-                k = exact_ticks(ob.interval, "observer interval")
+                k = exact_ticks(ob.interval, "observer interval (cosim.output_interval_s)")
                 if h_fixed is not None and k % h_fixed:
-                    raise UserError(f"observer interval {ob.interval} s is not a multiple of the coupling "
+                    raise UserError(f"observer interval (cosim.output_interval_s) {ob.interval} s is not a multiple of the coupling "
                                     f"interval {ival.interval} s")
                 sample[id(ob)] = k
         wall0 = _time.perf_counter()

@@ -72,17 +72,17 @@ class Measured:
     source: str = ""
 
 
+# speeds closer than this are one speed (the drum's speed is not set finer): not distinct data
+MIN_SPEED_STEP_RPM = 0.1
+
+
 def read_measured(path) -> Measured:
     """Read ``rpm,daor_deg[,daor_std_deg,cohesive_index]``; every problem is a one-line UserError
     naming the file, row, column and value."""
+    from robomould.master.analysis.tables import csv_rows
     p = Path(path)
-    if not p.is_file():
-        raise UserError(f"measured DAOR file {str(p)!r} does not exist")
-    try:
-        text = p.read_text()
-    except (OSError, UnicodeDecodeError) as e:
-        raise UserError(f"measured DAOR file {p}: cannot be read as text ({e})") from None
-    rows = list(csv.reader([l for l in text.splitlines() if l.strip() and not l.lstrip().startswith("#")]))
+    numbered = csv_rows(p, "measured DAOR file")
+    rows = [r for _, r in numbered]
     if not rows:
         raise UserError(f"measured DAOR file {p}: empty; expected a header row 'rpm,daor_deg' and one row per speed")
     head = [h.strip() for h in rows[0]]
@@ -92,7 +92,10 @@ def read_measured(path) -> Measured:
                         f"{', '.join(repr(h) for h in head)}; expected rpm,daor_deg[,daor_std_deg,cohesive_index]")
     cols = {c: head.index(c) for c in ("rpm", "daor_deg", "daor_std_deg", "cohesive_index") if c in head}
     data: dict[str, list[float]] = {c: [] for c in cols}
-    for n, row in enumerate(rows[1:], start=2):
+    for (n, row) in numbered[1:]:
+        if len(row) > len(head):
+            raise UserError(f"measured DAOR file {p}, line {n}: {len(row)} cells but the header has {len(head)} "
+                            f"({','.join(head)}); remove the extra cells or name their column")
         for c, k in cols.items():
             cell = row[k].strip() if k < len(row) else ""
             v = number(cell, f"measured DAOR file {p}, line {n}: {c} = ")
@@ -109,6 +112,12 @@ def read_measured(path) -> Measured:
     if len(set(rpm.tolist())) != len(rpm):
         dup = sorted({v for v in rpm.tolist() if rpm.tolist().count(v) > 1})
         raise UserError(f"measured DAOR file {p}: speed(s) {dup} rpm given more than once; one row per speed")
+    order = np.sort(rpm)
+    close = np.flatnonzero(np.diff(order) < MIN_SPEED_STEP_RPM)
+    if close.size:
+        a, b = order[close[0]], order[close[0] + 1]
+        raise UserError(f"measured DAOR file {p}: speeds {a:g} and {b:g} rpm are closer than {MIN_SPEED_STEP_RPM:g} "
+                        "rpm, one speed for the drum; one row per distinct speed")
     get = lambda c: np.array(data[c]) if c in data else None  # noqa: E731
     return Measured(rpm, get("daor_deg"), get("daor_std_deg"), get("cohesive_index"), str(p))
 

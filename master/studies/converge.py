@@ -129,6 +129,40 @@ def _one_run(run, scenario_toml: str, run_dir: str, one_way: bool) -> str:
     return run_dir
 
 
+def _plan(scenario: Scenario, intervals: Sequence[float], reference: float | None, seeds: int, one_way: bool,
+          out_dir: Path):
+    """Every run of the study as (folder, scenario, one-way), all scenarios built (so validated)
+    here, before the first run: a bad interval is refused before minutes of work, not after."""
+    intervals = [float(h) for h in intervals]
+    from robomould.scenario.schema import SCHEMA
+    for h in intervals:  # the schema's range first: 0 or a negative interval, named
+        SCHEMA["cosim"]["coupling_interval_s"].validate("converge interval (cosim.coupling_interval_s)", h)
+    intervals = sorted(intervals, reverse=True)
+    if len(set(intervals)) != len(intervals):
+        raise UserError(f"converge intervals {intervals}: an interval is given twice")
+    if len(intervals) < 3:
+        raise UserError(f"converge: {len(intervals)} intervals given; at least 3 are needed for an order")
+    sample = sampling_interval(intervals)
+    reference = scenario.cosim.coupling_interval_s if reference is None else reference
+    if reference not in intervals:
+        raise UserError(f"converge: reference interval {reference} s is not among the intervals {intervals}")
+    base = scenario.with_values({"cosim.output_interval_s": sample}, explicit=False)
+    # (folder, scenario, one-way) of every run: the intervals, the other seeds, the one-way run
+    jobs = [(out_dir / f"interval_{h * 1e3:g}ms", base.with_values({"cosim.coupling_interval_s": h}), False)
+            for h in intervals]
+    jobs += [(out_dir / f"seed_{s}", base.with_values({"cosim.coupling_interval_s": reference,
+                                                       "powder.seed": scenario.powder.seed + s}), False)
+             for s in range(1, seeds)]
+    if one_way:
+        jobs.append((out_dir / "one_way", base.with_values({"cosim.coupling_interval_s": reference}), True))
+    return jobs, intervals, reference
+
+
+def check_plan(scenario: Scenario, intervals: Sequence[float], reference: float | None = None, seeds: int = 2) -> None:
+    """Refuse a study whose intervals, reference or seeds are invalid, without running anything."""
+    _plan(scenario, intervals, reference, seeds, True, Path("."))
+
+
 def study(scenario: Scenario, intervals: Sequence[float], out_dir: Path, *, seeds: int = 2,
           reference: float | None = None, one_way: bool = True, skip_s: float = 0.0,
           run: Callable | None = None, progress: bool = False, runner=None) -> ConvergenceStudy:
@@ -144,22 +178,7 @@ def study(scenario: Scenario, intervals: Sequence[float], out_dir: Path, *, seed
         if runner is not None:
             ensure_fmus(out_dir / "fmus")  # once, here: workers building them side by side would race
         run = functools.partial(run_scenario, fmu_dir=out_dir / "fmus")
-    intervals = sorted((float(h) for h in intervals), reverse=True)
-    if len(intervals) < 3:
-        raise UserError(f"converge: {len(intervals)} intervals given; at least 3 are needed for an order")
-    sample = sampling_interval(intervals)
-    reference = scenario.cosim.coupling_interval_s if reference is None else reference
-    if reference not in intervals:
-        raise UserError(f"converge: reference interval {reference} s is not among the intervals {intervals}")
-    base = scenario.with_values({"cosim.output_interval_s": sample})
-    # (folder, scenario, one-way) of every run: the intervals, the other seeds, the one-way run
-    jobs = [(out_dir / f"interval_{h * 1e3:g}ms", base.with_values({"cosim.coupling_interval_s": h}), False)
-            for h in intervals]
-    jobs += [(out_dir / f"seed_{s}", base.with_values({"cosim.coupling_interval_s": reference,
-                                                       "powder.seed": scenario.powder.seed + s}), False)
-             for s in range(1, seeds)]
-    if one_way:
-        jobs.append((out_dir / "one_way", base.with_values({"cosim.coupling_interval_s": reference}), True))
+    jobs, intervals, reference = _plan(scenario, intervals, reference, seeds, one_way, out_dir)
     if runner is None:
         for d, sc, ow in jobs:
             run(sc, d, progress=progress, **({"one_way": True} if ow else {}))

@@ -188,6 +188,18 @@ def run_thickness_metrics(run_dir: str | Path) -> dict[str, float]:
     return thickness_metrics(g, rp, r)
 
 
+# metrics key of a finished run that has no thickness tables: its value says why (status
+# "no_thickness" in sweep.csv, recorded as a result and not retried)
+NOTE = "note"
+
+
+def no_thickness_note(sc: Scenario) -> str:
+    if sc.mould.geometry != "liner":
+        return "no thickness tables: the measurement grid is defined on the built-in liner only (mould.geometry = 'mesh')"
+    return ("no thickness tables: in this run the powder never touched the measured zone (the liner's cylindrical "
+            "part); a longer run (cosim.end_time_s, motion.periods) or more powder reaches it")
+
+
 def complete_run(run_fn, scenario_toml: str, run_dir: str, key: str) -> dict:
     """One sweep run into ``run_dir``: call the run function, compute the metrics and write
     ``done.json`` last (it marks the run complete).  Returns the metrics; raises on failure."""
@@ -209,7 +221,11 @@ def complete_run(run_fn, scenario_toml: str, run_dir: str, key: str) -> dict:
     if "resume" in params and (d / RUN_CHECKPOINT).is_file():
         kwargs["resume"] = True
     fn(sc, d, **kwargs)
-    metrics = run_thickness_metrics(d)
+    if (d / "results.h5").is_file() and not (d / "thickness.csv").is_file():
+        # the run finished but left no thickness tables: a result of the setting, not a crash
+        metrics = {NOTE: no_thickness_note(sc)}
+    else:
+        metrics = run_thickness_metrics(d)
     from robomould.scenario.provenance import robomould_version
     _write_json(d / "done.json", {"key": key, "robomould_version": robomould_version(), "metrics": metrics,
                                   "wall_s": time.perf_counter() - t0, "host": platform.node(), "pid": os.getpid(),
@@ -299,7 +315,7 @@ def load_measured_dir(folder: str | Path, specs: Sequence[RunSpec], base: Scenar
 @dataclass
 class RunOutcome:
     spec: RunSpec
-    status: str = "pending"  # done | skipped | failed | pending
+    status: str = "pending"  # done | skipped | failed | pending | no_thickness (finished, no tables: error says why)
     metrics: dict = field(default_factory=dict)
     error: str = ""
     attempts: int = 0
@@ -358,7 +374,7 @@ def _row(o: RunOutcome, keys: list[str], metric_cols: list[str], out_dir: Path) 
         r[k] = _fmt(o.spec.params.get(k, ""))
     for m in metric_cols:
         v = o.metrics.get(m, "")
-        r[m] = f"{v:.6g}" if isinstance(v, float) else v
+        r[m] = f"{v:.6g}" if isinstance(v, float) else ("undefined" if v is None else v)
     r.update({"attempts": o.attempts, "wall_s": f"{o.wall_s:.3f}" if math.isfinite(o.wall_s) else "",
               "host": o.host, "run_dir": str(Path("runs") / o.spec.dir_name), "error": o.error})
     return r
@@ -415,6 +431,8 @@ def run_sweep(base: Scenario, sets: Sequence[tuple[str, list]], out_dir: str | P
                 info = json.loads(done.read_text())
                 if info.get("key") == o.spec.key and info.get("robomould_version") == version:
                     o.status, o.metrics = "skipped", dict(info["metrics"])
+                    if NOTE in o.metrics:
+                        o.status, o.error = "no_thickness", str(o.metrics.pop(NOTE))
                     o.wall_s, o.host = float(info.get("wall_s", math.nan)), str(info.get("host", ""))
                     continue
             except (ValueError, KeyError):
@@ -466,8 +484,11 @@ def run_sweep(base: Scenario, sets: Sequence[tuple[str, list]], out_dir: str | P
                     if res.get("ok"):
                         o.status, o.metrics, o.wall_s, o.host, o.error = "done", res["value"], res["wall_s"], \
                             res["host"], ""
-                        add_compare(o)
                         note = ""
+                        if NOTE in o.metrics:
+                            o.status, o.error = "no_thickness", str(o.metrics.pop(NOTE))
+                            note = f"run {o.spec.index} ({o.spec.label()}): {o.error}"
+                        add_compare(o)
                     else:
                         o.error = res["error"]
                         if o.attempts <= retries:
