@@ -119,10 +119,11 @@ def check_size(mesh: trimesh.Trimesh, name: str, max_extent_m: float, min_extent
     if min_extent_m <= ext <= max_extent_m:
         return
     hint = ""
-    for unit, f in _LENGTH_UNITS:
-        if min_extent_m <= ext * f <= max_extent_m:
-            hint = f"; the file is likely in {unit} (x {f:g} gives {ext * f:.3g} m): convert it to metres"
-            break
+    fits = [(abs(np.log10(ext * f)), unit, f) for unit, f in _LENGTH_UNITS
+            if ext > 0 and min_extent_m <= ext * f <= max_extent_m]
+    if fits:  # the unit giving a size nearest 1 m, a typical container
+        _, unit, f = min(fits)
+        hint = f"; the file is likely in {unit} (x {f:g} gives {ext * f:.3g} m): convert it to metres"
     raise DemInputError(f"{name}: largest extent {ext:.4g} m lies outside the plausible [{min_extent_m:g}, "
                         f"{max_extent_m:g}] m (coordinates must be in metres){hint}")
 

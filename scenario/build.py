@@ -122,3 +122,15 @@ def make_dem(scenario) -> DemSim:
     sim = DemSim(params, [MeshWall(mould_mesh(scenario), mu=scenario.powder.mu_pw, name="mould")])
     sim.seed = scenario.powder.seed
     return sim
+
+
+def preflight(scenario: Scenario) -> None:
+    """Build the cheap parts of the scenario's engines (mould mesh and payload, robot model and
+    motion, DEM material) so an implausible or inconsistent scenario is refused before any FMU is
+    built or any step is taken; raises ScenarioError / RobotInputError / DemInputError naming it."""
+    import warnings
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")  # the run itself reports the payload warnings
+        make_model(scenario, warn=False)
+    make_motion(scenario)
+    dem_params(scenario)

@@ -274,6 +274,8 @@ def parse_value(key: str, text: str) -> Any:
         value = text  # bare word: a string option
     except RecursionError:
         raise ScenarioError(f"{key} = {short(text)}: nested too deeply") from None
+    except ValueError as e:  # e.g. an integer of more digits than Python converts
+        raise ScenarioError(f"{key} = {short(text)}: not a valid value ({short(str(e), 80)})") from None
     return field.validate(key, value)
 
 
@@ -512,6 +514,8 @@ def _parse_toml(raw: bytes | str, what: str) -> dict:
         raise ScenarioError(f"{what} is not valid TOML: {short(str(e), 200)}") from None
     except RecursionError:
         raise ScenarioError(f"{what} is not valid TOML: nested too deeply") from None
+    except ValueError as e:  # e.g. an integer of more digits than Python converts
+        raise ScenarioError(f"{what}: a value cannot be read ({short(str(e), 80)})") from None
 
 
 def describe_schema(section: str | None = None) -> str:

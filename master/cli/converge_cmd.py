@@ -49,6 +49,8 @@ def run(args) -> int:
     out = check_out_dir(args.out)
     sc = Scenario.load(args.scenario, parse_sets(args.set))
     check_plan(sc, intervals, args.reference, args.seeds)
+    from robomould.scenario.build import preflight
+    preflight(sc)
     kw = dict(seeds=args.seeds, reference=args.reference, one_way=not args.no_one_way, skip_s=args.skip_s)
     if args.workers is None and args.scheduler is None:
         res = study(sc, intervals, out, progress=True, **kw)

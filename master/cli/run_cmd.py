@@ -27,9 +27,11 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     from robomould.master.cli.options import check_out_dir
     from robomould.master.job.run import run_scenario
+    from robomould.scenario.build import preflight
     from robomould.scenario.schema import Scenario
     out = check_out_dir(args.out)
     sc = Scenario.load(args.scenario, parse_sets(args.set))
+    preflight(sc)
     out = run_scenario(sc, out, resume=args.resume, progress=not args.quiet, one_way=args.one_way)
     print(f"results in {out}: {written_files(Path(out))}")
     return 0

@@ -29,6 +29,10 @@ def run(args) -> int:
     if path.is_dir():
         raise UserError(f"FILE {str(path)[:200]!r} is a folder; give the URDF file to write, e.g. "
                         f"{str(path / 'robot.urdf')!r}")
+    for q in path.parents:
+        if q.exists() and not q.is_dir():
+            raise UserError(f"FILE {str(path)[:200]!r}: {str(q)[:200]!r} is a file, so the URDF cannot be written "
+                            "inside it; give a path in a folder")
     sc = Scenario.load(args.scenario)
     with warnings.catch_warnings(record=True) as caught:
         warnings.simplefilter("always")

@@ -408,6 +408,9 @@ def run_sweep(base: Scenario, sets: Sequence[tuple[str, list]], out_dir: str | P
     ``distributed.Client`` to use instead of ``scheduler`` / a LocalCluster."""
     out = Path(out_dir)
     specs = plan_sweep(base, sets, seeds)
+    from robomould.scenario.build import preflight
+    for sp in specs:  # every point's engines refuse a bad value now, not after the first runs
+        preflight(Scenario.from_toml_text(sp.scenario_toml, f"sweep run {sp.index}"))
     seeded = seeds is not None
     measured = (load_measured_dir(measured_dir, specs, base, seeded, angle_offset_deg, mirror)
                 if measured_dir is not None else None)
