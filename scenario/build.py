@@ -134,3 +134,9 @@ def preflight(scenario: Scenario) -> None:
         make_model(scenario, warn=False)
     make_motion(scenario)
     dem_params(scenario)
+    from robomould.scenario.ticks import exact_ticks
+    c = scenario.cosim
+    if not c.adaptive and exact_ticks(c.output_interval_s) % exact_ticks(c.coupling_interval_s):
+        raise ScenarioError(f"cosim.output_interval_s = {c.output_interval_s!r} s is not a whole multiple of "
+                            f"cosim.coupling_interval_s = {c.coupling_interval_s!r} s (the main job samples its "
+                            "results at communication points)")

@@ -404,14 +404,10 @@ class Scenario:
         from robomould.scenario.errors import UserError
         from robomould.scenario.ticks import exact_ticks
         try:  # intervals the master counts in whole 1 ns ticks
-            ticks = {k: exact_ticks(c[k], f"cosim.{k}") for k in ("coupling_interval_s", "output_interval_s",
-                                                                  "min_interval_s", "max_interval_s")}
+            for k in ("coupling_interval_s", "output_interval_s", "min_interval_s", "max_interval_s"):
+                exact_ticks(c[k], f"cosim.{k}")
         except UserError as e:
             raise ScenarioError(str(e)) from None
-        if not c["adaptive"] and ticks["output_interval_s"] % ticks["coupling_interval_s"]:
-            raise ScenarioError(f"cosim.output_interval_s = {c['output_interval_s']!r} s is not a whole multiple of "
-                                f"cosim.coupling_interval_s = {c['coupling_interval_s']!r} s (results are sampled at "
-                                "communication points)")
         if (c["adaptive"] and "cosim.coupling_interval_s" in self.explicit
                 and not c["min_interval_s"] <= c["coupling_interval_s"] <= c["max_interval_s"]):
             raise ScenarioError(f"cosim.coupling_interval_s = {c['coupling_interval_s']!r} s (the adaptive scheme's "

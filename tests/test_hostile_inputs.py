@@ -93,7 +93,6 @@ def no_work(monkeypatch):
     monkeypatch.setattr("robomould.master.job.run.ensure_fmus", work)
     monkeypatch.setattr("robomould.master.studies.drum.run_study", work)
     monkeypatch.setattr("robomould.master.studies.calibrate.calibrate", work)
-    monkeypatch.setattr("robomould.master.studies.runner.Runner", work)
 
 
 def refused(folder: Path, capsys, argv: list[str], words: list[str]) -> str:
@@ -179,7 +178,7 @@ SILENT = [
     (["run", "--out", "{d}/o", "--set", "cosim.adaptive=true", "--set", "cosim.coupling_interval_s=1e-5"],
      ["cosim.coupling_interval_s", "outside"]),
     (["robot", "--out", "{d}/o", "--output-interval-s", "1e-12"], ["cosim.output_interval_s", "1e-12"]),
-    (["robot", "--out", "{d}/o", "--output-interval-s", "1.5e-6"], ["cosim.output_interval_s"]),
+    (["robot", "--out", "{d}/o", "--output-interval-s", "1.0000005e-3"], ["cosim.output_interval_s", "ticks"]),
     (["run", "--out", ""], ["--out", "empty"]),
     (["robot", "--out", " "], ["--out", "empty"]),
     (["sweep", "--out", "", "--vary", "motion.periods=1,2"], ["--out", "empty"]),
@@ -314,6 +313,13 @@ UNCLEAR = [
     (["run", "--out", "{d}/o", "--set", "cosim.coupling_interval_s=0.003"],
      ["cosim.output_interval_s", "cosim.coupling_interval_s"]),
 ]
+
+
+def test_argparse_does_not_echo_a_huge_value(capsys):
+    with pytest.raises(SystemExit) as e:
+        main(["converge", "--intervals", "0.004", "x" * 1_000_000])
+    err = capsys.readouterr().err
+    assert e.value.code == 2 and "--intervals" in err and len(err) < 2000
 
 
 @pytest.mark.parametrize("argv, words", UNCLEAR)

@@ -31,15 +31,26 @@ COMMANDS: dict[str, str] = {
 }
 
 
+class _Parser(argparse.ArgumentParser):
+    """argparse with its error line cut like ours: a huge bad option value is not echoed in full."""
+
+    def error(self, message):
+        line = " ".join(str(message).split())
+        if len(line) > MAX_MESSAGE:
+            line = line[:MAX_MESSAGE] + f"... ({len(line)} characters)"
+        self.print_usage(sys.stderr)
+        self.exit(2, f"{self.prog}: error: {line}\n")
+
+
 def build_parser() -> argparse.ArgumentParser:
-    parser = argparse.ArgumentParser(
+    parser = _Parser(
         prog="robomould",
         description="FMI co-simulation of robotic rotational moulding (robot multibody model + DEM powder). "
                     "Units: SI unless the option name says otherwise (_deg, _rpm, _mm).",
     )
     from robomould.scenario.provenance import robomould_version
     parser.add_argument("--version", action="version", version=f"robomould {robomould_version()}")
-    sub = parser.add_subparsers(dest="command", metavar="COMMAND")
+    sub = parser.add_subparsers(dest="command", metavar="COMMAND", parser_class=_Parser)
     for name, modname in COMMANDS.items():
         mod = importlib.import_module(f"robomould.master.cli.{modname}")
         p = sub.add_parser(name, help=mod.HELP, description=getattr(mod, "DESCRIPTION", mod.HELP),
