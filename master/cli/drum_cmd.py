@@ -68,10 +68,13 @@ def run(args: argparse.Namespace) -> int:
     from robomould.master.studies.drum import drum_powder, match_froude_rpm, run_study
     from robomould.scenario.provenance import provenance_attrs
     from robomould.scenario.schema import Scenario
-    from robomould.master.cli.options import check_out_dir, check_values
+    from robomould.master.cli.options import check_out_dir
     from robomould.scenario.errors import UserError
     check_out_dir(args.out)
-    rpm = [] if args.match_froude else check_values("--rpm", args.rpm, lo=0.0, hi=200.0, lo_open=True, unit="rpm")
+    rpm = [] if args.match_froude else [float(r) for r in args.rpm]
+    for i, r in enumerate(rpm):  # every speed before the first simulation (dem.drum's range)
+        if not 0.0 < r <= 200.0:
+            raise UserError(f"--rpm value {i + 1}: rpm = {r!r}: allowed (0, 200]")
     if len(set(rpm)) != len(rpm):
         raise UserError(f"--rpm {' '.join(f'{r:g}' for r in rpm)}: a speed is given twice")
     if args.match_froude and args.n_speeds < 1:
