@@ -385,8 +385,12 @@ class RobomouldSlave(Fmi2Slave):
         key = (causalities, len(self.meta))
         checked = self.__dict__.setdefault("_checked", {}).get(key)
         if checked is None:  # the numeric variables of these causalities, listed once (checked every step)
+            # scenario keys are validated by the schema (fmus/params.declare_params), one rule for
+            # each range: open bounds, lists and "auto" as the scenario has them
+            schema = getattr(self, "schema_parameters", frozenset())
             checked = self._checked[key] = [(name, m) for name, m in self.meta.items()
-                                            if m.causality in causalities and m.kind in ("Real", "Integer")]
+                                            if m.causality in causalities and m.kind in ("Real", "Integer")
+                                            and name not in schema]
         val = self._val
         for name, m in checked:
             v = val[name]

@@ -159,7 +159,10 @@ def fmu_params(fmu: str) -> tuple[FmuParam, ...]:
 
 
 def declare_params(slave, fmu: str) -> None:
-    """Declare the FMU's scenario parameters on a fmus.base.RobomouldSlave."""
+    """Declare the FMU's scenario parameters on a fmus.base.RobomouldSlave.  Their ranges are
+    declared for other tools, but validated once, by the schema (``scenario_from_values`` at
+    initialisation): ``slave.schema_parameters`` names them so the base does not check them again."""
+    slave.schema_parameters = frozenset(p.name for p in fmu_params(fmu))
     for p in fmu_params(fmu):
         if p.kind == "Real":
             slave.real(p.name, causality="parameter", unit=p.unit, description=p.description, start=p.start,
