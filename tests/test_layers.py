@@ -52,3 +52,19 @@ def test_allowed_imports_are_not_flagged(tree_copy):
     _plant(tree_copy, "master/cli/main.py", "from robomould.master.studies import sweep")
     _plant(tree_copy, "dem/walls.py", "from . import geometry")
     assert violations(tree_copy) == before
+
+
+def test_every_package_of_the_tree_is_installed():
+    """A package folder missing from pyproject's explicit list works in an editable install and
+    is absent from a real one (robomould.master.detective was, found by a fresh-clone run)."""
+    import tomllib
+    cfg = tomllib.loads((ROOT / "pyproject.toml").read_text())["tool"]["setuptools"]
+    listed = set(cfg["packages"])
+    mapped = {v: k for k, v in cfg["package-dir"].items()}
+    found = set()
+    for folder, pkg in mapped.items():
+        for init in (ROOT / folder).rglob("__init__.py"):
+            rel = init.parent.relative_to(ROOT / folder).parts
+            found.add(".".join((pkg,) + rel))
+    assert found - listed == set(), f"not in pyproject's packages: {sorted(found - listed)}"
+    assert listed - found == set()
