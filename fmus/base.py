@@ -231,14 +231,19 @@ class RobomouldSlave(Fmi2Slave):
             cached = self._reals = (len(self.vars), {vr: v for vr, v in self.vars.items() if isinstance(v, Real)})
         return cached[1]
 
+    def _check_reference(self, call: str, vr: int, kind: str):
+        """The variable of ``vr``; an unknown reference or one of another type is refused."""
+        v = self.vars.get(vr)
+        if v is None:
+            self._refuse(call, f"unknown value reference {vr}")
+        if type(v).__name__ != kind:
+            self._refuse(call, f"value reference {vr} ({v.name}) is a {type(v).__name__}, not a {kind}")
+        return v
+
     def _bad_reference(self, call: str, vrs, kind: str, exc: Exception) -> None:
         """Refuse a get/set whose value references are unknown or of another type."""
         for vr in vrs:
-            v = self.vars.get(vr)
-            if v is None:
-                self._refuse(call, f"unknown value reference {vr}")
-            if type(v).__name__ != kind:
-                self._refuse(call, f"value reference {vr} ({v.name}) is a {type(v).__name__}, not a {kind}")
+            self._check_reference(call, vr, kind)
         self._refuse(call, f"{type(exc).__name__}: {exc}")
 
     def _readable(self, call: str) -> None:
@@ -279,11 +284,7 @@ class RobomouldSlave(Fmi2Slave):
             v.setter(x)
 
     def _refuse_set(self, call: str, vr: int, kind: str) -> None:
-        v = self.vars.get(vr)
-        if v is None:
-            self._refuse(call, f"unknown value reference {vr}")
-        if type(v).__name__ != kind:
-            self._refuse(call, f"value reference {vr} ({v.name}) is a {type(v).__name__}, not a {kind}")
+        v = self._check_reference(call, vr, kind)
         self._refuse(call, f"{v.name} is a constant: it cannot be set")
 
     def _get_typed(self, call: str, kind: str, vrs):
