@@ -29,7 +29,7 @@ the pool runs out is split at the moment it does.
 from __future__ import annotations
 
 import math
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 from scipy.sparse import coo_matrix, diags
@@ -283,18 +283,15 @@ def _solve(shell: Shell, s: ThermalState, heating: Heating, phi: np.ndarray, dt:
     T_s = s.T - Uc * (s.T - s.T_pool) * delta / p.k
     dep = (phi > 0) & (T_s >= p.tack_K) & (pool > 0)
     q, hl, To = np.asarray(heating.flux(t1), float), np.asarray(heating.loss(t1), float), float(heating.oven(t1))
-    ca = A * (1 - phi) * Ua          # face <-> air [W/K]
-    cp = A * phi * Uc                # face <-> pool [W/K]
-    i, j = shell.edges[:, 0], shell.edges[:, 1]
-    G = shell.conductance
-    diag = A * C / dt + A * (heating.h_out + hl) + ca + cp
-    diag_f = diag + np.bincount(i, G, n) + np.bincount(j, G, n)
-    m = n + 2
     pool_heat_capacity = max(pool, 0.0) * p.c
     has_pool = pool_heat_capacity > 0
-    if not has_pool:  # no powder left: nothing touches the wall (the contact map gives 0 there too)
-        cp = np.zeros(n)
-        diag_f = A * C / dt + A * (heating.h_out + hl) + ca + np.bincount(i, G, n) + np.bincount(j, G, n)
+    ca = A * (1 - phi) * Ua          # face <-> air [W/K]
+    # face <-> pool [W/K]; with no powder left nothing touches the wall (the contact map gives 0 too)
+    cp = A * phi * Uc if has_pool else np.zeros(n)
+    i, j = shell.edges[:, 0], shell.edges[:, 1]
+    G = shell.conductance
+    diag_f = A * C / dt + A * (heating.h_out + hl) + ca + cp + np.bincount(i, G, n) + np.bincount(j, G, n)
+    m = n + 2
     cp_pool = np.where(dep, 0.0, cp)  # depositing faces' contact heat melts powder, not the pool
     r_list = [i, j, np.arange(n), np.full(n, n)]
     c_list = [j, i, np.full(n, n), np.arange(n)]
@@ -315,7 +312,7 @@ def _solve(shell: Shell, s: ThermalState, heating: Heating, phi: np.ndarray, dt:
     T, T_air, T_pool = x[:n], float(x[n]), float(x[n + 1])
     heat_in = dt * float(A @ (q + heating.h_out * np.maximum(To - T, 0.0)))
     heat_out = dt * float(A @ (heating.h_out * np.maximum(T - To, 0.0) + hl * (T - heating.ambient_K)))
-    return T, T_air, T_pool, Uc, dep, cp, heat_in, heat_out
+    return T, T_air, T_pool, Uc, dep, heat_in, heat_out
 
 
 def step(shell: Shell, s: ThermalState, heating: Heating, contact: ContactMap, dt: float,
@@ -326,7 +323,7 @@ def step(shell: Shell, s: ThermalState, heating: Heating, contact: ContactMap, d
     pool = s.pool_kg(shell)
     frac = pool / shell.charge_kg if shell.charge_kg > 0 else 0.0
     phi = contact.at(frac)
-    T, T_air, T_pool, Uc, dep, cp, hin, hout = _solve(shell, s, heating, phi, dt)
+    T, T_air, T_pool, Uc, dep, hin, hout = _solve(shell, s, heating, phi, dt)
     H = p.c * (p.melt_K - T_pool) + p.latent
     dm = np.maximum(np.where(dep, dt * phi * Uc * (T - T_pool) / H, 0.0), 0.0)  # kg/m^2
     total = float(dm @ shell.area)
