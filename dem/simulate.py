@@ -65,7 +65,6 @@ class DemSim:
         for w in self.walls:
             w._sim = self
         nw = len(self.walls)
-        self.wall_wrench_end = np.zeros((nw, 6))
         self.wall_wrench_mean = np.zeros((nw, 6))
         self.wall_work_window = np.zeros(nw)
         self.n_rebuilds = 0
@@ -84,6 +83,15 @@ class DemSim:
 
     def get_state(self) -> DemState:
         return self.state.copy()
+
+    @property
+    def wall_wrench_end(self) -> np.ndarray:
+        """(n_walls, 6) each wall's wrench at the state's force pass (DemState.wall_wrench)."""
+        return self.state.wall_wrench
+
+    @wall_wrench_end.setter
+    def wall_wrench_end(self, value) -> None:
+        self.state.wall_wrench = np.array(value, dtype=np.float64)
 
     # the outputs of the last advance (window means and integrals, end values): not part of
     # DemState, which describes the particles and walls; a caller that restores a state and
@@ -226,9 +234,8 @@ class DemSim:
                    self._g, 0.0, 0.0, st.x_ref, st.wall_pose, st.wall_pose_ref, self._disp2, True)
         reduce_walls(self._wbuf, self._fimp, self._fflag, 0.0, np.zeros(self.n_faces), np.zeros(self.n_faces),
                      self._wrench_step)
-        self.wall_wrench_end = self._wrench_step[:len(self.walls)].copy()
-        self.wall_wrench_mean = self.wall_wrench_end.copy()
-        st.wall_wrench = self.wall_wrench_end.copy()
+        st.wall_wrench = self._wrench_step[:len(self.walls)].copy()
+        self.wall_wrench_mean = st.wall_wrench.copy()
         self.n_contacts = (int(self._ncnt[:, 0].sum()), int(self._ncnt[:, 1].sum()))
         self.kinetic_energy_mean = st.kinetic_energy()
         self.n_contacts_mean = (float(self.n_contacts[0]), float(self.n_contacts[1]))
@@ -306,7 +313,6 @@ class DemSim:
         # velocity Verlet gives the particles the impulse of the force at t_k half before and half
         # after t_k: what the walls received within [t0, t0 + h] is the trapezoid over the force
         # times t0 .. t0 + h, dt (F_0/2 + F_1 + ... + F_N/2), not dt (F_1 + ... + F_N)
-        self.wall_wrench_end = f_end.copy()
         st.wall_wrench = f_end.copy()
         self.wall_wrench_mean = (wsum[:nw] + 0.5 * (f_start - f_end)) / n
         wwork = wwork + 0.5 * dt * (np.einsum("wd,wd->w", f_start, tw_start)
