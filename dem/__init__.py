@@ -1,4 +1,11 @@
-"""Discrete-element powder model: Hertz-Mindlin spheres in triangle-mesh walls (no FMI imports here)."""
+"""Discrete-element powder model: Hertz-Mindlin spheres in triangle-mesh walls (no FMI imports here).
+
+numba's cache of the DEM kernels is keyed on all of dem/'s sources (robomould.jitcache): the kernels
+of kernels.py inline the contact laws of contact.py, and an edit there must recompile them.
+"""
+from robomould.jitcache import install as _install_kernel_cache
+
+_install_kernel_cache(__file__)
 
 
 def _prefer_omp_threads() -> None:

@@ -2,7 +2,8 @@
 
 Packages, bottom to top (each may import those below it and itself, never one above):
 
-    robomould.robot, .dem, .thermal    engines: import nothing of ours (and not each other)
+    robomould.jitcache                 numba's kernel cache keyed on a package's sources: imports nothing
+    robomould.robot, .dem, .thermal    engines: import nothing of ours but jitcache (and not each other)
     robomould.scenario                 schema, scenario -> engine builders, shared results format
     robomould.fmus                     FMU adapters over the engines
     robomould.master                   the master: imports all
@@ -21,22 +22,24 @@ from __future__ import annotations
 import ast
 from pathlib import Path
 
-FOLDERS = {"robot": "robomould.robot", "dem": "robomould.dem", "thermal": "robomould.thermal",
+FOLDERS = {"jitcache": "robomould.jitcache", "robot": "robomould.robot", "dem": "robomould.dem", "thermal": "robomould.thermal",
            "scenario": "robomould.scenario",
            "fmus": "robomould.fmus", "master": "robomould.master"}
 
 #: package -> the packages of ours it may import (itself always)
+_J = "robomould.jitcache"
 ALLOWED: dict[str, set[str]] = {
-    "robomould.robot": set(),
-    "robomould.dem": set(),
-    "robomould.thermal": set(),
-    "robomould.scenario": {"robomould.robot", "robomould.dem", "robomould.thermal"},
-    "robomould.fmus": {"robomould.robot", "robomould.dem", "robomould.thermal", "robomould.scenario"},
-    "robomould.master": {"robomould.robot", "robomould.dem", "robomould.thermal", "robomould.scenario",
+    _J: set(),
+    "robomould.robot": {_J},
+    "robomould.dem": {_J},
+    "robomould.thermal": {_J},
+    "robomould.scenario": {_J, "robomould.robot", "robomould.dem", "robomould.thermal"},
+    "robomould.fmus": {_J, "robomould.robot", "robomould.dem", "robomould.thermal", "robomould.scenario"},
+    "robomould.master": {_J, "robomould.robot", "robomould.dem", "robomould.thermal", "robomould.scenario",
                          "robomould.fmus"},
 }
 MASTER_ROOMS = ["cosim", "analysis", "job", "studies", "detective", "cli"]  # bottom to top
-OLD_ROOTS = ("robot", "dem", "thermal", "scenario", "fmus", "master")
+OLD_ROOTS = ("jitcache", "robot", "dem", "thermal", "scenario", "fmus", "master")
 
 
 def _module_of(path: Path, root: Path) -> tuple[str, bool]:

@@ -28,10 +28,11 @@ def _plant(root: Path, rel: str, line: str) -> None:
 
 
 @pytest.mark.parametrize("rel, line, rule", [
-    ("dem/contact.py", "from robomould.master.job.run import run_scenario", "robomould.dem may import nothing"),
-    ("dem/walls.py", "import robomould.robot.kinematics", "robomould.dem may import nothing"),
-    ("robot/model.py", "from robomould.scenario.schema import Scenario", "robomould.robot may import nothing"),
-    ("thermal/wall.py", "from robomould.dem.geometry import liner_mesh", "robomould.thermal may import nothing"),
+    ("jitcache/__init__.py", "from robomould.dem import kernels", "robomould.jitcache may import nothing of ours"),
+    ("dem/contact.py", "from robomould.master.job.run import run_scenario", "robomould.dem may import robomould.jitcache"),
+    ("dem/walls.py", "import robomould.robot.kinematics", "robomould.dem may import robomould.jitcache"),
+    ("robot/model.py", "from robomould.scenario.schema import Scenario", "robomould.robot may import robomould.jitcache"),
+    ("thermal/wall.py", "from robomould.dem.geometry import liner_mesh", "robomould.thermal may import robomould.jitcache"),
     ("scenario/build.py", "from robomould.fmus.params import start_values", "robomould.scenario may import"),
     ("fmus/robot_arm.py", "from robomould.master.analysis import thickness", "robomould.fmus may import"),
     ("fmus/base.py", "from ..master.cosim import slave", "robomould.fmus may import"),
