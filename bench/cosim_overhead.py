@@ -1,15 +1,17 @@
 """FMI and master overhead of the robomould co-simulation, and run time against the coupling interval.
 
 Runs the default scenario (or --set overrides) for a short horizon through the real FMUs
-(fmpy) at several coupling intervals and prints, per interval: wall time, time inside the
-robot FMU's and the powder FMU's doStep, and the rest of the stepping loop (FMI calls, master,
-observers, checkpoints) as a fraction of that loop's wall time — the baseline the fraction is
-measured against is the same run's own stepping loop.  The one-time costs outside the loop are
+(fmpy) at several coupling intervals and prints, per interval: wall time, the models' own stepping
+(the robot FMU's model step, the DEM sub-steps inside the powder FMU's step, both timed inside the
+FMUs) and everything else in the stepping loop -- the powder FMU's per-step fixed cost (wall
+trajectory, outputs, results rows), the FMI layer (pythonfmu and the FMU base around each model
+step), the master (get/set, coupling, observers, checkpoints) -- as a fraction of that loop's wall
+time: the baseline the fraction is measured against is the same run's own stepping loop.  The one-time costs outside the loop are
 printed apart: initialisation (instantiation, fill and settle) and the results file's set-up and
 finish (file creation, provenance, final flush, FMU termination).  Results are recorded and checkpoints
 taken as the default run does (the scenario's output and checkpoint intervals; the output
 interval is lowered to a common multiple of the coupling intervals where it is not one).
-The last line reads ``overhead_fraction_at_default: X`` (target < 0.05).
+The last line reads ``overhead_fraction_at_default: X`` (target <= 0.02).
 
     python bench/cosim_overhead.py [--end-time-s 1.0] [--intervals 0.008 0.004 0.002 0.001]
 """
@@ -74,11 +76,14 @@ def main() -> None:
             run_scenario(base.with_values({"cosim.coupling_interval_s": h}), out, progress=False, fmu_dir=fmu_dir)
             t = json.loads((out / "timing.json").read_text())
             rows.append({"interval_s": h, **t})
+            n = max(t["steps"], 1)
             print(f"interval {h * 1e3:6.2f} ms: wall {t['wall_s']:7.2f} s, loop {t['loop_s']:7.2f} s, robot {t['robot_s']:6.2f} s, "
-                  f"DEM {t['dem_s']:7.2f} s, FMI/master {t['fmi_master_overhead_s']:6.2f} s "
-                  f"({100 * t['overhead_fraction']:.1f} % of the stepping loop, "
-                  f"{1e6 * t['fmi_master_overhead_s'] / max(t['steps'], 1):.0f} us per step), {t['steps']} steps; "
-                  f"init {t['init_s']:.2f} s, set-up and finish {t['setup_finish_s']:.2f} s")
+                  f"DEM {t['dem_s']:7.2f} s, outside the models' stepping {t['fmi_master_overhead_s']:6.2f} s "
+                  f"({100 * t['overhead_fraction']:.1f} % of the stepping loop; per step: powder FMU fixed "
+                  f"{1e6 * t['powder_step_fixed_s'] / n:.0f} us, FMI layer {1e6 * t['fmi_layer_s'] / n:.0f} us, "
+                  f"master {1e6 * t['master_s'] / n:.0f} us), {t['steps']} steps; "
+                  f"init {t['init_s']:.2f} s (compile {t['compile_s']:.1f}, fill {t['fill_s']:.1f}, settle "
+                  f"{t['settle_s']:.1f}), set-up and finish {t['setup_finish_s']:.2f} s")
     if args.json:
         Path(args.json).write_text(json.dumps(rows, indent=2))
     ref = min(rows, key=lambda r: abs(r["interval_s"] - default))

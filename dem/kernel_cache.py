@@ -22,11 +22,22 @@ import logging
 import os
 import subprocess
 import sys
+import time
 from pathlib import Path
 
 log = logging.getLogger("robomould.dem")
 _ENV_FLAG = "ROBOMOULD_DEM_WARMUP"
 _checked = False
+#: wall time [s] this process spent waiting for the warm-up child to compile the kernels (0 when cached)
+compile_s = 0.0
+_booked_s = 0.0
+
+
+def take_compile_s() -> float:
+    """The compile wait not yet booked by a DemSim (each second is booked once per process)."""
+    global _booked_s
+    t, _booked_s = compile_s - _booked_s, compile_s
+    return t
 
 
 def _fastmath_kernels():
@@ -50,7 +61,7 @@ def _in_cache(dispatcher) -> bool:
 def ensure_cached(timeout_s: float = 1800.0) -> bool:
     """Fill numba's cache from a child process if the fastmath kernels are not in it yet (once per
     process).  Returns True when the kernels are (now) in the cache."""
-    global _checked
+    global _checked, compile_s
     if _checked or os.environ.get(_ENV_FLAG):
         return True
     _checked = True
@@ -67,12 +78,18 @@ def ensure_cached(timeout_s: float = 1800.0) -> bool:
     child = ("import sys, types; ns = types.ModuleType('robomould'); ns.__path__ = [sys.argv[1]]; "
              "sys.modules['robomould'] = ns; from robomould.dem.warmup import exercise; exercise()")
     env = dict(os.environ, **{_ENV_FLAG: "1"})
+    # never silent: a cold cache costs tens of seconds before the first step
+    log.info("compiling the DEM kernels (first use of this install or of changed sources; cached afterwards)...")
+    t0 = time.perf_counter()
     try:
         proc = subprocess.run([exe, "-c", child, root], env=env, cwd=root, capture_output=True, text=True,
                               timeout=timeout_s)
     except (OSError, subprocess.SubprocessError) as e:
         log.info("DEM kernel warm-up process failed to run: %s", e)
         return False
+    finally:
+        compile_s += time.perf_counter() - t0
+    log.info("compiled the DEM kernels in %.1f s", compile_s)
     if proc.returncode != 0:
         log.info("DEM kernel warm-up process failed (rc %s): %s", proc.returncode, proc.stderr[-2000:])
         return False

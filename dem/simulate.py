@@ -27,6 +27,7 @@ is its negative).  End values (``wrench_end``, ``kinetic_energy``, ``n_contacts`
 from __future__ import annotations
 
 import math
+import time
 
 import numpy as np
 
@@ -37,6 +38,7 @@ from robomould.dem.neighbours import build_pair_list, build_triangle_bins, build
 from robomould.dem.params import DemParams
 from robomould.dem.state import DemState
 from robomould.dem.walls import MeshWall, pack_walls
+from robomould.dem import kernel_cache
 from robomould.dem.kernel_cache import ensure_cached
 
 __all__ = ["DemSim"]
@@ -50,6 +52,13 @@ class DemSim:
             raise DemInputError(f"params must be a DemParams, got {type(params).__name__}")
         params.validate()
         ensure_cached()  # run cache-loaded kernels only: freshly compiled ones round differently (dem/kernel_cache.py)
+        #: where this object's wall-clock time went [s] (not state: a restored state keeps counting):
+        #: compile = this process's wait for the kernel compile (once per process, booked on the first
+        #: DemSim), fill, settle (of fill_and_settle; its steps are not counted below), substeps =
+        #: the sub-step work of advance (kick, force passes, list rebuilds), advance = all of
+        #: advance (the rest of it is its per-call fixed cost)
+        self.wall_time_s = {"compile": kernel_cache.take_compile_s(),
+                            "fill": 0.0, "settle": 0.0, "substeps": 0.0, "advance": 0.0}
         if isinstance(walls, MeshWall):
             walls = [walls]
         self.params = params
@@ -263,6 +272,7 @@ class DemSim:
     def advance(self, h: float | None = None, trajectory=None, n_steps: int | None = None):
         """Advance by h seconds (or n_steps parameter steps) with the walls following ``trajectory``
         (a WallTrajectory, one per wall in a list, or None = walls at rest at their current pose)."""
+        t_call = time.perf_counter()
         st = self.state
         if n_steps is None:
             if h is None or not (h > 0) or not math.isfinite(h):
@@ -286,6 +296,7 @@ class DemSim:
         wins = np.zeros(3)
         wwork = np.zeros(len(self.walls))
         g = self._g
+        t_sub = time.perf_counter()
         # first half kick with the stored forces, drift, displacement w.r.t. the first sub-step's poses
         kick_drift(st.x, st.v, st.omega, st.force, st.torque, st.mass, st.inertia, self._fbuf, self._tbuf, g,
                    0.5 * dt, dt, st.x_ref, poses[0], st.wall_pose_ref, self._disp2, False)
@@ -305,6 +316,7 @@ class DemSim:
                 st.wall_pose = poses[k]
                 self._rebuild()
                 check = False
+        self.wall_time_s["substeps"] += time.perf_counter() - t_sub
         st.wall_pose = poses[-1].copy()
         st.t = t0 + h
         st.step += n
@@ -322,6 +334,7 @@ class DemSim:
         self.n_contacts_mean = (float(wins[1] / n), float(wins[2] / n))
         self.wall_work_window = wwork
         self.last_dt = dt
+        self.wall_time_s["advance"] += time.perf_counter() - t_call
         return self
 
     def _disp_max(self, poses):
@@ -395,6 +408,12 @@ class DemSim:
         DemInputError).  Returns the settled time [s], also kept as ``settled_time_s``.  Clock and
         wall-contact maps run on from the fill: callers that start a run here reset them."""
         self.seed = seed
+        t0 = time.perf_counter()
         self.fill(mass=mass, seed=self.seed)
+        t1 = time.perf_counter()
+        stepping = {k: self.wall_time_s[k] for k in ("substeps", "advance")}
         self.settled_time_s = self.settle(max_time=min_time + extra_time, min_time=min_time)
+        self.wall_time_s.update(stepping)  # settling's steps are booked as settling, not as stepping
+        self.wall_time_s["fill"] += t1 - t0
+        self.wall_time_s["settle"] += time.perf_counter() - t1
         return self.settled_time_s

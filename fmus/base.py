@@ -48,6 +48,7 @@ import ctypes
 import json
 import math
 import sys
+import time
 import traceback
 from dataclasses import dataclass, field
 from pathlib import Path
@@ -142,6 +143,10 @@ class RobomouldSlave(Fmi2Slave):
         self.string("robomould_version", causality="local", variability="constant",
                     start=self.build_info.get("robomould_version", "unknown"),
                     description="robomould version that built this FMU (must equal the installed one)")
+        # wall-clock counters (locals named timing.*_s, collected by the master at the end of a run):
+        # what a host measures around fmi2DoStep minus this is the FMI layer's cost
+        self.real("timing.model_step_s", causality="local", unit="s",
+                  description="wall time spent in the model's own step since instantiation")
 
     # ------------------------------------------------------------------ version pin
     def _read_build_info(self) -> dict[str, Any]:
@@ -452,6 +457,7 @@ class RobomouldSlave(Fmi2Slave):
             self.log(f"{self.instance_name}: step t={current_time:.9g} s, h={step_size:.3g} s refused: bad input: "
                      + "; ".join(bad), status=Fmi2Status.discard)
             return False
+        t_wall = time.perf_counter()
         try:
             self.model_step(float(current_time), float(step_size))
         except StepRefused as e:
@@ -460,6 +466,7 @@ class RobomouldSlave(Fmi2Slave):
         except Exception as e:
             self._refuse(f"step t={current_time:.9g} s h={step_size:.3g} s", f"{type(e).__name__}: {e} [{_where(e)}]",
                          sticky=True)
+        self["timing.model_step_s"] += time.perf_counter() - t_wall
         self._t = float(current_time) + float(step_size)
         self._tick = tick + _ticks(step_size)
         return True

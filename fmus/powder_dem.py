@@ -153,6 +153,11 @@ class PowderDEM(RobomouldSlave):
                               "(blended out over the step; 0 with hermite)")
         self.real("interpolation.angle_offset", causality="output", unit="rad",
                   description="rotation between the wall's own orientation and the start-of-step input")
+        for key, what in (("compile", "waiting for the DEM kernels to compile (0 when cached)"),
+                          ("fill", "placing the bed"), ("settle", "settling the bed"),
+                          ("dem_substeps", "the DEM sub-steps of every step (kick, force passes, list rebuilds): "
+                                           "the rest of timing.model_step_s is the step's fixed cost")):
+            self.real(f"timing.{key}_s", causality="local", unit="s", description=f"wall time spent {what}")
         self._ring = ring_names()
         for n, a in zip(self._ring, range(0, 360, 10)):
             self.real(n, causality="output", unit="1",
@@ -212,11 +217,17 @@ class PowderDEM(RobomouldSlave):
         from robomould.scenario.build import mould_mesh
         self._mesh = mould_mesh(self.scenario)
         self._write_outputs()
+        self._write_timing()
         self["interface_work"] = 0.0
         self._weight = float(self.sim.state.mass.sum() * np.linalg.norm(self.sim.params.gravity))
         self.log(f"{self.instance_name}: {st.n} particles, {self._weight / 9.81:.6g} kg, DEM step "
                  f"{self.sim.dt:.4g} s, {self.sim.n_faces} wall faces, settled in {self.sim.settled_time_s:.3g} s, "
                  f"interpolation {self['interpolation']}")
+
+    def _write_timing(self):
+        wt = self.sim.wall_time_s
+        for key, name in (("compile", "compile"), ("fill", "fill"), ("settle", "settle"), ("substeps", "dem_substeps")):
+            self[f"timing.{name}_s"] = float(wt[key])
 
     def _write_outputs(self):
         sim = self.sim
@@ -279,6 +290,7 @@ class PowderDEM(RobomouldSlave):
             self._wall = np.concatenate([pe, qe / np.linalg.norm(qe), ve, we])
         sim.time = float(t + h)
         self._record(t + h)
+        self["timing.dem_substeps_s"] = float(sim.wall_time_s["substeps"])
 
     # ------------------------------------------------------------------ ring output
     def _ring_value(self, name):

@@ -135,3 +135,33 @@ def test_resume_without_checkpoint_is_a_clear_error(tmp_path, fmu_dir):
     from robomould.master.job.run import run_scenario
     with pytest.raises(UserError, match="no checkpoint"):
         run_scenario(Scenario.load(overrides=TINY), tmp_path, resume=True, progress=False, fmu_dir=fmu_dir)
+
+
+def test_timing_books_each_cost_where_it_is_spent(tiny_run):
+    """timing.json: initialisation split into compile, fill, settle and the rest; the stepping
+    loop into the models' own stepping (robot, DEM sub-steps), the powder FMU's per-step fixed
+    cost, the FMI layer and the master -- the parts add up to the measured totals."""
+    t = json.loads((tiny_run / "timing.json").read_text())
+    assert t["fill_s"] > 0 and t["settle_s"] > 0 and t["compile_s"] >= 0
+    assert t["compile_s"] + t["fill_s"] + t["settle_s"] + t["init_other_s"] == pytest.approx(t["init_s"], rel=1e-9)
+    parts = t["robot_s"] + t["dem_s"] + t["powder_step_fixed_s"] + t["fmi_layer_s"] + t["master_s"]
+    assert parts == pytest.approx(t["loop_s"], rel=1e-6)
+    assert 0 < t["dem_s"] < t["loop_s"] and 0 < t["robot_s"] < t["loop_s"]
+    # settling's DEM steps are booked as settling: the stepping's sub-steps fit in the loop
+    assert t["overhead_fraction"] == pytest.approx(1 - (t["robot_s"] + t["dem_s"]) / t["loop_s"], rel=1e-9)
+
+
+def test_the_eta_is_the_stepping_rate_not_the_initialisation(monkeypatch):
+    """A run that spent 100 s initialising and then steps at 2 wall s per simulated s reports,
+    at t = 1 s of 10 s, an ETA of 18 s (not the 1000 s that counting the initialisation gives)."""
+    import io
+
+    from robomould.master.job import run as R
+    clock = iter([0.0, 100.0, 100.0 + 2.0 * 0.9])  # created; first step (t = 0.1 s); t = 1 s
+    monkeypatch.setattr(R.time, "perf_counter", lambda: next(clock))
+    out = io.StringIO()
+    p = R.Progress(True, out)
+    p(0.1, 10.0)
+    p(1.0, 10.0)
+    eta = float(out.getvalue().rsplit("ETA", 1)[1].split()[0])
+    assert eta == pytest.approx(18.0, abs=0.05)

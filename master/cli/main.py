@@ -67,6 +67,7 @@ def main(argv: list[str] | None = None) -> int:
     if args.command is None:
         parser.print_help()
         return 0
+    _announce_engine_notices()
     try:
         return int(args._run(args) or 0)
     except (ScenarioError, UserError, RobotInputError, DemInputError) as e:
@@ -87,6 +88,19 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print(f"robomould {args.command}: interrupted; results written so far are kept", file=sys.stderr)
         return 130
+
+
+def _announce_engine_notices() -> None:
+    """The engines' notices (e.g. that the DEM kernels are compiling, and for how long) go to
+    stderr as plain lines: a command is never silent for tens of seconds."""
+    import logging
+    lg = logging.getLogger("robomould")
+    if not any(getattr(h, "_robomould_cli", False) for h in lg.handlers):
+        h = logging.StreamHandler(sys.stderr)
+        h.setFormatter(logging.Formatter("robomould: %(message)s"))
+        h._robomould_cli = True
+        lg.addHandler(h)
+        lg.setLevel(logging.INFO)
 
 
 MAX_MESSAGE = 1000  # characters of an error line: a message quoting a huge value stays readable

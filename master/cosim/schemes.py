@@ -63,6 +63,8 @@ class StepStats:
     wall_s: float = 0.0
     init_s: float = 0.0      # instantiation + initialisation (e.g. filling and settling a bed)
     loop_s: float = 0.0      # the stepping loop: first step to last (observers, checkpoints included)
+    #: per slave its wall-clock counters (variables timing.*, name without the prefix) at the end
+    slave_timing: dict[str, dict[str, float]] = field(default_factory=dict)
 
     @property
     def max_iterations(self) -> int:

@@ -42,6 +42,17 @@ __all__ = ["System", "RunResult", "Jacobi", "GaussSeidel", "Iterative", "Adaptiv
 _MASTER_VARS = {"master.interval": "s", "master.energy_residual": "J", "master.iterations": "1"}
 
 
+def _collect_timing(slaves) -> dict[str, dict[str, float]]:
+    """Each slave's wall-clock counters: its Real variables named ``timing.*`` (seconds since
+    instantiation, e.g. the time inside the model's own step), read once at the end of a run."""
+    out = {}
+    for name, sl in slaves.items():
+        names = [v for v, info in sl.variables.items() if v.startswith("timing.") and info.type == "Real"]
+        if names:
+            out[name] = {v[len("timing."):]: float(x) for v, x in zip(names, sl.get(names))}
+    return out
+
+
 @dataclass
 class RunResult:
     stats: StepStats
@@ -247,6 +258,7 @@ class System:
                 if progress is not None:
                     progress(to_seconds(t), to_seconds(t_end))
             coupling.stats.loop_s = _time.perf_counter() - loop0
+            coupling.stats.slave_timing = _collect_timing(slaves)
             coupling.stats.wall_s = _time.perf_counter() - wall0
             return RunResult(coupling.stats, t, coupling.stats.wall_s, slaves)
         finally:

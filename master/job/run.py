@@ -145,26 +145,32 @@ def connect_robomould(system, robot: str = "robot", powder: str = "powder", *, o
 
 # ------------------------------------------------------------------------------ progress
 class Progress:
-    """One status line on stderr: simulated time, wall time, ETA (at most 2 updates a second)."""
+    """One status line on stderr: simulated time, wall time, ETA (at most 2 updates a second).
+
+    The ETA is the stepping rate's: wall time per simulated second measured from the first
+    reported step on (initialisation, compile included, is not a rate of anything)."""
 
     def __init__(self, enabled: bool = True, stream=sys.stderr):
         self.enabled, self.stream = enabled, stream
         self.t_wall0 = time.perf_counter()
         self._last = 0.0
-        self._t_start = None
+        self._first = None  # (simulated time, wall time) of the first call
 
     def __call__(self, t: float, t_end: float) -> None:
         if not self.enabled:
             return
         now = time.perf_counter()
-        if self._t_start is None:
-            self._t_start = t
+        if self._first is None:
+            self._first = (t, now)
+            return
         if now - self._last < 0.5 and t < t_end:
             return
         self._last = now
         wall = now - self.t_wall0
-        done = (t - self._t_start) / max(t_end - self._t_start, 1e-12)
-        eta = wall * (1 - done) / done if done > 0 else float("nan")
+        t1, w1 = self._first
+        rate = (now - w1) / (t - t1) if t > t1 else float("nan")  # wall s per simulated s
+        eta = rate * (t_end - t)
+        done = t / t_end if t_end > 0 else 1.0
         bar = "#" * int(30 * done) + "-" * (30 - int(30 * done))
         self.stream.write(f"\r[{bar}] sim {t:8.3f}/{t_end:.3f} s  wall {wall:7.1f} s  ETA {eta:7.1f} s")
         if t >= t_end:
@@ -205,6 +211,8 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, resume: bool = Fals
                         scenario_toml=scenario.to_toml())
     ckpt = Checkpointer(ckpt_path, scenario, writer)
     end = scenario.end_time_s()
+    if progress:
+        print("initialising: instantiating the FMUs, filling and settling the bed ...", file=sys.stderr, flush=True)
     t0 = time.perf_counter()
     result = system.run(scheme, interval, end, observers=[writer],
                         progress=Progress(progress), checkpoint=ckpt, checkpoint_interval=
@@ -309,27 +317,49 @@ def scenario_end_ticks(scenario: Scenario) -> int:
 
 
 def time_breakdown(result, wall_s: float) -> dict:
-    """Where the run's time went: initialisation (FMU instantiation, bed fill and settle), the
-    stepping loop -- the two FMUs' doStep and the rest (FMI calls, master, observers, checkpoints),
-    whose share of the loop is ``overhead_fraction`` -- and ``setup_finish_s``, the one-time rest
-    (results file and provenance at the start, final flush and FMU termination at the end)."""
-    st = result.stats.slave_time_s
-    robot, powder = st.get("robot", 0.0), st.get("powder", 0.0)
-    init = result.stats.init_s
-    loop = result.stats.loop_s or max(wall_s - init, 1e-12)
-    rest = max(loop - robot - powder, 0.0)
-    return {"wall_s": wall_s, "init_s": init, "loop_s": loop, "setup_finish_s": max(wall_s - init - loop, 0.0),
-            "robot_s": robot, "dem_s": powder, "fmi_master_overhead_s": rest,
-            "overhead_fraction": rest / max(loop, 1e-12), "steps": result.stats.steps}
+    """Where the run's time went, each cost booked where it is spent [s of wall time].
+
+    Initialisation ``init_s`` (FMU instantiation and initialisation) = ``compile_s`` (waiting for
+    the DEM kernels to compile: 0 with a warm cache) + ``fill_s`` + ``settle_s`` + ``init_other_s``.
+    The stepping loop ``loop_s`` = the models' own stepping -- ``robot_s`` (the robot FMU's
+    model_step), ``dem_s`` (the DEM sub-steps inside the powder FMU's step) -- plus
+    ``powder_step_fixed_s`` (the rest of the powder FMU's own step: wall trajectory, outputs,
+    results rows), ``fmi_layer_s`` (pythonfmu and the FMU base around every model step: the time the
+    master measures around fmi2DoStep minus the model's own) and ``master_s`` (get/set, coupling,
+    observers, checkpoints).  ``overhead_fraction`` = (loop - robot_s - dem_s) / loop: everything
+    outside the models' own stepping.  ``setup_finish_s``: results file at the start, final flush
+    and FMU termination at the end."""
+    st = result.stats
+    measured = st.slave_time_s                     # around fmi2DoStep, by the master
+    timing = getattr(st, "slave_timing", {}) or {}  # inside the FMUs, by the FMUs
+    rt, pt = timing.get("robot", {}), timing.get("powder", {})
+    robot_fmu, powder_fmu = measured.get("robot", 0.0), measured.get("powder", 0.0)
+    robot = rt.get("model_step_s", robot_fmu)
+    powder_model = pt.get("model_step_s", powder_fmu)
+    dem = pt.get("dem_substeps_s", powder_model)
+    init = st.init_s
+    loop = st.loop_s or max(wall_s - init, 1e-12)
+    compile_s, fill, settle = pt.get("compile_s", 0.0), pt.get("fill_s", 0.0), pt.get("settle_s", 0.0)
+    fmi_layer = max(robot_fmu - robot, 0.0) + max(powder_fmu - powder_model, 0.0)
+    return {"wall_s": wall_s, "init_s": init, "compile_s": compile_s, "fill_s": fill, "settle_s": settle,
+            "init_other_s": max(init - compile_s - fill - settle, 0.0), "loop_s": loop,
+            "setup_finish_s": max(wall_s - init - loop, 0.0),
+            "robot_s": robot, "dem_s": dem, "powder_step_fixed_s": max(powder_model - dem, 0.0),
+            "fmi_layer_s": fmi_layer, "master_s": max(loop - robot_fmu - powder_fmu, 0.0),
+            "fmi_master_overhead_s": max(loop - robot - dem, 0.0),
+            "overhead_fraction": max(loop - robot - dem, 0.0) / max(loop, 1e-12), "steps": st.steps,
+            "powder_step_fixed_us_per_step": 1e6 * max(powder_model - dem, 0.0) / max(st.steps, 1)}
 
 
 def format_timing(t: dict) -> str:
     w = t["wall_s"] or 1.0
-    return (f"time: {t['wall_s']:.1f} s wall, {t['init_s']:.1f} s of it initialisation (fill + settle), "
-            f"then {t['steps']} steps — robot {t['robot_s']:.1f} s "
-            f"({100 * t['robot_s'] / w:.0f} %), DEM {t['dem_s']:.1f} s ({100 * t['dem_s'] / w:.0f} %), "
-            f"FMI/master {t['fmi_master_overhead_s']:.1f} s ({100 * t['overhead_fraction']:.1f} % of the stepping); "
-            f"results file set-up and finish {t.get('setup_finish_s', 0.0):.2f} s")
+    return (f"time: {t['wall_s']:.1f} s wall: initialisation {t['init_s']:.1f} s (compile {t['compile_s']:.1f} s, "
+            f"fill {t['fill_s']:.1f} s, settle {t['settle_s']:.1f} s, other {t['init_other_s']:.1f} s), "
+            f"then {t['steps']} steps -- robot {t['robot_s']:.1f} s ({100 * t['robot_s'] / w:.0f} %), "
+            f"DEM {t['dem_s']:.1f} s ({100 * t['dem_s'] / w:.0f} %), outside the models' stepping "
+            f"{t['fmi_master_overhead_s']:.1f} s ({100 * t['overhead_fraction']:.1f} % of the stepping: powder FMU "
+            f"fixed {t['powder_step_fixed_s']:.1f} s, FMI layer {t['fmi_layer_s']:.1f} s, master "
+            f"{t['master_s']:.1f} s); results file set-up and finish {t.get('setup_finish_s', 0.0):.2f} s")
 
 
 # ------------------------------------------------------------------------------ post-processing
