@@ -11,14 +11,23 @@ particles:
   position and its derivative; rotation vector theta(s) of q(s) q0^-1 Hermite-interpolated with
   end slopes omega0 and J^-1(Theta) omega1 (left Jacobian of SO(3)), omega = J(theta) theta'.
   Both end poses and twists are matched exactly.
+
+``WallTrajectory.sample`` and ``pose_rows`` run the numba kernels below (one small scalar
+function per law: quaternion product, exponential, the two SO(3) Jacobians); the NumPy functions
+above them are the slow reference they are tested against (tests/test_dem_motion_kernels.py).
+A coupling step samples its trajectory a few times: in NumPy that was ~0.5 ms per step, most of
+the powder FMU's per-step fixed cost on the default bed.
 """
 from __future__ import annotations
 
+import math
+
 import numpy as np
+from numba import njit
 
 from robomould.dem.errors import DemInputError
 
-__all__ = ["WallTrajectory", "quat_to_matrix", "quat_mul", "quat_exp", "quat_log", "pose_array"]
+__all__ = ["WallTrajectory", "quat_to_matrix", "quat_mul", "quat_exp", "quat_log", "pose_array", "rotation_angle"]
 
 
 def quat_mul(a, b):
@@ -93,17 +102,151 @@ def _jl_inv(theta, x):
 
 def _vec(name, a, n):
     a = np.asarray(a, dtype=float)
-    if a.shape != (n,) or not np.all(np.isfinite(a)):
+    if a.shape != (n,) or not math.isfinite(a.sum()):  # a finite sum has no inf or nan term
         raise DemInputError(f"{name} = {a!r}: expected {n} finite numbers")
     return a
 
 
 def _quat(name, q):
     q = _vec(name, q, 4)
-    nq = np.linalg.norm(q)
+    nq = math.sqrt(float(q @ q))
     if abs(nq - 1.0) > 1e-6:
         raise DemInputError(f"{name} = {q!r}: quaternion (w,x,y,z) must be normalised (|q| = {nq:.9g})")
     return q / nq
+
+
+# ------------------------------------------------------------------ numba laws and kernels
+@njit(cache=True, inline="always")
+def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):
+    """Hamilton product a b of quaternions (w, x, y, z)."""
+    return (a0 * b0 - a1 * b1 - a2 * b2 - a3 * b3, a0 * b1 + a1 * b0 + a2 * b3 - a3 * b2,
+            a0 * b2 - a1 * b3 + a2 * b0 + a3 * b1, a0 * b3 + a1 * b2 - a2 * b1 + a3 * b0)
+
+
+@njit(cache=True, inline="always")
+def _qexp(tx, ty, tz):
+    """Unit quaternion of the rotation vector theta (series below 1e-12 rad, as quat_exp)."""
+    ang = math.sqrt(tx * tx + ty * ty + tz * tz)
+    half = 0.5 * ang
+    k = math.sin(half) / ang if ang > 1e-12 else 0.5 - ang * ang / 48.0
+    return math.cos(half), k * tx, k * ty, k * tz
+
+
+@njit(cache=True, inline="always")
+def _jl_apply(tx, ty, tz, x0, x1, x2):
+    """Left Jacobian of SO(3) at theta applied to x (series below 1e-6 rad, as _jl)."""
+    ang = math.sqrt(tx * tx + ty * ty + tz * tz)
+    if ang < 1e-6:
+        c1 = 0.5 - ang * ang / 24.0
+        c2 = 1.0 / 6.0 - ang * ang / 120.0
+    else:
+        c1 = (1.0 - math.cos(ang)) / (ang * ang)
+        c2 = (ang - math.sin(ang)) / (ang * ang * ang)
+    u0 = ty * x2 - tz * x1; u1 = tz * x0 - tx * x2; u2 = tx * x1 - ty * x0
+    w0 = ty * u2 - tz * u1; w1 = tz * u0 - tx * u2; w2 = tx * u1 - ty * u0
+    return x0 + c1 * u0 + c2 * w0, x1 + c1 * u1 + c2 * w1, x2 + c1 * u2 + c2 * w2
+
+
+@njit(cache=True, inline="always")
+def _qlog(w, x, y, z):
+    """Rotation vector of the unit quaternion (w, x, y, z), shortest rotation (as quat_log)."""
+    if w < 0:
+        w, x, y, z = -w, -x, -y, -z
+    s = math.sqrt(x * x + y * y + z * z)
+    if s < 1e-12:
+        k = 2.0 / max(w, 1e-300)
+    else:
+        k = 2.0 * math.atan2(s, w) / s
+    return k * x, k * y, k * z
+
+
+@njit(cache=True, inline="always")
+def _jl_inv_apply(tx, ty, tz, x0, x1, x2):
+    """Inverse left Jacobian of SO(3) at theta applied to x (as _jl_inv)."""
+    ang = math.sqrt(tx * tx + ty * ty + tz * tz)
+    if ang < 1e-6:
+        c = 1.0 / 12.0
+    else:
+        c = 1.0 / (ang * ang) - (1.0 + math.cos(ang)) / (2.0 * ang * math.sin(ang))
+    u0 = ty * x2 - tz * x1; u1 = tz * x0 - tx * x2; u2 = tx * x1 - ty * x0
+    w0 = ty * u2 - tz * u1; w1 = tz * u0 - tx * u2; w2 = tx * u1 - ty * u0
+    return x0 - 0.5 * u0 + c * w0, x1 - 0.5 * u1 + c * w1, x2 - 0.5 * u2 + c * w2
+
+
+@njit(cache=True)
+def _hermite_ends(q0, q1, w1, out):
+    """out[:3] = Theta = log(q1 q0^-1), out[3:] = J^-1(Theta) omega1: the rotation's end slope."""
+    d0, d1, d2, d3 = _qmul(q1[0], q1[1], q1[2], q1[3], q0[0], -q0[1], -q0[2], -q0[3])
+    tx, ty, tz = _qlog(d0, d1, d2, d3)
+    out[0], out[1], out[2] = tx, ty, tz
+    out[3], out[4], out[5] = _jl_inv_apply(tx, ty, tz, w1[0], w1[1], w1[2])
+
+
+@njit(cache=True)
+def rotation_angle(qa, qb):
+    """Angle [rad] of the rotation between unit quaternions qa and qb: |log(qa qb^-1)|."""
+    d0, d1, d2, d3 = _qmul(qa[0], qa[1], qa[2], qa[3], qb[0], -qb[1], -qb[2], -qb[3])
+    tx, ty, tz = _qlog(d0, d1, d2, d3)
+    return math.sqrt(tx * tx + ty * ty + tz * tz)
+
+
+@njit(cache=True)
+def _const_acc_rows(s, p0, q0, v0, w0, a, al, out):
+    """out[k] = (p, q, v, omega) at s[k] after the start, constant acceleration (module doc)."""
+    cx = al[1] * w0[2] - al[2] * w0[1]; cy = al[2] * w0[0] - al[0] * w0[2]; cz = al[0] * w0[1] - al[1] * w0[0]
+    for k in range(s.shape[0]):
+        t = s[k]
+        for i in range(3):
+            out[k, i] = p0[i] + v0[i] * t + 0.5 * a[i] * t * t
+            out[k, 7 + i] = v0[i] + a[i] * t
+            out[k, 10 + i] = w0[i] + al[i] * t
+        c3 = t * t * t / 12.0
+        tx = w0[0] * t + 0.5 * al[0] * t * t + c3 * cx
+        ty = w0[1] * t + 0.5 * al[1] * t * t + c3 * cy
+        tz = w0[2] * t + 0.5 * al[2] * t * t + c3 * cz
+        e0, e1, e2, e3 = _qexp(tx, ty, tz)
+        out[k, 3], out[k, 4], out[k, 5], out[k, 6] = _qmul(e0, e1, e2, e3, q0[0], q0[1], q0[2], q0[3])
+
+
+@njit(cache=True)
+def _hermite_rows(s, h, p0, q0, v0, w0, p1, v1, th1, dth1, out):
+    """out[k] = (p, q, v, omega) at s[k] after the start, cubic Hermite (module doc)."""
+    for k in range(s.shape[0]):
+        u = s[k] / h
+        h00 = 2 * u ** 3 - 3 * u ** 2 + 1
+        h10 = u ** 3 - 2 * u ** 2 + u
+        h01 = -2 * u ** 3 + 3 * u ** 2
+        h11 = u ** 3 - u ** 2
+        g00 = (6 * u ** 2 - 6 * u) / h
+        g10 = (3 * u ** 2 - 4 * u + 1) / h
+        g01 = (-6 * u ** 2 + 6 * u) / h
+        g11 = (3 * u ** 2 - 2 * u) / h
+        th = np.empty(3)
+        dth = np.empty(3)
+        for i in range(3):
+            out[k, i] = h00 * p0[i] + h10 * h * v0[i] + h01 * p1[i] + h11 * h * v1[i]
+            out[k, 7 + i] = g00 * p0[i] + g10 * h * v0[i] + g01 * p1[i] + g11 * h * v1[i]
+            th[i] = h10 * h * w0[i] + h01 * th1[i] + h11 * h * dth1[i]
+            dth[i] = g10 * h * w0[i] + g01 * th1[i] + g11 * h * dth1[i]
+        e0, e1, e2, e3 = _qexp(th[0], th[1], th[2])
+        out[k, 3], out[k, 4], out[k, 5], out[k, 6] = _qmul(e0, e1, e2, e3, q0[0], q0[1], q0[2], q0[3])
+        out[k, 10], out[k, 11], out[k, 12] = _jl_apply(th[0], th[1], th[2], dth[0], dth[1], dth[2])
+
+
+@njit(cache=True)
+def _rows_to_poses(rows, out):
+    """(k, 13) rows (p, q, v, omega) -> (k, 18) rows (p, R row-major, v, omega) as pose_array."""
+    for k in range(rows.shape[0]):
+        w, x, y, z = rows[k, 3], rows[k, 4], rows[k, 5], rows[k, 6]
+        n = math.sqrt(w * w + x * x + y * y + z * z)
+        w /= n; x /= n; y /= n; z /= n
+        for i in range(3):
+            out[k, i] = rows[k, i]
+            out[k, 12 + i] = rows[k, 7 + i]
+            out[k, 15 + i] = rows[k, 10 + i]
+        out[k, 3] = 1 - 2 * (y * y + z * z); out[k, 4] = 2 * (x * y - w * z); out[k, 5] = 2 * (x * z + w * y)
+        out[k, 6] = 2 * (x * y + w * z); out[k, 7] = 1 - 2 * (x * x + z * z); out[k, 8] = 2 * (y * z - w * x)
+        out[k, 9] = 2 * (x * z - w * y); out[k, 10] = 2 * (y * z + w * x); out[k, 11] = 1 - 2 * (x * x + y * y)
 
 
 class WallTrajectory:
@@ -128,14 +271,45 @@ class WallTrajectory:
             raise DemInputError(f"hermite trajectory h = {h!r}: must be > 0")
         q0 = _quat("q0", q0)
         q1 = _quat("q1", q1)
-        theta_end = quat_log(quat_mul(q1, np.array([q0[0], -q0[1], -q0[2], -q0[3]])))
+        w1 = _vec("omega1", w1, 3)
+        ends = np.empty(6)
+        _hermite_ends(q0, q1, w1, ends)
         d = dict(p0=_vec("p0", p0, 3), q0=q0, v0=_vec("v0", v0, 3), w0=_vec("omega0", w0, 3),
-                 p1=_vec("p1", p1, 3), q1=q1, v1=_vec("v1", v1, 3), w1=_vec("omega1", w1, 3),
-                 th1=theta_end, dth1=_jl_inv(theta_end, _vec("omega1", w1, 3)))
+                 p1=_vec("p1", p1, 3), q1=q1, v1=_vec("v1", v1, 3), w1=w1, th1=ends[:3], dth1=ends[3:])
         return cls("hermite", t0, h, d)
+
+    def hermite_ends_reference(self):
+        """(Theta, J^-1(Theta) omega1) of a Hermite trajectory in NumPy (the kernels' reference)."""
+        d = self._d
+        q0 = d["q0"]
+        theta_end = quat_log(quat_mul(d["q1"], np.array([q0[0], -q0[1], -q0[2], -q0[3]])))
+        return theta_end, _jl_inv(theta_end, d["w1"])
+
+    def rows(self, times) -> np.ndarray:
+        """(k, 13) rows (p, q (w,x,y,z), v, omega) at absolute times (k,) [m, -, m/s, rad/s], world."""
+        s = np.ascontiguousarray(np.asarray(times, dtype=float) - self.t0)
+        d = self._d
+        out = np.empty((s.shape[0], 13))
+        if self.kind == "const_acc":
+            _const_acc_rows(s, d["p0"], d["q0"], d["v0"], d["w0"], d["a"], d["alpha"], out)
+        else:
+            _hermite_rows(s, self.h, d["p0"], d["q0"], d["v0"], d["w0"], d["p1"], d["v1"], d["th1"], d["dth1"], out)
+        return out
+
+    def pose_rows(self, times) -> np.ndarray:
+        """(k, 18) pose rows (p, R row-major, v, omega) at absolute times, as :func:`pose_array`."""
+        r = self.rows(times)
+        out = np.empty((r.shape[0], 18))
+        _rows_to_poses(r, out)
+        return out
 
     def sample(self, times):
         """Pose and twist at absolute times (k,): p (k,3), q (k,4), v (k,3), omega (k,3)."""
+        r = self.rows(times)
+        return r[:, :3], r[:, 3:7], r[:, 7:10], r[:, 10:13]
+
+    def sample_reference(self, times):
+        """:meth:`sample` in NumPy (the reference the kernels are tested against)."""
         s = np.asarray(times, dtype=float) - self.t0
         d = self._d
         if self.kind == "const_acc":

@@ -265,8 +265,7 @@ class DemSim:
                 out[:, w, :] = self.state.wall_pose[w]
                 out[:, w, 12:] = 0.0
             else:
-                p, q, v, om = tr.sample(times)
-                out[:, w, :] = pose_array(p, q, v, om)
+                out[:, w, :] = tr.pose_rows(times)
         return out
 
     def advance(self, h: float | None = None, trajectory=None, n_steps: int | None = None):

@@ -6,8 +6,10 @@ from __future__ import annotations
 def exercise() -> None:
     """Call every kernel once with DemSim's argument types: a 100-sphere drum, filled, stepped at
     rest, then turning (list rebuilds included)."""
+    import numpy as np
+
     from robomould.dem.geometry import drum_mesh
-    from robomould.dem.motion import WallTrajectory
+    from robomould.dem.motion import WallTrajectory, rotation_angle
     from robomould.dem.params import DemParams
     from robomould.dem.simulate import DemSim
     from robomould.dem.walls import MeshWall
@@ -20,6 +22,11 @@ def exercise() -> None:
                                                 (0, 0, 3.0))
     sim.advance(n_steps=50, trajectory=traj)
     sim.advance(h=10.5 * sim.dt, trajectory=None)
+    herm = WallTrajectory.hermite(sim.time, 10 * sim.dt, (0, 0, 0), (1, 0, 0, 0), (0, 0, 0), (0, 0, 3.0),
+                                  (0, 0, 0), (1, 0, 0, 0), (0, 0, 0), (0, 0, 3.0))
+    sim.advance(n_steps=10, trajectory=herm)
+    herm.sample([sim.time])
+    rotation_angle(np.array([1.0, 0, 0, 0]), np.array([0.0, 1, 0, 0]))
 
 
 if __name__ == "__main__":

@@ -248,7 +248,7 @@ class PowderDEM(RobomouldSlave):
     # ------------------------------------------------------------------ step
     def trajectory(self, t, h, inputs):
         """The wall's WallTrajectory over [t, t+h] for these inputs (see module doc)."""
-        from robomould.dem.motion import WallTrajectory, quat_log, quat_mul
+        from robomould.dem.motion import WallTrajectory, rotation_angle
         p, q, v, w, a, al = inputs
         wp, wq, wv, ww = self._wall[:3], self._wall[3:7], self._wall[7:10], self._wall[10:13]
         if self["interpolation"] == "hermite":
@@ -257,8 +257,7 @@ class PowderDEM(RobomouldSlave):
             return WallTrajectory.hermite(t, h, wp, wq, wv, ww, p, q, v, w)
         ca = WallTrajectory.constant_acceleration(t, h, p, q, v, w, a, al)
         self["interpolation.position_offset"] = float(np.linalg.norm(wp - p))
-        dq = quat_mul(q, np.array([wq[0], -wq[1], -wq[2], -wq[3]]))
-        self["interpolation.angle_offset"] = float(np.linalg.norm(quat_log(dq)))
+        self["interpolation.angle_offset"] = float(rotation_angle(q, wq))
         if np.array_equal(self._wall, np.concatenate([p, q, v, w])):
             return ca
         p1, q1, v1, w1 = (x[0] for x in ca.sample(np.array([t + h])))
