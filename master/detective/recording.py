@@ -56,8 +56,10 @@ class Recording:
         d = np.diff(t)
         if np.any(d <= 0):
             k = int(np.argmax(d <= 0))
-            raise UserError(f"{self.source}: time_s is not strictly increasing: row {k + 3} has "
-                            f"{t[k + 1]!r} s after {t[k]!r} s")
+            what = "repeats the time of the row before (a duplicated sample? remove it)" if d[k] == 0 else \
+                "goes back in time"
+            raise UserError(f"{self.source}: time_s is not strictly increasing: row {k + 3} ({float(t[k + 1]):.9g} s) "
+                            f"{what}; row {k + 2} has {float(t[k]):.9g} s")
         dur = float(t[-1] - t[0])
         if t.shape[0] < MIN_SAMPLES or dur < MIN_DURATION_S:
             raise UserError(f"{self.source}: too short: {t.shape[0]} samples over {dur:g} s; the detective needs at "

@@ -2,7 +2,13 @@
 
 Conditioning (``condition``): the recording is put on a uniform grid at its median rate (cubic
 spline interpolation: irregular sampling tolerated; the time origin is dropped -- an inverse-dynamics
-residual needs none, so an unknown clock offset does not matter without a powder run).  q', q''
+residual needs none, so an unknown clock offset does not matter without a powder run).  Gaps (an
+interval longer than GAP_FACTOR median intervals and than a quarter of the derivative window:
+dropped samples, a paused logger) are bridged by the grid but no analysis sample lies in them or
+within the filters' reach of their edges (``gap_margin``), and the noise model ignores them.
+Timestamps rounded to a clock resolution (e.g. 1 ms at 300 Hz) that are consistent with a regular
+clock (every stamp within one resolution step of a straight line in the sample index) are replaced
+by that line: the rounding is timing noise that q'' would amplify.  q', q''
 come from a quintic Savitzky-Golay filter of SG_WINDOW_S (low bias; its noise is averaged next).
 One smoothing filter h (a Gaussian of std WIDTH_S = 20 ms, at least 2 samples) is then applied to
 BOTH sides: to the recorded torque, and to the model's torque evaluated along (q, q', q'') on a grid
@@ -44,6 +50,7 @@ N_BLOCKS = 8
 WIDTH_S = 0.02      # std of the Gaussian smoothing [s] (at least 2 samples)
 EVAL_RATE_HZ = 1e9   # the model is evaluated on the full grid (a coarser one smooths differently), then smoothed
 SG_WINDOW_S = 0.044  # quintic Savitzky-Golay window of the position derivatives [s]
+GAP_FACTOR = 2.5     # an interval this many median intervals long (and >= SG_WINDOW_S / 4) is a gap
 
 
 @dataclass
@@ -68,6 +75,7 @@ class Conditioned:
     pos: np.ndarray | None = None    # the analysis samples as positions in ev
     h_ev: np.ndarray | None = None   # h sampled on the evaluation grid
     sigma: np.ndarray | None = None
+    valid: np.ndarray | None = None  # (Tf,) fine-grid samples clear of the recording's gaps
 
     def smooth(self, a: np.ndarray) -> np.ndarray:
         """A model quantity on the evaluation grid (ne, ...) -> smoothed by h, at the analysis samples."""
@@ -117,10 +125,47 @@ def _filt(a, w):
     return convolve1d(a, w, axis=0, mode="nearest")
 
 
-def condition(t, q, tau, qd=None, width_s: float | None = None) -> Conditioned:
-    """Uniform grid, low-bias derivatives, matched Gaussian smoothing (module doc)."""
+def regular_clock(t) -> np.ndarray:
+    """``t`` (from 0), or the straight line in the sample index that it rounds, when the stamps
+    are multiples of a clock resolution r (1 us .. 10 ms, at least 1/20 of the median interval)
+    and each lies within r of that line (a regular clock with rounded stamps).  Truly irregular
+    sampling with exact stamps is left as it is."""
     t = np.asarray(t, float)
-    t = t - t[0]
+    dt = float(np.median(np.diff(t)))
+    k = np.arange(t.size)
+    for r in (1e-2, 1e-3, 1e-4, 1e-5, 1e-6):
+        if r < dt / 20:
+            break
+        tol = 1e-9 + 8.0 * np.finfo(float).eps * float(np.abs(t).max()) / r  # the stamps' own float rounding
+        if np.all(np.abs(t / r - np.round(t / r)) < tol):
+            a, b = np.polyfit(k, t, 1)
+            line = a * k + b
+            if float(np.max(np.abs(t - line))) <= r:
+                return line - line[0]
+            break
+    return t - t[0]
+
+
+def gap_margin(fs: float, width_s: float) -> float:
+    """How far [s] from a gap's edges the filters reach: half the derivative window, the smoothing
+    kernel's half-width (4 std) and one sample."""
+    return 0.5 * SG_WINDOW_S + 4.0 * width_s + 1.0 / fs
+
+
+def _clear_of_gaps(t_rec, times, fs: float, margin: float) -> np.ndarray:
+    """Mask of ``times`` that lie neither in a gap of the recording's stamps ``t_rec`` nor within
+    ``margin`` of one."""
+    d = np.diff(t_rec)
+    gaps = np.nonzero(d > max(GAP_FACTOR / fs, 0.25 * SG_WINDOW_S))[0]
+    ok = np.ones(times.shape, bool)
+    for i in gaps:
+        ok &= ~((times > t_rec[i] - margin) & (times < t_rec[i + 1] + margin))
+    return ok
+
+
+def condition(t, q, tau, qd=None, width_s: float | None = None) -> Conditioned:
+    """Uniform grid, low-bias derivatives, matched Gaussian smoothing, gaps kept out (module doc)."""
+    t = regular_clock(t)
     fs = 1.0 / float(np.median(np.diff(t)))
     nT = int(math.floor(t[-1] * fs)) + 1
     tu = np.arange(nT) / fs
@@ -139,6 +184,9 @@ def condition(t, q, tau, qd=None, width_s: float | None = None) -> Conditioned:
     half_ev = h_ev.size // 2
     sp = max(1, int(round(4 * width * fs / m)))   # analysis spacing: white noise decorrelated to exp(-4)
     pos = np.arange(half_ev + 1, ev.size - half_ev - 1, sp)
+    margin = gap_margin(fs, width)
+    valid = _clear_of_gaps(t, tu, fs, margin)
+    pos = pos[valid[ev[pos]]]
     if pos.size < 4 * N_BLOCKS:
         raise UserError(f"recording too short for its rate: {nT} samples at {fs:.4g} Hz give {pos.size} analysis "
                         f"samples; at least {4 * N_BLOCKS} are needed (8 hold-out blocks)")
@@ -152,7 +200,7 @@ def condition(t, q, tau, qd=None, width_s: float | None = None) -> Conditioned:
     taus = _filt(tauu, h)
     block = np.minimum((np.arange(pos.size) * N_BLOCKS) // pos.size, N_BLOCKS - 1)
     return Conditioned(tu, qs, qds, qdds, taus, tauu, fs, int(sp * m), ev[pos], block, float(np.sum(h ** 2)),
-                       float(h[h.size // 2]), ev=ev, pos=pos, h_ev=h_ev)
+                       float(h[h.size // 2]), ev=ev, pos=pos, h_ev=h_ev, valid=valid)
 
 
 def noise_sigma(data: Conditioned, resid=None) -> np.ndarray:
@@ -162,7 +210,10 @@ def noise_sigma(data: Conditioned, resid=None) -> np.ndarray:
     varies slowly over the motion cancels): noise that enters through q (encoder noise through q'')
     shows only there."""
     e = data.tau_raw - data.tau
+    if data.valid is not None:  # spline across a gap is no measurement
+        e = np.where(data.valid[:, None], e, np.nan)
     e = e[data.window:-data.window]
+    e = e[np.all(np.isfinite(e), axis=1)]
     mad = 1.4826 * np.median(np.abs(e - np.median(e, axis=0)), axis=0)
     s_raw = mad / math.sqrt(max(1e-12, 1.0 - 2.0 * data.h0 + data.c0))
     s = s_raw * math.sqrt(data.c0)
