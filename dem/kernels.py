@@ -265,8 +265,8 @@ def kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, kick, drift, x_
     """from_buf: f = sum of chunk buffers + m g (else the stored f, tq); v += kick a,
     omega += kick alpha; x += drift v.
 
-    disp2[i]: squared displacement since the last list build, the largest over the world
-    and every wall frame M (rebuild criterion).
+    disp2[i]: squared displacement since the last list build, the largest over every wall
+    frame M (the world frame when there is no wall): the rebuild criterion.
 
     Returns the kinetic energy (translational + rotational) at the velocities v + sync a,
     omega + sync alpha taken before the kick: with sync = dt/2 in velocity Verlet these are the
@@ -303,7 +303,11 @@ def kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, kick, drift, x_
         x0 = x[i, 0] + drift * v0; x1 = x[i, 1] + drift * v1; x2 = x[i, 2] + drift * v2
         x[i, 0] = x0; x[i, 1] = x1; x[i, 2] = x2
         r0 = x_ref[i, 0]; r1 = x_ref[i, 1]; r2 = x_ref[i, 2]
-        dd = (x0 - r0) ** 2 + (x1 - r1) ** 2 + (x2 - r2) ** 2
+        # the pair list holds while every particle moved < skin/2 in one common rigid frame (pair
+        # distances are the same in every frame), a wall's list while it moved < skin/2 in that
+        # wall's frame M: with walls, the largest M-frame displacement serves both (a bed riding
+        # in a turning mould moves fast in the world but slowly in M); the world frame only without
+        dd = (x0 - r0) ** 2 + (x1 - r1) ** 2 + (x2 - r2) ** 2 if nw == 0 else 0.0
         for w in range(nw):
             a0 = x0 - poses_now[w, 0]; a1 = x1 - poses_now[w, 1]; a2 = x2 - poses_now[w, 2]
             b0 = r0 - poses_ref[w, 0]; b1 = r1 - poses_ref[w, 1]; b2 = r2 - poses_ref[w, 2]
