@@ -19,13 +19,13 @@ from robomould.dem.walls import MeshWall
 from robomould.robot.drives import Drive
 from robomould.robot.model import RobotModel, load_model, with_drivetrain
 from robomould.robot.motion import RockRoll
-from robomould.robot.payload import Payload, direct_payload, shell_payload
+from robomould.robot.payload import Payload, RobotPayloadWarning, direct_payload, shell_payload
 from robomould.robot.simulate import RobotSim, SimOptions
 
 from robomould.scenario.schema import SCHEMA, Scenario, ScenarioError
 
 __all__ = ["make_robot", "make_model", "make_payload", "make_motion", "make_options", "mould_mesh", "make_dem",
-           "dem_params", "home_q"]
+           "dem_params", "home_q", "check_wrist_inertia", "WRIST_INERTIA_REFUSAL_FACTOR"]
 
 
 def max_mould_extent_m() -> float:
@@ -71,10 +71,46 @@ def make_payload(scenario: Scenario) -> Payload:
     return p
 
 
+#: a payload inertia about a wrist axis beyond this multiple of the robot's datasheet allowance is
+#: refused; up to it the run goes on with a RobotPayloadWarning (see :func:`check_wrist_inertia`)
+WRIST_INERTIA_REFUSAL_FACTOR = 10.0
+
+
+def check_wrist_inertia(scenario: Scenario, model: RobotModel) -> None:
+    """Refuse a payload whose inertia about J4, J5 or J6 (robot.payload.wrist_loads: about the
+    axis through the wrist centre, parallel-axis term m d^2 included) exceeds
+    WRIST_INERTIA_REFUSAL_FACTOR x the robot's datasheet allowance.
+
+    Why a factor and not the allowance itself: the allowance is the datasheet's full-speed
+    rating, which real rotomoulding payloads (and the default 80 kg liner, 1.07x about J4/J5) do
+    exceed at low speed -- a warning there.  A unit slip is far larger: inertia scales with
+    length^2, so a size in cm or mm instead of m gives 1e4 or 1e6 x, a mass in g 1e3 x; 10 x
+    (an order of magnitude) sits between the two."""
+    from robomould.robot.payload import wrist_loads
+    _, inertia = wrist_loads(model.payload, float(model.dh[5, 0]))
+    ratio = inertia / np.asarray(model.wrist_inertia_allow, dtype=float)
+    k = int(np.argmax(ratio))
+    if not ratio[k] <= WRIST_INERTIA_REFUSAL_FACTOR:
+        m = scenario.mould
+        what = ("mould.inertia_kgm2" if m.inertia_kgm2 else
+                f"mould.mass_kg = {m.mass_kg:g} kg over the {'mould.mesh_path mesh' if m.geometry == 'mesh' else 'liner'}")
+        raise ScenarioError(
+            f"{what}: payload inertia about J{4 + k} = {inertia[k]:.3g} kg m^2 is {ratio[k]:.3g}x the {model.name}'s "
+            f"allowable {model.wrist_inertia_allow[k]:g} kg m^2 (refused beyond {WRIST_INERTIA_REFUSAL_FACTOR:g}x); "
+            "likely a unit mistake: inertia in kg m^2, mould size in metres (cm or mm give 1e4 or 1e6 x), mass in kg "
+            "(g gives 1e3 x); or check mould.flange_offset_m")
+
+
 def make_model(scenario: Scenario, warn: bool = True) -> RobotModel:
-    """The robot data file's model with the scenario's mould and its [robot] drive-train keys."""
+    """The robot data file's model with the scenario's mould and its [robot] drive-train keys;
+    a payload far beyond the wrist's rating is refused (:func:`check_wrist_inertia`)."""
     r = scenario.robot
-    model = load_model(make_payload(scenario), j6_unlimited=r.j6_unlimited, warn=warn)
+    model = load_model(make_payload(scenario), j6_unlimited=r.j6_unlimited, warn=False)
+    check_wrist_inertia(scenario, model)  # refused before any warning about the same payload
+    if warn:
+        import warnings
+        for msg in model.payload_warnings:
+            warnings.warn(msg, RobotPayloadWarning, stacklevel=2)
     auto = lambda v: None if v == "auto" else v  # noqa: E731
     return with_drivetrain(model, coulomb=r.coulomb_Nm or None, viscous=r.viscous_Nm_s_rad or None,
                            gear_stiffness=r.gear_stiffness_Nm_rad or None, rotor_inertia=r.rotor_inertia_kgm2 or None,
