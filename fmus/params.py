@@ -215,7 +215,10 @@ def scenario_from_values(values: Mapping[str, Any], fmu: str, base: Scenario | N
 
 
 def translate_error(message: str, fmu: str) -> str:
-    """Append the FMU parameter names to a message that names scenario keys."""
+    """Append the FMU parameter names to a message that names scenario keys (once: a message
+    translated where it was raised passes through unchanged)."""
+    if "(FMU parameter " in message:
+        return message
     hits = []
     for p in fmu_params(fmu):
         if p.key in message and p.name not in hits:

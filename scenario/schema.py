@@ -453,6 +453,9 @@ class Scenario:
                                     f"inside it (e.g. {str(p / 'scenario.toml')!r})")
             if not p.exists():
                 raise ScenarioError(f"scenario file {short(str(p))} does not exist")
+            if not p.is_file():  # a device or a pipe: /dev/zero would be read forever, /dev/null run the defaults
+                raise ScenarioError(f"scenario file {short(str(p))} is not a regular file (a device or pipe); give "
+                                    "the scenario TOML file")
             try:
                 raw = p.read_bytes()
             except OSError as e:

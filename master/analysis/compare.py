@@ -110,7 +110,8 @@ def load_run(run_dir: str | Path) -> SimulatedRun:
     from robomould.master.analysis.plots import as_grid
     d = Path(run_dir)
     if not d.is_dir():
-        raise UserError(f"run folder {str(d)!r} does not exist")
+        raise UserError(f"run folder {str(d)[:200]!r} " + ("is a file, not a folder; give the folder the run wrote"
+                                                          if d.exists() else "does not exist"))
     if not (d / "thickness.csv").is_file():
         raise UserError(f"run folder {str(d)!r} has no thickness.csv (is the run finished?)")
     try:

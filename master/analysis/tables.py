@@ -28,6 +28,8 @@ def csv_rows(path, what: str) -> list[tuple[int, list[str]]]:
     if p.is_dir():
         raise UserError(f"{what} {str(p)[:200]!r} is a folder; give the CSV file")
     if not p.is_file():
+        if p.exists():  # a device or a pipe: reading it may never end (/dev/zero)
+            raise UserError(f"{what} {str(p)[:200]!r} is not a regular file (a device or pipe); give the CSV file")
         raise UserError(f"{what} {str(p)[:200]!r} does not exist")
     raw = p.read_bytes()
     if raw.startswith(b"\xef\xbb\xbf"):

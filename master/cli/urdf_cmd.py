@@ -39,9 +39,13 @@ def run(args) -> int:
         model = make_model(sc)
     for w in caught:
         print(f"robomould export-urdf: warning: {w.message}", file=sys.stderr)
-    if path.parent and not path.parent.exists():
-        path.parent.mkdir(parents=True, exist_ok=True)
-    path.write_text(urdf_text(model))
+    try:
+        if path.parent and not path.parent.exists():
+            path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(urdf_text(model))
+    except OSError as e:  # a write error carries no file name of its own (disk full, /dev/full)
+        raise UserError(f"FILE {str(path)[:200]!r} cannot be written: {e.strerror or type(e).__name__}; check the "
+                        "path and the disk") from None
     m = model.payload.mass_kg if model.payload is not None else 0.0
     print(f"robomould export-urdf: {path} ({model.name}, mould {m:g} kg at {model.flange_offset_m:g} m from the "
           f"flange)")
