@@ -3,21 +3,23 @@ rule, the variability rules of §2.2.7) on every FMU robomould builds, in fmpy (
 calls, statuses checked) and in libcosim.
 
 pythonfmu 0.7 (the FMUs' binary) answers a call with fmi2OK, fmi2Discard (doStep only) or
-fmi2Fatal, never fmi2Error (see fmus/base.py): a refused call is therefore fmi2Fatal here, and
-the instance keeps working after it (the calls that follow prove it did not crash)."""
+fmi2Fatal, never fmi2Error (docs/fmus.md, "FMI statuses"): a refused call is asserted to be
+exactly fmi2Fatal here, and the instance keeps working after it (the calls that follow prove
+it did not crash).  The single hostile calls of issue 17 (a bad parameter, a fixed parameter
+set, an unknown reference, a garbage state, simulate_fmu with a bad start value, ...) are the
+class-2 table of tests/test_hostile_inputs.py, which uses the FMUs and the Raw driver of this
+module."""
 from __future__ import annotations
-
-import os
 
 import numpy as np
 import pytest
-from fmpy import extract, read_model_description, simulate_fmu
+from fmpy import extract, read_model_description
 from fmpy.fmi1 import FMICallException
 from fmpy.fmi2 import FMU2Slave
 
 from robomould.fmus.build import build_fmu
 
-OK, DISCARD, ERROR, FATAL = 0, 2, 3, 4
+OK, DISCARD, FATAL = 0, 2, 4   # fmi2Status (fmi2Error = 3 is never returned: see the docstring)
 H = 0.005
 
 #: every FMU the project builds, with a start that builds it and a parameter value it refuses
@@ -47,12 +49,13 @@ def built(tmp_path_factory):
 class Raw:
     """One FMU instance driven by raw FMI calls; ``call`` returns the status (no exception)."""
 
-    def __init__(self, path, name):
+    def __init__(self, path, name, logging=False):
+        self.path = path
         self.md = read_model_description(str(path))
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=extract(str(path)),
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(loggingOn=False)
+        self.fmu.instantiate(loggingOn=logging)  # the log lines go to stdout
 
     def call(self, fn, *args):
         try:
@@ -119,15 +122,15 @@ def test_do_step_time_rule(fmu):
     r = Raw(path, f"{name}_time")
     assert r.initialise(start) == OK
     assert r.step(0.0) == OK
-    assert r.step(0.0) in (ERROR, FATAL)            # backwards: the FMU is at H
-    assert r.step(3 * H) in (ERROR, FATAL)          # a jump forwards
-    assert r.step(H, 0.0) in (ERROR, FATAL)         # a step size that is not positive
+    assert r.step(0.0) == FATAL            # backwards: the FMU is at H
+    assert r.step(3 * H) == FATAL          # a jump forwards
+    assert r.step(H, 0.0) == FATAL         # a step size that is not positive
     assert r.step(H + 1e-9) == OK                   # within a tick of the FMU's time: accepted
     assert r.step(2 * H) == OK                      # and the instance goes on after the refusals
     assert r.call(r.fmu.terminate) == OK
-    assert r.step(3 * H) in (ERROR, FATAL)          # after terminate
+    assert r.step(3 * H) == FATAL          # after terminate
     assert np.isfinite(r.get_real(r.output()))      # getting values stays allowed
-    assert r.call(r.fmu.terminate) in (ERROR, FATAL)
+    assert r.call(r.fmu.terminate) == FATAL
     r.close()
 
 
@@ -135,87 +138,18 @@ def test_step_before_initialisation_is_refused(fmu):
     name, path, start, _ = fmu
     r = Raw(path, f"{name}_early")
     assert r.call(r.fmu.setupExperiment, None, 0.0) == OK
-    assert r.step(0.0) in (ERROR, FATAL)
+    assert r.step(0.0) == FATAL
     assert r.call(r.fmu.enterInitializationMode) == OK
-    assert r.step(0.0) in (ERROR, FATAL)
+    assert r.step(0.0) == FATAL
     r.close()
-
-
-def test_fixed_parameter_after_initialisation_is_refused(fmu):
-    """FMI 2.0 §2.2.7: a fixed parameter may only be set before initialisation ends."""
-    name, path, start, _ = fmu
-    r = Raw(path, f"{name}_fixed")
-    assert r.initialise(start) == OK
-    p = r.fixed_real_parameter()
-    before = r.get_real(p.name)
-    assert r.set(p.name, before + 1.0) in (ERROR, FATAL)
-    assert r.get_real(p.name) == before
-    assert r.step(0.0) == OK                        # a refused set is not a failure of the model
-    r.close()
-
-
-def test_unknown_value_reference_is_refused_and_the_instance_lives(fmu):
-    name, path, start, _ = fmu
-    r = Raw(path, f"{name}_vr")
-    assert r.initialise(start) == OK
-    bad = max(v.valueReference for v in r.md.modelVariables) + 1000
-    assert r.call(r.fmu.getReal, [bad]) in (ERROR, FATAL)
-    assert r.call(r.fmu.setReal, [bad], [1.0]) in (ERROR, FATAL)
-    string_vr = r.vars["robomould_version"].valueReference
-    assert r.call(r.fmu.getReal, [string_vr]) in (ERROR, FATAL)      # a String read as a Real
-    assert r.step(0.0) == OK
-    r.close()
-
-
-def test_garbage_fmu_state_is_refused_and_a_real_one_restores(fmu):
-    name, path, start, _ = fmu
-    r = Raw(path, f"{name}_state")
-    assert r.initialise(start) == OK
-    assert r.step(0.0) == OK
-    good = r.fmu.serializeFMUstate(r.fmu.getFMUstate())
-    y1 = [r.step(H), r.get_real(r.output())]
-    for garbage in (b"", os.urandom(257), good[:len(good) // 2], b"PK\x03\x04" + os.urandom(64)):
-        st = r.fmu.deSerializeFMUstate(garbage)
-        assert r.call(r.fmu.setFMUstate, st) in (ERROR, FATAL)
-    assert r.call(r.fmu.setFMUstate, r.fmu.deSerializeFMUstate(good)) == OK
-    assert [r.step(H), r.get_real(r.output())] == y1                # back at H, the same step again
-    r.close()
-
-
-def test_failed_initialisation_is_refused_there_and_after(fmu):
-    name, path, start, (key, value) = fmu
-    r = Raw(path, f"{name}_badinit")
-    assert r.call(r.fmu.setupExperiment, None, 0.0) == OK
-    for k, v in start.items():
-        assert r.set(k, v) == OK
-    assert r.set(key, value) == OK                   # checked at initialisation, where it is used
-    assert r.call(r.fmu.enterInitializationMode) == OK
-    assert r.call(r.fmu.exitInitializationMode) in (ERROR, FATAL)
-    assert r.step(0.0) in (ERROR, FATAL)
-    assert r.call(r.fmu.getReal, [r.vars[r.output()].valueReference]) in (ERROR, FATAL)
-    assert r.call(r.fmu.getFMUstate) in (ERROR, FATAL)
-    assert r.call(r.fmu.terminate) == OK
-    r.close()
-
-
-def test_simulate_fmu_with_an_absurd_start_value_raises(fmu, tmp_path):
-    """fmpy's simulate_fmu ends in an exception at fmi2ExitInitializationMode (it used to
-    return two rows).  The instance is ours, so that it is freed after the exception (fmpy
-    does not free what it instantiated when initialisation raises)."""
-    name, path, start, (key, value) = fmu
-    r = Raw(path, f"{name}_simulate")
-    try:
-        with pytest.raises(FMICallException, match="fmi2ExitInitializationMode"):
-            simulate_fmu(str(path), start_values=dict(start, **{key: value}), stop_time=4 * H, output_interval=H,
-                         fmu_instance=r.fmu, model_description=r.md)
-    finally:
-        r.close()
 
 
 # ------------------------------------------------------------------ libcosim
 # libcosim runs in a child process: it answers a failed initialisation of any FMU by throwing
-# cosim::error from a worker thread, which ends the process (std::terminate) -- a refusal as
-# well, but not one a test process survives.
+# cosim::error from a worker thread, which ends the process (std::terminate, SIGABRT) -- a
+# refusal as well, but not one a test process survives.  Nothing on the FMU's side avoids it:
+# libcosim throws for fmi2Error exactly as for fmi2Fatal.  A libcosim that instead reports a
+# failed first step (RESULT False 0) passes too; then update docs/using_fmus.md.
 _LIBCOSIM = """
 import json, sys
 from libcosimpy.CosimExecution import CosimExecution
@@ -272,6 +206,10 @@ def test_libcosim_stops_on_a_failed_initialisation(fmu):
     code, out, err = _libcosim(path, dict(start, **{key: value}))
     assert "RESULT True" not in out
     assert code != 0 or "RESULT False 0" in out
+    if code != 0:  # libcosimpy 0.0.6 (today): the host process is aborted -- docs/using_fmus.md
+        import signal
+        assert code == -signal.SIGABRT, code
+        assert "terminate called after throwing an instance of 'cosim::error'" in err, err[-2000:]
     log = out + err                                   # libcosim logs to stdout
     assert key in log and "initialisation" in log     # the FMU's own message reached libcosim's log
 
