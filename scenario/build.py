@@ -92,8 +92,8 @@ def check_wrist_inertia(scenario: Scenario, model: RobotModel) -> None:
     k = int(np.argmax(ratio))
     if not ratio[k] <= WRIST_INERTIA_REFUSAL_FACTOR:
         m = scenario.mould
-        what = ("mould.inertia_kgm2" if m.inertia_kgm2 else
-                f"mould.mass_kg = {m.mass_kg:g} kg over the {'mould.mesh_path mesh' if m.geometry == 'mesh' else 'liner'}")
+        shape = "mould.mesh_path mesh" if m.geometry == "mesh" else "liner"
+        what = "mould.inertia_kgm2" if m.inertia_kgm2 else f"mould.mass_kg = {m.mass_kg:g} kg over the {shape}"
         raise ScenarioError(
             f"{what}: payload inertia about J{4 + k} = {inertia[k]:.3g} kg m^2 is {ratio[k]:.3g}x the {model.name}'s "
             f"allowable {model.wrist_inertia_allow[k]:g} kg m^2 (refused beyond {WRIST_INERTIA_REFUSAL_FACTOR:g}x); "

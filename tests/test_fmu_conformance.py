@@ -50,12 +50,21 @@ class Raw:
     """One FMU instance driven by raw FMI calls; ``call`` returns the status (no exception)."""
 
     def __init__(self, path, name, logging=False):
-        self.path = path
+        self.path, self.name = path, name
         self.md = read_model_description(str(path))
         self.vars = {v.name: v for v in self.md.modelVariables}
         self.fmu = FMU2Slave(guid=self.md.guid, unzipDirectory=extract(str(path)),
                              modelIdentifier=self.md.coSimulation.modelIdentifier, instanceName=name)
-        self.fmu.instantiate(loggingOn=logging)  # the log lines go to stdout
+        self.log: list[str] = []  # with logging: the FMU's log lines, "[ERROR] text"
+        callbacks = None
+        if logging:  # fmpy's logger proxy is process-wide: join the master's dispatcher (by instance name)
+            from robomould.master.cosim.slave import _LIVE, _shared_callbacks
+            _LIVE[name] = self
+            callbacks = _shared_callbacks()
+        self.fmu.instantiate(loggingOn=logging, callbacks=callbacks)
+
+    def _log(self, status: int, text: str) -> None:
+        self.log.append(f"[{('OK', 'WARNING', 'DISCARD', 'ERROR', 'FATAL', 'PENDING')[status]}] {text}")
 
     def call(self, fn, *args):
         try:
@@ -85,6 +94,9 @@ class Raw:
 
     def close(self):
         self.fmu.fmi2FreeInstance(self.fmu.component)
+        from robomould.master.cosim.slave import _LIVE
+        if _LIVE.get(self.name) is self:
+            del _LIVE[self.name]
 
     def output(self):
         return next(v.name for v in self.md.modelVariables if v.causality == "output" and v.type == "Real")

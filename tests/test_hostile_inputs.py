@@ -135,8 +135,8 @@ def _resume_folders(d: Path) -> None:
         "pickle0": ("checkpoint.rmstate", _pickle_payload(marker, protocol=0)),
         "reduce": ("checkpoint.rmstate", _state_zip('{"master": {"$reduce": ["builtins.open", ["%s", "w"]]}}' % marker,
                                                     kind="checkpoint", meta=meta)),
-        "pyobject": ("checkpoint.rmstate", _state_zip('{"master": {"py/object": "os.system", "$class": "builtins.open"}}',
-                                                      kind="checkpoint", meta=meta)),
+        "pyobject": ("checkpoint.rmstate", _state_zip(
+            '{"master": {"py/object": "os.system", "$class": "builtins.open"}}', kind="checkpoint", meta=meta)),
         "call": ("checkpoint.rmstate", _state_zip('{"$dict": [["x", {"$call": "os.system"}]]}', kind="checkpoint",
                                                   meta=meta)),
         "object_npy": ("checkpoint.rmstate", _state_zip('{"master": {"$array": "arrays/0.npy"}}', kind="checkpoint",
@@ -296,7 +296,7 @@ def _fmu_payloads(marker):
                        members={"arrays/0.npy": _object_npy(marker)})]
 
 
-def test_code_carrying_fmu_state_is_refused_through_fmi(built, tmp_path, capsys):
+def test_code_carrying_fmu_state_is_refused_through_fmi(built, tmp_path):
     """fmi2DeSerializeFMUstate reads the bytes as data; fmi2SetFMUstate refuses them (fmi2Fatal,
     see docs/fmus.md), says why, and the instance goes on."""
     marker = tmp_path / "pwned"
@@ -306,8 +306,8 @@ def test_code_carrying_fmu_state_is_refused_through_fmi(built, tmp_path, capsys)
         st = r.fmu.deSerializeFMUstate(payload)
         assert r.call(r.fmu.setFMUstate, st) == FATAL
     assert not marker.exists()
-    log = capsys.readouterr().out
-    assert log.count("[ERROR] hostile: fmi2SetFMUstate: FMU state:") == len(_fmu_payloads(marker))
+    refusals = [ln for ln in r.log if ln.startswith("[ERROR] hostile: fmi2SetFMUstate: FMU state:")]
+    assert len(refusals) == len(_fmu_payloads(marker)), r.log
     assert r.step(0.0) == OK  # the instance still works
     assert r.call(r.fmu.terminate) == OK
     r.close()
@@ -465,7 +465,7 @@ LIES = [(_bad_parameter, None), (_unwritable_results, ("PowderDEM",)), (_fixed_a
 
 @pytest.mark.parametrize("row, model", [(row, m) for row, only in LIES for m in (only or FMUS)],
                          ids=lambda x: x if isinstance(x, str) else x.__name__.strip("_"))
-def test_fmi_status_tells_the_truth(built, tmp_path, capsys, row, model):
+def test_fmi_status_tells_the_truth(built, tmp_path, row, model):
     path, start, bad = built[model]
     start = _powder_start(tmp_path) if start is None else start
     r = Raw(path, f"{model}_hostile", logging=True)
@@ -473,7 +473,7 @@ def test_fmi_status_tells_the_truth(built, tmp_path, capsys, row, model):
         words = row(r, start, bad, tmp_path)
     finally:
         r.close()
-    log = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith(("[ERROR]", "[DISCARD]"))]
+    log = [ln for ln in r.log if ln.startswith(("[ERROR]", "[DISCARD]"))]
     assert any(all(w in ln for w in words) for ln in log), (words, log)
     assert all(ln.count("(FMU parameter ") <= 1 for ln in log), log   # the FMU names are added once
 
