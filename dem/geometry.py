@@ -76,6 +76,10 @@ def check_container(mesh: trimesh.Trimesh, name: str = "mesh") -> None:
     """Refuse a mesh that cannot hold powder: open (holes), inconsistent winding, outward normals."""
     if len(mesh.faces) == 0:
         raise DemInputError(f"{name}: has no faces")
+    bad = ~np.all(np.isfinite(np.asarray(mesh.vertices)), axis=1)
+    if np.any(bad):
+        raise DemInputError(f"{name}: {int(bad.sum())} vertices have coordinates that are not finite numbers "
+                            f"(first: vertex {int(np.argmax(bad))}); the file is damaged")
     areas = mesh.area_faces
     if np.any(areas <= 1e-14 * max(areas.max(), 1e-30)):
         raise DemInputError(f"{name}: {int(np.sum(areas <= 0))} degenerate (zero-area) triangles")
@@ -134,6 +138,9 @@ def load_mesh(path: str | Path, scale: float = 1.0, max_extent_m: float | None =
     p = Path(path)
     if p.is_dir():
         raise DemInputError(f"mesh file {str(p)[:200]!r} is a folder; give the .stl, .obj or .ply file")
+    if p.exists() and not p.is_file():
+        raise DemInputError(f"mesh file {str(p)[:200]!r} is not a regular file (a device or a pipe?); give the "
+                            ".stl, .obj or .ply file")
     if not p.is_file():
         raise DemInputError(f"mesh file {str(p)[:200]!r} does not exist")
     if p.suffix.lower() not in (".stl", ".obj", ".ply"):
@@ -142,7 +149,16 @@ def load_mesh(path: str | Path, scale: float = 1.0, max_extent_m: float | None =
         if p.stat().st_size == 0:
             raise DemInputError(f"mesh file {str(p)!r} is empty")
         with np.errstate(all="ignore"):
-            mesh = trimesh.load(p, force="mesh", process=True)
+            mesh = trimesh.load(p, force="mesh", process=False)
+            # trimesh's processing drops non-finite vertices (and their faces): check them first,
+            # or a damaged file reads as a mesh with holes
+            if isinstance(mesh, trimesh.Trimesh) and len(mesh.vertices):
+                bad = ~np.all(np.isfinite(np.asarray(mesh.vertices)), axis=1)
+                if np.any(bad):
+                    raise DemInputError(f"mesh file {str(p)!r}: {int(bad.sum())} vertices have coordinates that "
+                                        f"are not finite numbers (first: vertex {int(np.argmax(bad))}); the file is "
+                                        "damaged")
+                mesh.process()
     except DemInputError:
         raise
     except Exception as e:  # noqa: BLE001 - trimesh raises many types for corrupt files

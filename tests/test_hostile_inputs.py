@@ -188,6 +188,8 @@ def _inputs(d: Path) -> None:
     trimesh.util.concatenate([a, b]).export(d / "nonmanifold.stl")
     (d / "garbage.stl").write_bytes(bytes(random.Random(1).randrange(256) for _ in range(4000)))
     (d / "a_folder.stl").mkdir()
+    # a closed box whose first vertex is NaN (was reported as "not watertight (3 boundary edges)")
+    (d / "nan_vertex.obj").write_text("v nan 0 0\nv 1 0 0\nv 0 1 0\nv 0 0 1\nf 1 3 2\nf 1 2 4\nf 1 4 3\nf 2 3 4\n")
     (d / "binary.toml").write_bytes(bytes(range(256)) * 4)
     (d / "latin1.toml").write_bytes("[motion]\n# r\xf6ckt\nperiods = 1\n".encode("latin-1"))
     (d / "a_file").write_text("not a folder\n")
@@ -678,6 +680,7 @@ TRACEBACKS = [
     (["robot", "{d}/binary.toml", "--out", "{d}/o"], ["binary.toml"]),
     (["robot", "--out", "{d}/o", "--wrench", "0", "0", "0", "0", "0", "1e12"], ["--wrench TZ"]),
     (["robot", "--out", "{d}/o", *MESH, "mould.mesh_path={d}/a_folder.stl"], ["mould.mesh_path", "is a folder"]),
+    (["robot", "--out", "{d}/o", *MESH, "mould.mesh_path={d}/nan_vertex.obj"], ["nan_vertex.obj", "not finite"]),
     (["calibrate", "{d}/sub", "--out", "{d}/o"], ["is a folder"]),
     (["compare", "{d}/run", "{d}/binary.toml", "--out", "{d}/o"], ["binary"]),
     (["run", "--out", "{d}/o", "--set", "powder.seed=1" + "0" * 400], ["powder.seed", "out of range"]),
@@ -689,6 +692,7 @@ TRACEBACKS = [
     *([(["run", "/dev/null", "--set", "motion.periods=2", "--out", "{d}/o"], ["'/dev/null'", "not a regular file"]),
        (["compare", "{d}/run", "/dev/null", "--out", "{d}/o"], ["thickness file '/dev/null'", "not a regular file"]),
        (["calibrate", "/dev/null", "--out", "{d}/o"], ["'/dev/null'", "not a regular file"]),
+       (["robot", "--out", "{d}/o", *MESH, "mould.mesh_path=/dev/null"], ["'/dev/null'", "not a regular file"]),
        (["export-urdf", "/dev/full", "--scenario", "{d}/light.toml"], ["FILE '/dev/full'", "cannot be written",
                                                                       "No space left"])] if DEVICES else []),
 ]
