@@ -142,6 +142,8 @@ def preflight(scenario: Scenario) -> None:
         make_model(scenario, warn=False)
     make_motion(scenario)
     dem_params(scenario)
+    from robomould.scenario.thermal import thermal_preflight
+    thermal_preflight(scenario, mould_mesh(scenario))  # heater zones against the mesh, the lumped wall
     from robomould.scenario.ticks import exact_ticks
     c = scenario.cosim
     if not c.adaptive and exact_ticks(c.output_interval_s) % exact_ticks(c.coupling_interval_s):

@@ -282,8 +282,163 @@ COSIM = {
                         "below which a step has converged.", lo=0.0, hi=1e6),
 }
 
+# [thermal]: the heated mould wall and the polymer it grows (robomould.thermal; docs/thermal.md).
+# Temperatures are in degC (the process's unit; -273.15 degC is absolute zero and refused); every
+# schedule is a list of values at the times of thermal.schedule_times_s (one value = constant).
+ZERO_C = -273.15
+MAX_ZONES = 4  # heater zones a scenario (and the MouldThermal FMU) carries: thermal.zone1_* .. zone4_*
+
+THERMAL = {
+    "enabled": F(True, "bool", "-", "Run the thermal model after the DEM period: wall temperatures, the polymer "
+                 "layer in mm and the cycle time to pool exhaustion (docs/thermal.md)."),
+    "wall_material": F("steel", "str", "-", "Mould wall material: handbook rho, c, k (Incropera & DeWitt, table "
+                       "A.1: AISI 1010 steel; aluminium 6061).", choices=("steel", "aluminium")),
+    "wall_thickness_m": F(0.003, "float", "m", "Mould wall thickness (lumped through it: Biot number h e / k << 1, "
+                          "checked).", lo=0.0, hi=0.05, lo_open=True),
+    "wall_density_kg_m3": F("auto", "float_or_auto", "kg/m^3", "Wall density; 'auto' = wall_material's.",
+                            lo=100.0, hi=25000.0),
+    "wall_specific_heat_J_kgK": F("auto", "float_or_auto", "J/(kg K)", "Wall specific heat; 'auto' = "
+                                  "wall_material's.", lo=10.0, hi=5000.0),
+    "wall_conductivity_W_mK": F("auto", "float_or_auto", "W/(m K)", "Wall conductivity (also along the shell "
+                                "between faces); 'auto' = wall_material's.", lo=0.01, hi=1000.0),
+    "heating": F("zones", "str", "-", "What heats the mould: the robotic cell's heater zones, or an oven (air "
+                 "temperature schedule).", choices=("zones", "oven")),
+    "schedule_times_s": F([0.0], "floats", "s", "Times of every schedule's points (strictly increasing; "
+                          "piecewise linear between, held before the first and after the last).", lo=0.0, hi=1e6),
+    "oven_air_degC": F([300.0], "floats", "degC", "Oven air temperature schedule (with heating = 'oven').",
+                       lo=ZERO_C, hi=1000.0, lo_open=True),
+    "oven_h_W_m2K": F(20.0, "float", "W/(m^2 K)", "Oven air -> wall coefficient, convective + linearised "
+                      "radiative (with heating = 'oven'; Crawford & Throne 2002: 10-30).", lo=0.0, hi=1000.0),
+    "zone_control": F("setpoint", "str", "-", "Heater zones driven by a power schedule, or by a set-point schedule "
+                      "through a proportional controller of zone_gain_W_K limited to [0, zone_max_power_W].",
+                      choices=("power", "setpoint")),
+}
+for _k in range(1, MAX_ZONES + 1):
+    THERMAL.update({
+        f"zone{_k}_axial_m": F([], "floats", "m", f"Heater zone {_k}: axial range [z0, z1] along z_M (frame M); "
+                               "empty = the whole length.", lo=-10.0, hi=10.0),
+        f"zone{_k}_angle_deg": F([], "floats", "deg", f"Heater zone {_k}: angle range [a0, a1] about z_M from x_M "
+                                 "(right-handed, may wrap through 0); empty = all the way round.",
+                                 lo=-360.0, hi=360.0),
+        f"zone{_k}_power_W": F([], "floats", "W", f"Heater zone {_k}: power schedule "
+                               "spread evenly over the zone's area (zone_control = 'power'); empty = no zone "
+                               f"{_k}.", lo=0.0, hi=1e6),
+        f"zone{_k}_setpoint_degC": F([250.0] if _k == 1 else [], "floats", "degC", f"Heater zone {_k}: wall temperature set-point schedule "
+                                     "(zone_control = 'setpoint'); empty = no zone " f"{_k}.",
+                                     lo=ZERO_C, hi=1000.0, lo_open=True),
+    })
+THERMAL.update({
+    "zone_max_power_W": F(8000.0, "float", "W", "Largest power of a set-point-controlled zone.", lo=0.0, hi=1e6,
+                          lo_open=True),
+    "zone_gain_W_K": F(500.0, "float", "W/K", "Proportional gain of the set-point controller: power = gain x "
+                       "(set-point - zone's mean wall temperature), limited.", lo=0.0, hi=1e7, lo_open=True),
+    "fan_level": F([0.0], "floats", "-", "Cooling fans' level schedule, 0 (off) to 1 (full); acts evenly on the "
+                   "rotating mould.", lo=0.0, hi=1.0),
+    "fan_h_W_m2K": F(40.0, "float", "W/(m^2 K)", "Wall -> ambient coefficient of the fans at full level.",
+                     lo=0.0, hi=1000.0),
+    "loss_h_W_m2K": F(8.0, "float", "W/(m^2 K)", "Wall -> ambient coefficient at all times (natural convection "
+                      "+ linearised radiation of the outside).", lo=0.0, hi=1000.0),
+    "ambient_degC": F(20.0, "float", "degC", "Ambient (cell) air temperature.", lo=ZERO_C, hi=1000.0,
+                      lo_open=True),
+    "initial_degC": F(20.0, "float", "degC", "Temperature of wall, internal air and powder at the cycle start.",
+                      lo=ZERO_C, hi=1000.0, lo_open=True),
+    "h_air_W_m2K": F(10.0, "float", "W/(m^2 K)", "Wall (or layer) -> internal air coefficient (natural "
+                     "convection in a slowly turning mould).", lo=0.0, hi=1000.0, lo_open=True),
+    "h_contact_W_m2K": F(100.0, "float", "W/(m^2 K)", "Wall (or layer) -> touching powder contact coefficient "
+                         "(order of magnitude of powder beds on a hot wall; calibrate against a PIAT trace).",
+                         lo=0.0, hi=1e5, lo_open=True),
+    "tack_degC": F(110.0, "float", "degC", "HDPE tack temperature: powder sticks to a surface above it "
+                   "(Crawford & Throne, Rotational Molding Technology, 2002).", lo=ZERO_C, hi=1000.0,
+                   lo_open=True),
+    "melt_degC": F(130.0, "float", "degC", "HDPE peak melting temperature (Crawford & Throne 2002); >= "
+                   "tack_degC.", lo=ZERO_C, hi=1000.0, lo_open=True),
+    "polymer_specific_heat_J_kgK": F(2300.0, "float", "J/(kg K)", "HDPE specific heat averaged over the heating "
+                                     "range (Crawford & Throne 2002). The solid density is powder.density_kg_m3.",
+                                     lo=100.0, hi=10000.0),
+    "polymer_latent_heat_J_kg": F(2.0e5, "float", "J/kg", "HDPE latent heat of melting (Crawford & Throne 2002).",
+                                  lo=0.0, hi=1e6),
+    "polymer_conductivity_W_mK": F(0.4, "float", "W/(m K)", "Conductivity of the deposited HDPE layer "
+                                   "(Crawford & Throne 2002).", lo=0.01, hi=10.0),
+    "cycle_end_s": F("auto", "float_or_auto", "s", "End of the heating cycle; 'auto' = when the powder pool is "
+                     "exhausted (at most max_cycle_s).", lo=0.0, hi=1e6, lo_open=True),
+    "max_cycle_s": F(3600.0, "float", "s", "Cap of an 'auto' cycle: a pool that outlasts it is reported, not "
+                     "hidden.", lo=0.0, hi=1e6, lo_open=True),
+    "time_step_s": F(10.0, "float", "s", "Thermal time step (backward Euler, first order).", lo=0.01, hi=600.0),
+    "map_times_s": F([], "floats", "s", "Times of the stored wall-temperature maps (increasing); empty = six "
+                     "evenly spaced over the cycle, its end included.", lo=0.0, hi=1e6),
+    "pool_contact_exponent": F(0.33, "float", "-", "Pool depletion: each face's contact fraction is the simulated "
+                               "period's times (pool mass / charge)^exponent; 0.33: the wetted arc of a bed segment "
+                               "in a horizontal cylinder grows as its fill^(1/3) (docs/thermal.md). Below 1, so a "
+                               "pool empties in finite time.", lo=0.0, hi=3.0),
+})
+
+# every [thermal] key acts only with the model on; the heating and control options under their switch
+THERMAL_NEEDS: tuple[tuple[str, str, tuple], ...] = tuple(
+    [(f"thermal.{k}", "thermal.enabled", (True,)) for k in THERMAL if k != "enabled"]
+    + [(f"thermal.{k}", "thermal.heating", ("oven",)) for k in ("oven_air_degC", "oven_h_W_m2K")]
+    + [(f"thermal.{k}", "thermal.heating", ("zones",)) for k in THERMAL
+       if k.startswith("zone")]
+    + [(f"thermal.zone{i}_power_W", "thermal.zone_control", ("power",)) for i in range(1, MAX_ZONES + 1)]
+    + [(f"thermal.{k}", "thermal.zone_control", ("setpoint",)) for k in
+       [f"zone{i}_setpoint_degC" for i in range(1, MAX_ZONES + 1)] + ["zone_max_power_W", "zone_gain_W_K"]]
+    + [("thermal.max_cycle_s", "thermal.cycle_end_s", ("auto",))])
+
+
+def _check_thermal(t: Mapping[str, Any], explicit: frozenset[str]) -> None:
+    """[thermal] consistency the per-key ranges cannot see (the mesh-dependent zone checks, overlap
+    and coverage, are robomould.scenario.thermal.thermal_preflight's)."""
+    if not t["enabled"]:
+        return
+    if t["tack_degC"] > t["melt_degC"]:
+        raise ScenarioError(f"thermal.tack_degC = {t['tack_degC']!r} degC is above thermal.melt_degC = "
+                            f"{t['melt_degC']!r} degC: powder turns tacky before it melts (tack <= melt)")
+    times = t["schedule_times_s"]
+    if not times:
+        raise ScenarioError("thermal.schedule_times_s = []: give at least one time (e.g. [0.0] for constant schedules)")
+    for i in range(1, len(times)):
+        if not times[i] > times[i - 1]:
+            raise ScenarioError(f"thermal.schedule_times_s = {short(times)}: out of order at point {i + 1} "
+                                f"({times[i]!r} s after {times[i - 1]!r} s); times must increase strictly")
+    schedules = ["fan_level"] + (["oven_air_degC"] if t["heating"] == "oven" else [])
+    zone_keys = [f"zone{k}_{'power_W' if t['zone_control'] == 'power' else 'setpoint_degC'}"
+                 for k in range(1, MAX_ZONES + 1)]
+    if t["heating"] == "zones":
+        schedules += [k for k in zone_keys if t[k]]
+        if not any(t[k] for k in zone_keys):
+            raise ScenarioError(f"thermal.heating = 'zones' with thermal.zone_control = {t['zone_control']!r} needs "
+                                f"at least one heater zone: give thermal.{zone_keys[0]} (a schedule)")
+        for k in range(1, MAX_ZONES + 1):
+            for rng, unit in (("axial_m", "m"), ("angle_deg", "deg")):
+                key = f"zone{k}_{rng}"
+                v = t[key]
+                if v and not t[zone_keys[k - 1]]:
+                    raise ScenarioError(f"thermal.{key} = {short(v)} has no effect: heater zone {k} has no "
+                                        f"schedule; give thermal.{zone_keys[k - 1]} or remove thermal.{key}")
+                if v and len(v) != 2:
+                    raise ScenarioError(f"thermal.{key} = {short(v)}: expected 2 values [from, to] in {unit}, or "
+                                        "an empty list")
+                if rng == "axial_m" and v and not v[0] < v[1]:
+                    raise ScenarioError(f"thermal.{key} = {short(v)} m: expected z0 < z1")
+    for key in schedules:
+        v = t[key]
+        if len(v) not in (1, len(times)):
+            raise ScenarioError(f"thermal.{key} = {short(v)}: {len(v)} values for the {len(times)} times of "
+                                "thermal.schedule_times_s (give one value per time, or one value for a constant)")
+    maps = t["map_times_s"]
+    for i in range(1, len(maps)):
+        if not maps[i] > maps[i - 1]:
+            raise ScenarioError(f"thermal.map_times_s = {short(maps)}: out of order at point {i + 1}; "
+                                "times must increase strictly")
+    end = t["cycle_end_s"] if t["cycle_end_s"] != "auto" else t["max_cycle_s"]
+    if maps and maps[-1] > end:
+        raise ScenarioError(f"thermal.map_times_s: {maps[-1]!r} s lies after the cycle's end ({end!r} s, "
+                            f"thermal.{'cycle_end_s' if t['cycle_end_s'] != 'auto' else 'max_cycle_s'})")
+    if t["time_step_s"] > end:
+        raise ScenarioError(f"thermal.time_step_s = {t['time_step_s']!r} s is longer than the cycle ({end!r} s)")
+
 SCHEMA: dict[str, dict[str, Field]] = {
     "robot": ROBOT, "mould": MOULD, "motion": MOTION, "powder": POWDER, "cosim": COSIM,
+    "thermal": THERMAL,
 }
 
 
@@ -349,7 +504,7 @@ NEEDS_SWITCH: tuple[tuple[str, str, tuple], ...] = (
     ("mould.liner_radius_m", "mould.geometry", ("liner",)),
     ("mould.liner_length_m", "mould.geometry", ("liner",)),
     ("mould.mesh_segments", "mould.geometry", ("liner",)),
-)
+) + THERMAL_NEEDS
 
 
 def _switched_on(switch_value: Any, enabling: tuple) -> bool:
@@ -416,6 +571,7 @@ class Scenario:
             raise ScenarioError("mould.geometry = 'mesh' needs mould.mesh_path")
         if m["inertia_kgm2"] and len(m["inertia_kgm2"]) != 3:
             raise ScenarioError(f"mould.inertia_kgm2 = {short(m['inertia_kgm2'])}: expected 3 values or an empty list")
+        _check_thermal(self._values["thermal"], self.explicit)
         for key, switch, enabling in NEEDS_SWITCH:
             if key not in self.explicit or self[key] == _field(key).default:
                 continue

@@ -61,7 +61,7 @@ def test_results_file_has_the_shared_names_units_and_provenance(tiny_run):
 
 def test_thickness_tables_on_the_documented_points(tiny_run):
     rows = list(csv.DictReader(open(tiny_run / "thickness.csv")))
-    assert len(rows) == 240 and set(rows[0]) == {"axial_m", "angle_deg", "relative_thickness"}
+    assert len(rows) == 240 and set(rows[0]) == {"axial_m", "angle_deg", "relative_thickness", "thickness_mm"}
     vals = np.array([float(r["relative_thickness"]) for r in rows])
     assert vals.mean() == pytest.approx(1.0, rel=1e-9)
     ring = list(csv.DictReader(open(tiny_run / "ring.csv")))

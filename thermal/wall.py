@@ -327,7 +327,7 @@ def step(shell: Shell, s: ThermalState, heating: Heating, contact: ContactMap, d
     H = p.c * (p.melt_K - T_pool) + p.latent
     dm = np.maximum(np.where(dep, dt * phi * Uc * (T - T_pool) / H, 0.0), 0.0)  # kg/m^2
     total = float(dm @ shell.area)
-    if total > pool:
+    if total > max(pool, 0.0):  # (an emptied pool may sit a round-off below 0: nothing deposits then)
         if _split:  # the pool runs out inside this step: step to that moment, then on without powder
             part = dt * pool / total
             mid = step(shell, s, heating, contact, part, ledger, _split=False)

@@ -107,9 +107,9 @@ def save(fig, path: str | Path) -> Path:
 
 
 def heatmap_grid_figure(panels: Sequence[tuple[str, Points, np.ndarray]], path: str | Path,
-                        ncols: int | None = None, suptitle: str = "") -> Path:
+                        ncols: int | None = None, suptitle: str = "", label: str = "relative thickness") -> Path:
     """Grid of unwrapped heatmaps on one shared colour scale (the paper's Figure 7).
-    panels: (title, points, values)."""
+    panels: (title, points, values); ``label`` names the colour scale (quantity and unit)."""
     n = max(1, len(panels))
     ncols = ncols or min(n, 2 if n <= 4 else math.ceil(math.sqrt(n)))
     nrows = math.ceil(n / ncols)
@@ -125,7 +125,7 @@ def heatmap_grid_figure(panels: Sequence[tuple[str, Points, np.ndarray]], path: 
         title, pts, vals = panels[k]
         mappable = heatmap(ax, pts, vals, vmin, vmax, title=title, colorbar=False)
     if mappable is not None:
-        fig.colorbar(mappable, ax=axes.ravel().tolist(), label="relative thickness")
+        fig.colorbar(mappable, ax=axes.ravel().tolist(), label=label)
     if suptitle:
         fig.suptitle(suptitle)
     return save(fig, path)

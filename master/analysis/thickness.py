@@ -23,18 +23,22 @@ __all__ = ["write_points_csv", "read_points_csv", "Zones", "profile_zones", "cir
 
 # --- files ----------------------------------------------------------------------------------
 
-def write_points_csv(path: str | Path, points: Points, values, column: str = "relative_thickness") -> Path:
-    """Write ``axial_m,angle_deg,<column>`` (the project's thickness file format)."""
+def write_points_csv(path: str | Path, points: Points, values, column: str = "relative_thickness",
+                     extra: dict | None = None) -> Path:
+    """Write ``axial_m,angle_deg,<column>[,<extra columns>]`` (the project's thickness file format;
+    ``extra``: more columns by name, e.g. ``thickness_mm``, one value per point)."""
     p = Path(path)
-    vals = np.asarray(values, dtype=float).reshape(-1)
-    if vals.size != len(points):
-        raise UserError(f"{p}: {vals.size} values for {len(points)} points")
+    cols = {column: values, **(extra or {})}
+    vals = [np.asarray(v, dtype=float).reshape(-1) for v in cols.values()]
+    for v in vals:
+        if v.size != len(points):
+            raise UserError(f"{p}: {v.size} values for {len(points)} points")
     tmp = p.with_name(p.name + ".tmp")
     with open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
-        w.writerow(["axial_m", "angle_deg", column])
-        for a, t, x in zip(points.axial_m, points.angle_deg, vals):
-            w.writerow([f"{a:.6f}", f"{t:.6f}", f"{x:.9g}"])
+        w.writerow(["axial_m", "angle_deg", *cols])
+        for k, (a, t) in enumerate(zip(points.axial_m, points.angle_deg)):
+            w.writerow([f"{a:.6f}", f"{t:.6f}"] + [f"{v[k]:.9g}" for v in vals])
     tmp.replace(p)  # never leave a half-written file under the final name
     return p
 

@@ -348,6 +348,7 @@ def finish_results(sc: Scenario, out: Path) -> None:
             raise UserError("the run recorded no wall-contact map (end time shorter than the map interval?)")
         imp = p["wall_contact/face_impulse"][-1]
         ctime = p["wall_contact/face_contact_time"][-1]
+        duration = float(p["wall_contact/time"][-1])  # the maps accumulate from the start time, 0
     with h5py.File(out / "results.h5", "r+") as f:
         if "wall_contact" in f:
             del f["wall_contact"]
@@ -361,7 +362,13 @@ def finish_results(sc: Scenario, out: Path) -> None:
             write_const(g, name, data, unit, shape, frame, doc)
         if "powder_stream" not in f:
             f["powder_stream"] = h5py.ExternalLink("powder.h5", "/")
+    from robomould.master.job import thermal
+    cycle = thermal.thermal_outputs(sc, out, (verts, faces), ctime, duration)  # None with thermal.enabled off
+    if cycle is not None:
+        print(thermal.summary_line(cycle), file=sys.stderr)
     if sc.mould.geometry != "liner":
+        if cycle is not None:
+            thermal.thermal_pictures(sc, out, cycle, (verts, faces), None, None)
         return  # the measurement grid is defined on the liner's cylinder
     try:
         tables = thickness_tables((verts, faces), face_impulse=imp, face_contact_time=ctime,
@@ -370,9 +377,13 @@ def finish_results(sc: Scenario, out: Path) -> None:
         print(f"robomould run: warning: no thickness tables: {e}", file=sys.stderr)
         tables = None
     else:
-        write_points_csv(out / "thickness.csv", *tables["grid"])
-        write_points_csv(out / "ring.csv", *tables["ring"])
+        mm = thermal.mm_columns(cycle, (verts, faces), tables, sc.mould.liner_radius_m)
+        write_points_csv(out / "thickness.csv", *tables["grid"], extra=mm["grid"])
+        write_points_csv(out / "ring.csv", *tables["ring"], extra=mm["ring"])
     make_pictures(sc, out, tables)
+    if cycle is not None:
+        grid, grid_mm = (tables["grid"][0], mm["grid"]["thickness_mm"]) if tables else (None, None)
+        thermal.thermal_pictures(sc, out, cycle, (verts, faces), grid, grid_mm)
 
 
 def make_pictures(sc: Scenario, out: Path, tables) -> None:

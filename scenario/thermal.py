@@ -1,0 +1,286 @@
+"""Scenario -> thermal engine: the ``[thermal]`` section built into robomould.thermal objects, the
+DEM period's wall-contact map turned into contact fractions, and one heating cycle integrated.
+
+Coupling (what keeps a 10-30 min cycle cheap; docs/thermal.md):
+
+- **Contact fraction.** The DEM simulates one motion period (tens of seconds) with the full charge.
+  A face's contact fraction is the share of that period during which at least one particle pressed
+  on it, phi_f = face_contact_time_f / T_period (the wall-contact map every run records).  Wall
+  temperatures change on the shell's time constant rho c e / h (minutes), far slower than a rock
+  period, so the thermal model sees the period-mean phi_f (RotoSim-style time averaging).
+- **Pool depletion.** The pool loses the deposited mass; the DEM is not rerun.  The simulated
+  period's map is rescaled with the pool's mass fraction f = pool / charge:
+  phi_f(f) = phi_f(1) f^beta, beta = ``thermal.pool_contact_exponent`` (default 0.33: the wetted
+  arc of a bed segment of half-angle theta in a horizontal cylinder is theta / pi while its fill is
+  (theta - sin theta cos theta) / pi ~ theta^3, so the footprint grows as fill^(1/3); a beta below 1
+  also lets the pool empty in finite time, where beta = 1 would only decay exponentially).  ``ContactMap`` rows measured by the DEM at several
+  pool masses are the fuller treatment it is checked against (tests/test_thermal_coupling.py).
+- **Heaters.** Zone powers are set once per thermal step, from the scenario's power schedule at
+  the step's end, from a proportional set-point controller on the zone's mean wall temperature at
+  the step's start, or from any ``control`` callable (an external controller FMU: fmus/thermal.py).
+
+Time runs in integer 1 ns ticks (scenario/ticks.py); a step ends on every requested map time.
+Temperatures in degC are user-facing only: everything here is SI (K).
+"""
+from __future__ import annotations
+
+import math
+import time as _time
+from dataclasses import dataclass, field
+from typing import Callable
+
+import numpy as np
+
+from robomould.scenario.errors import UserError
+from robomould.scenario.schema import MAX_ZONES, Scenario, ScenarioError
+from robomould.scenario.ticks import to_seconds, to_ticks
+from robomould.thermal.errors import ThermalInputError
+from robomould.thermal.wall import MATERIALS, Heating, Ledger, Polymer, Shell, ThermalState, WallMaterial, step
+from robomould.thermal.zones import Schedule, Zone, zone_faces
+
+__all__ = ["C_TO_K", "AIR_RHO_CP", "wall_material", "polymer", "build_shell", "scenario_zones", "CellHeating",
+           "contact_fraction", "ScaledContact", "thermal_preflight", "CycleResult", "run_cycle"]
+
+C_TO_K = 273.15
+#: internal air, rho c_p [J/(m^3 K)] at 20 degC and 1 atm (1.204 kg/m^3 x 1005 J/(kg K))
+AIR_RHO_CP = 1.204 * 1005.0
+
+
+def _k(x_degC: float) -> float:
+    return float(x_degC) + C_TO_K
+
+
+def wall_material(sc: Scenario) -> WallMaterial:
+    """The wall's rho, c, k: the material's handbook values unless a key overrides one."""
+    t = sc.thermal
+    base = MATERIALS[t.wall_material]
+    pick = lambda v, d: d if v == "auto" else float(v)  # noqa: E731
+    return WallMaterial(base.name, pick(t.wall_density_kg_m3, base.rho), pick(t.wall_specific_heat_J_kgK, base.c),
+                        pick(t.wall_conductivity_W_mK, base.k))
+
+
+def polymer(sc: Scenario) -> Polymer:
+    """The powder's polymer; its solid density is the DEM particles' (powder.density_kg_m3)."""
+    t = sc.thermal
+    return Polymer(tack_K=_k(t.tack_degC), melt_K=_k(t.melt_degC), rho_solid=float(sc.powder.density_kg_m3),
+                   c=t.polymer_specific_heat_J_kgK, latent=t.polymer_latent_heat_J_kg, k=t.polymer_conductivity_W_mK)
+
+
+def build_shell(sc: Scenario, vertices, faces) -> Shell:
+    """The mould wall on the DEM's mesh (frame M): one face = one lumped shell element; the internal
+    air is the enclosed volume's (|V| from the divergence theorem) times AIR_RHO_CP."""
+    v = np.asarray(vertices, float)
+    f = np.asarray(faces, np.int64)
+    tri = v[f]
+    volume = abs(float(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum()) / 6.0)
+    t = sc.thermal
+    return Shell.from_mesh(v, f, t.wall_thickness_m, wall_material(sc), polymer=polymer(sc), h_air=t.h_air_W_m2K,
+                           h_contact=t.h_contact_W_m2K, air_capacity=max(volume, 1e-9) * AIR_RHO_CP,
+                           charge_kg=float(sc.powder.mass_kg))
+
+
+def _schedule(sc: Scenario, key: str, to_si=lambda x: x) -> Schedule:
+    vals = [to_si(x) for x in sc[f"thermal.{key}"]]
+    times = sc.thermal.schedule_times_s if len(vals) > 1 else [0.0]  # one value: a constant
+    return Schedule(np.array(times, float), np.array(vals, float), f"thermal.{key}")
+
+
+def scenario_zones(sc: Scenario) -> list[tuple[Zone, Schedule]]:
+    """The heater zones present (those with a schedule): (zone, schedule) with the schedule in W
+    (power control) or K (set-point control); zone k is named ``thermal.zone<k>``."""
+    t = sc.thermal
+    power = t.zone_control == "power"
+    out = []
+    for k in range(1, MAX_ZONES + 1):
+        key = f"zone{k}_power_W" if power else f"zone{k}_setpoint_degC"
+        if not sc[f"thermal.{key}"]:
+            continue
+        sched = _schedule(sc, key, (lambda x: x) if power else _k)
+        ax, an = sc[f"thermal.zone{k}_axial_m"], sc[f"thermal.zone{k}_angle_deg"]
+        if not ax and not an:
+            ax = (-math.inf, math.inf)  # the whole mould
+        zone = Zone(f"thermal.zone{k}", sched if power else Schedule.constant(0.0),
+                    tuple(ax) if ax else None, tuple(an) if an else None)
+        out.append((zone, sched))
+    return out
+
+
+class CellHeating:
+    """The outside of the wall in the scenario's cell: heater zones (power set per step in
+    ``powers`` [W], spread evenly over each zone's area) or an oven, plus the constant loss and
+    the fans, h = loss_h + fan_h x fan_level(t), to the ambient.  ``heating`` is the engine's
+    Heating reading ``powers``; ``zone_T(state)`` the zones' area-mean wall temperatures [K]."""
+
+    def __init__(self, sc: Scenario, shell: Shell):
+        t = sc.thermal
+        self.mode = t.heating
+        self.control_mode = t.zone_control
+        self.zones = scenario_zones(sc) if t.heating == "zones" else []
+        self.names = [z.name for z, _ in self.zones]
+        try:
+            self.masks = (zone_faces([z for z, _ in self.zones], shell.centroid) if self.zones
+                          else np.zeros((0, shell.n), bool))
+        except ThermalInputError as e:
+            raise ScenarioError(f"{e} (keys thermal.zone<k>_axial_m / _angle_deg)") from None
+        self.zone_area = self.masks @ shell.area
+        self._area = shell.area
+        self.powers = np.zeros(len(self.zones))
+        fan = _schedule(sc, "fan_level")
+        h_loss, h_fan = t.loss_h_W_m2K, t.fan_h_W_m2K
+        n = shell.n
+        flux = (lambda _t: (self.powers / self.zone_area) @ self.masks) if self.zones else None
+        oven = _schedule(sc, "oven_air_degC", _k) if t.heating == "oven" else None
+        self.heating = Heating(n, flux=flux, h_out=t.oven_h_W_m2K if oven else 0.0, oven=oven,
+                               loss=lambda _t: np.full(n, h_loss + h_fan * fan(_t)), ambient_K=_k(t.ambient_degC))
+        self.gain, self.p_max = t.zone_gain_W_K, t.zone_max_power_W
+
+    def zone_T(self, s: ThermalState) -> np.ndarray:
+        return (self.masks * self._area) @ s.T / self.zone_area if len(self.zones) else np.zeros(0)
+
+    def scenario_control(self, t0: float, t1: float, zone_T: np.ndarray) -> np.ndarray:
+        """The scenario's zone powers for the step (t0, t1]: the power schedule at t1, or the
+        proportional set-point law P = clip(gain (T_set(t1) - T_zone(t0)), 0, P_max)."""
+        if self.control_mode == "power":
+            return np.array([s(t1) for _, s in self.zones])
+        sp = np.array([s(t1) for _, s in self.zones])
+        return np.clip(self.gain * (sp - zone_T), 0.0, self.p_max)
+
+
+def contact_fraction(face_contact_time, duration_s: float) -> np.ndarray:
+    """phi_f = time a face was pressed by powder / the simulated period, in [0, 1]."""
+    c = np.asarray(face_contact_time, float)
+    if not duration_s > 0:
+        raise UserError(f"wall-contact map duration = {duration_s!r} s: must be > 0")
+    if np.any(~np.isfinite(c)) or np.any(c < 0):
+        raise UserError("face_contact_time: values must be finite and >= 0")
+    return np.minimum(c / duration_s, 1.0)
+
+
+@dataclass(frozen=True, eq=False)
+class ScaledContact:
+    """The pool-depletion approximation: phi(f) = phi_sim f^beta (module doc); phi_sim measured with
+    the full charge (f = 1).  Has the engine's ContactMap interface (``at``)."""
+
+    phi_sim: np.ndarray
+    beta: float = 0.33
+
+    def at(self, fraction: float) -> np.ndarray:
+        if fraction <= 0:
+            return np.zeros_like(self.phi_sim)
+        return self.phi_sim * min(fraction, 1.0) ** self.beta
+
+
+def thermal_preflight(sc: Scenario, mesh=None) -> None:
+    """Refuse what only the mould mesh shows, before any step: heater zones that overlap or cover
+    no face (ScenarioError naming the zone's keys), a Biot number that breaks the lumped wall."""
+    if not sc.thermal.enabled:
+        return
+    if mesh is None:
+        from robomould.scenario.build import mould_mesh
+        mesh = mould_mesh(sc)
+    try:
+        shell = build_shell(sc, mesh.vertices, mesh.faces)
+    except ThermalInputError as e:
+        raise ScenarioError(f"[thermal]: {e}") from None
+    CellHeating(sc, shell)
+    t = sc.thermal
+    h = max(t.loss_h_W_m2K + t.fan_h_W_m2K, t.oven_h_W_m2K, t.h_contact_W_m2K)
+    bi = h * t.wall_thickness_m / shell.material.k
+    if bi > 0.1:
+        raise ScenarioError(f"thermal.wall_thickness_m = {t.wall_thickness_m!r} m: Biot number h e / k = {bi:.3g} "
+                            f"(h = {h:g} W/(m^2 K), k = {shell.material.k:g} W/(m K)) exceeds 0.1; the wall is not "
+                            "lumped through its thickness")
+
+
+@dataclass
+class CycleResult:
+    """One heating cycle.  Per step (k + 1 rows, the start included): ``time`` [s], ``T_air``,
+    ``T_pool``, ``T_mean`` [K], ``pool_kg``, ``deposited_fraction`` [-], ``zone_T`` (k+1, nz) [K],
+    ``zone_power`` (k+1, nz) [W] (the power of the step ending there; 0 at the start).  Maps at
+    ``map_time`` (m,) [s]: ``T_map`` (m, nf) [K], ``deposit_map`` (m, nf) [kg/m^2], per mesh face
+    (frame M).  ``exhausted_s``: the step end at which the pool was empty (None: not exhausted),
+    ``cycle_s`` the cycle's end, ``wall_s`` the integration's own wall time."""
+
+    shell: Shell
+    zone_names: list[str]
+    time: np.ndarray
+    T_air: np.ndarray
+    T_pool: np.ndarray
+    T_mean: np.ndarray
+    pool_kg: np.ndarray
+    deposited_fraction: np.ndarray
+    zone_T: np.ndarray
+    zone_power: np.ndarray
+    map_time: np.ndarray
+    T_map: np.ndarray
+    deposit_map: np.ndarray
+    final: ThermalState
+    exhausted_s: float | None
+    cycle_s: float
+    ledger: Ledger = field(default_factory=Ledger)
+    wall_s: float = 0.0
+
+    def thickness_m(self) -> np.ndarray:
+        """Final layer thickness per face [m] = deposited mass per area / solid density."""
+        return self.final.thickness_m(self.shell)
+
+
+def run_cycle(sc: Scenario, shell: Shell, contact, control: Callable | None = None,
+              heating: CellHeating | None = None) -> CycleResult:
+    """Integrate the heating cycle of ``sc`` on ``shell`` with ``contact`` (``.at(pool fraction)``
+    -> phi (nf,)).  ``control(t0, t1, zone_T) -> powers [W]`` replaces the scenario's zone control
+    (an external controller); it is called once per step, before the step, with the zones' mean
+    wall temperatures [K] at t0.  Ends at thermal.cycle_end_s, or ('auto') at the first step end
+    with an empty pool, not before the last map time, at most thermal.max_cycle_s."""
+    t = sc.thermal
+    w0 = _time.perf_counter()
+    heat = heating or CellHeating(sc, shell)
+    ctrl = control or heat.scenario_control
+    auto = t.cycle_end_s == "auto"
+    dt = to_ticks(float(t.time_step_s), "thermal.time_step_s")
+    end = to_ticks(float(t.max_cycle_s if auto else t.cycle_end_s), "thermal cycle end")
+    maps = [to_ticks(float(x), "thermal.map_times_s") for x in t.map_times_s]
+    must = sorted(set([k * dt for k in range(1, end // dt + 1)] + [end] + maps))
+    s = ThermalState.uniform(shell, _k(t.initial_degC))
+    ledger = Ledger()
+    nz = len(heat.zones)
+    rec = {k: [] for k in ("time", "T_air", "T_pool", "T_mean", "pool_kg", "zone_T", "zone_power")}
+    hist_T, hist_dep, hist_tick = [], [], []
+
+    def record(tick: int, st: ThermalState, p: np.ndarray) -> None:
+        for name, v in (("time", to_seconds(tick)), ("T_air", st.T_air), ("T_pool", st.T_pool),
+                        ("T_mean", float(st.T @ shell.area / shell.area.sum())), ("pool_kg", st.pool_kg(shell)),
+                        ("zone_T", heat.zone_T(st)), ("zone_power", p)):
+            rec[name].append(v)
+        hist_T.append(st.T.copy())
+        hist_dep.append(st.deposit.copy())
+        hist_tick.append(tick)
+
+    record(0, s, np.zeros(nz))
+    exhausted = None
+    tick = 0
+    for nxt in must:
+        p = np.asarray(ctrl(to_seconds(tick), to_seconds(nxt), heat.zone_T(s)), float).reshape(-1)
+        if p.shape != (nz,) or np.any(~np.isfinite(p)) or np.any(p < 0):
+            raise UserError(f"zone powers from the controller: {p.tolist()} W; expected {nz} finite values >= 0 "
+                            f"(zones {', '.join(heat.names) or 'none'})")
+        heat.powers[:] = p
+        s = step(shell, s, heat.heating, contact, to_seconds(nxt - tick), ledger)
+        tick = nxt
+        record(tick, s, p.copy())
+        if exhausted is None and s.pool_kg(shell) <= 0.0:
+            exhausted = to_seconds(tick)
+        if auto and exhausted is not None and (not maps or tick >= maps[-1]):
+            break
+    ticks = np.array(hist_tick)
+    if maps:
+        sel = [int(np.searchsorted(ticks, m)) for m in maps]
+    else:  # six evenly spaced over the cycle, its end included (the nearest step ends)
+        sel = sorted(set(int(np.argmin(np.abs(ticks - ticks[-1] * i / 5))) for i in range(6)))
+    pool = np.array(rec["pool_kg"])
+    return CycleResult(
+        shell, heat.names, np.array(rec["time"]), np.array(rec["T_air"]), np.array(rec["T_pool"]),
+        np.array(rec["T_mean"]), pool, 1.0 - pool / shell.charge_kg,
+        np.array(rec["zone_T"]).reshape(len(pool), nz), np.array(rec["zone_power"]).reshape(len(pool), nz),
+        ticks[sel] / 1e9, np.array([hist_T[i] for i in sel]), np.array([hist_dep[i] for i in sel]), s, exhausted,
+        to_seconds(tick), ledger, _time.perf_counter() - w0)
