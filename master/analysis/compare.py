@@ -9,6 +9,11 @@ outermost axial stations the end station's value is held) and, for points on the
 mid-section (axial_m = 0), from ``ring.csv`` (finer in angle; put on the grid's scale).
 Both are normalised by their means over the measured points.
 
+Absolute comparison: when the run's ``thickness.csv`` carries ``thickness_mm`` (the thermal model's
+layer, robomould run with thermal.enabled), the simulated millimetres are sampled the same way and
+compared with the measured ones directly (``basis`` "absolute": RMS, largest and mean difference
+in mm, both means); the relative metrics stay beside them.  Without it ``basis`` is "relative".
+
 Metrics: RMS difference and Pearson correlation of the relative thicknesses; the thick and
 thin zones of each circumference profile (mean over the points at each angle; see
 ``master.thickness.profile_zones``), and ``swapped`` = the thick sides (first circular
@@ -48,24 +53,33 @@ class SimulatedRun:
     radius_m: float
     length_m: float
     source: str
+    grid_mm: np.ndarray | None = None  # absolute thickness [mm] (thermal model), same points
+    ring_mm: np.ndarray | None = None
 
     @cached_property
     def _table(self):
         from robomould.master.analysis.plots import as_grid
         return as_grid(self.grid, self.grid_values)
 
-    def sample(self, axial_m, angle_m_deg) -> np.ndarray:
-        """Predicted (grid-scale) thickness at points given in M (angle_M in degrees)."""
-        za, th, v = self._table
+    @cached_property
+    def _table_mm(self):
+        from robomould.master.analysis.plots import as_grid
+        return as_grid(self.grid, self.grid_mm)
+
+    def sample(self, axial_m, angle_m_deg, mm: bool = False) -> np.ndarray:
+        """Predicted thickness at points given in M (angle_M in degrees): grid-scale relative, or
+        (``mm``) absolute millimetres."""
+        za, th, v = self._table_mm if mm else self._table
         za_q = np.clip(np.asarray(axial_m, float), za[0], za[-1])  # end stations held (documented)
         th_q = np.mod(np.asarray(angle_m_deg, float), 360.0)
         out = _bilinear_periodic(za, th, v, za_q, th_q)
-        if self.ring is not None:
+        ring_vals = self.ring_mm if mm else self.ring_values
+        if self.ring is not None and ring_vals is not None:
             on_ring = np.abs(np.asarray(axial_m, float)) < 1e-9
             if np.any(on_ring):
-                ra, rv = circumference_profile(self.ring, self.ring_values)
-                # ring is normalised by its own mean: rescale to the grid at axial 0
-                scale = np.mean(_bilinear_periodic(za, th, v, np.zeros(ra.size), ra))
+                ra, rv = circumference_profile(self.ring, ring_vals)
+                # a relative ring is normalised by its own mean: rescale to the grid at axial 0
+                scale = 1.0 if mm else np.mean(_bilinear_periodic(za, th, v, np.zeros(ra.size), ra))
                 out = np.where(on_ring, scale * _periodic_interp(ra, rv, th_q), out)
         return out
 
@@ -122,11 +136,21 @@ def load_run(run_dir: str | Path) -> SimulatedRun:
     grid, gv = read_points_csv(d / "thickness.csv", "relative_thickness", positive="zero", axial_range=(-half, half))
     if as_grid(grid, gv) is None:
         raise UserError(f"{d / 'thickness.csv'}: the points are not a full axial x angle product grid")
-    ring = rv = None
+    ring = rv = gmm = rmm = None
+    if _has_column(d / "thickness.csv", "thickness_mm"):
+        _, gmm = read_points_csv(d / "thickness.csv", "thickness_mm", positive="zero", axial_range=(-half, half))
     if (d / "ring.csv").is_file():
         ring, rv = read_points_csv(d / "ring.csv", "relative_thickness", positive="zero",
                                    axial_range=(-half, half))
-    return SimulatedRun(grid, gv, ring, rv, sc.mould.liner_radius_m, sc.mould.liner_length_m, src)
+        if gmm is not None and _has_column(d / "ring.csv", "thickness_mm"):
+            _, rmm = read_points_csv(d / "ring.csv", "thickness_mm", positive="zero", axial_range=(-half, half))
+    return SimulatedRun(grid, gv, ring, rv, sc.mould.liner_radius_m, sc.mould.liner_length_m, src, gmm, rmm)
+
+
+def _has_column(path: Path, column: str) -> bool:
+    with open(path, newline="") as fh:
+        header = fh.readline()
+    return column in [c.strip() for c in header.split(",")]
 
 
 def load_measured(path: str | Path, length_m: float) -> tuple[Points, np.ndarray]:
@@ -187,6 +211,12 @@ class Comparison:
     best_mirror: bool | None
     best_correlation: float | None
     best_correlation_other_mirror: float | None
+    basis: str = "relative"                 # "absolute" when the run has thickness_mm
+    rms_diff_mm: float | None = None        # absolute metrics (simulated - measured, mm)
+    max_abs_diff_mm: float | None = None
+    mean_diff_mm: float | None = None
+    measured_mean_mm: float | None = None
+    simulated_mean_mm: float | None = None
 
     def as_dict(self) -> dict:
         return asdict(self)
@@ -234,6 +264,13 @@ def compare(sim: SimulatedRun, meas_pts: Points, meas_mm: np.ndarray, angle_offs
     diag = (dict.fromkeys(("best_offset_deg", "best_mirror", "best_correlation", "best_correlation_other_mirror"))
             if flat_m or flat_s else best_alignment(sim, meas_pts, meas_rel))
     z = lambda zone, name: None if zone is None else getattr(zone, name)  # noqa: E731
+    absolute = {}
+    if sim.grid_mm is not None:
+        s_mm = sim.sample(meas_pts.axial_m, ang_m, mm=True)
+        d_mm = s_mm - np.asarray(meas_mm, float)
+        absolute = dict(basis="absolute", rms_diff_mm=float(np.sqrt(np.mean(d_mm ** 2))),
+                        max_abs_diff_mm=float(np.max(np.abs(d_mm))), mean_diff_mm=float(np.mean(d_mm)),
+                        measured_mean_mm=float(np.mean(meas_mm)), simulated_mean_mm=float(np.mean(s_mm)))
     cmp_ = Comparison(
         angle_offset_deg=float(angle_offset_deg), mirror=bool(mirror), n_points=len(meas_pts),
         rms_diff=float(np.sqrt(np.mean(diff ** 2))), max_abs_diff=float(np.max(np.abs(diff))),
@@ -242,10 +279,12 @@ def compare(sim: SimulatedRun, meas_pts: Points, meas_mm: np.ndarray, angle_offs
         measured_thickest_deg=z(zm, "thickest_deg"), measured_thinnest_deg=z(zm, "thinnest_deg"),
         simulated_thickest_deg=z(zs, "thickest_deg"), simulated_thinnest_deg=z(zs, "thinnest_deg"),
         measured_contrast=0.0 if zm is None else zm.contrast, simulated_contrast=0.0 if zs is None else zs.contrast,
-        side_offset_deg=side, swapped=None if side is None else bool(side > 90.0), **diag)
+        side_offset_deg=side, swapped=None if side is None else bool(side > 90.0), **diag, **absolute)
     table = {"axial_m": meas_pts.axial_m, "angle_deg": meas_pts.angle_deg, "angle_m_deg": ang_m,
              "measured_rel": meas_rel, "simulated_rel": sim_rel, "difference": diff,
              "profile_angle_m_deg": pa, "profile_measured": mp, "profile_simulated": sp}
+    if sim.grid_mm is not None:
+        table.update(measured_mm=np.asarray(meas_mm, float), simulated_mm=s_mm, difference_mm=d_mm)
     return cmp_, table
 
 
@@ -263,19 +302,24 @@ def write_comparison(out_dir: str | Path, cmp_: Comparison, table: dict, title: 
     files.append(js)
     csvp = out / "compare_points.csv"
     cols = ("axial_m", "angle_deg", "angle_m_deg", "measured_rel", "simulated_rel", "difference")
+    if "simulated_mm" in table:
+        cols += ("measured_mm", "simulated_mm", "difference_mm")
     rows = np.column_stack([table[c] for c in cols])
     np.savetxt(csvp, rows, delimiter=",", header=",".join(cols), comments="", fmt="%.9g")
     files.append(csvp)
 
     pts_m = Points(table["axial_m"], table["angle_m_deg"], "M")
-    lo = min(table["measured_rel"].min(), table["simulated_rel"].min())
-    hi = max(table["measured_rel"].max(), table["simulated_rel"].max())
+    mm = "simulated_mm" in table  # absolute: the maps in millimetres
+    meas, simv, dif = ((table["measured_mm"], table["simulated_mm"], table["difference_mm"]) if mm else
+                       (table["measured_rel"], table["simulated_rel"], table["difference"]))
+    label = "thickness [mm]" if mm else "relative thickness"
+    lo, hi = min(meas.min(), simv.min()), max(meas.max(), simv.max())
     fig, axs = plt.subplots(1, 3, figsize=(15, 3.8), constrained_layout=True)
-    plots.heatmap(axs[0], pts_m, table["measured_rel"], lo, hi, title="measured (angles in M)")
-    plots.heatmap(axs[1], pts_m, table["simulated_rel"], lo, hi, title="simulated")
-    d = float(np.max(np.abs(table["difference"]))) or 1.0
-    plots.heatmap(axs[2], pts_m, table["difference"], -d, d, cmap="RdBu_r", title="simulated - measured",
-                  label="difference")
+    plots.heatmap(axs[0], pts_m, meas, lo, hi, title="measured (angles in M)", label=label)
+    plots.heatmap(axs[1], pts_m, simv, lo, hi, title="simulated", label=label)
+    d = float(np.max(np.abs(dif))) or 1.0
+    plots.heatmap(axs[2], pts_m, dif, -d, d, cmap="RdBu_r", title="simulated - measured",
+                  label="difference [mm]" if mm else "difference")
     fig.suptitle(title or f"offset {cmp_.angle_offset_deg:g} deg, mirror {cmp_.mirror}: RMS diff "
                  f"{cmp_.rms_diff:.3f}, correlation {_f(cmp_.correlation, '.2f')}")
     files.append(plots.save(fig, out / "compare_heatmaps.png"))
@@ -308,6 +352,9 @@ def summary_text(c: Comparison) -> str:
                "SWAPPED thick/thin sides" if c.swapped else "zones match")
     lines = [
         f"points compared: {c.n_points}; given angle offset {c.angle_offset_deg:g} deg, mirror {c.mirror}",
+        *([f"absolute thickness: RMS difference {c.rms_diff_mm:.3f} mm (max {c.max_abs_diff_mm:.3f}, mean "
+           f"{c.mean_diff_mm:+.3f}); means simulated {c.simulated_mean_mm:.3f} mm, measured {c.measured_mean_mm:.3f} mm"]
+          if c.basis == "absolute" else ["basis: relative (the run has no thickness_mm)"]),
         f"RMS difference of relative thickness: {c.rms_diff:.4f} (max {c.max_abs_diff:.4f}); "
         f"correlation {_f(c.correlation, '.3f')}{why if c.correlation is None else ''}",
         f"thick side: measured {_f(c.measured_thick_side_deg, '.1f')} deg, simulated "
