@@ -328,6 +328,9 @@ for _k in range(1, MAX_ZONES + 1):
                                      lo=ZERO_C, hi=1000.0, lo_open=True),
     })
 THERMAL.update({
+    "controller_fmu": F("", "str", "-", "An external zone controller FMU (path) in place of the built-in "
+                        "proportional law: inputs zone<k>.setpoint, zone<k>.temperature [K], outputs zone<k>.power "
+                        "[W] (docs/fmus.md; examples/zone_pi_controller.py); '' = built-in."),
     "zone_max_power_W": F(8000.0, "float", "W", "Largest power of a set-point-controlled zone.", lo=0.0, hi=1e6,
                           lo_open=True),
     "zone_gain_W_K": F(500.0, "float", "W/K", "Proportional gain of the set-point controller: power = gain x "
@@ -380,7 +383,8 @@ THERMAL_NEEDS: tuple[tuple[str, str, tuple], ...] = tuple(
        if k.startswith("zone")]
     + [(f"thermal.zone{i}_power_W", "thermal.zone_control", ("power",)) for i in range(1, MAX_ZONES + 1)]
     + [(f"thermal.{k}", "thermal.zone_control", ("setpoint",)) for k in
-       [f"zone{i}_setpoint_degC" for i in range(1, MAX_ZONES + 1)] + ["zone_max_power_W", "zone_gain_W_K"]]
+       [f"zone{i}_setpoint_degC" for i in range(1, MAX_ZONES + 1)] + ["zone_max_power_W", "zone_gain_W_K",
+                                                                       "controller_fmu"]]
     + [("thermal.max_cycle_s", "thermal.cycle_end_s", ("auto",))])
 
 

@@ -133,6 +133,15 @@ class CellHeating:
         self.heating = Heating(n, flux=flux, h_out=t.oven_h_W_m2K if oven else 0.0, oven=oven,
                                loss=lambda _t: np.full(n, h_loss + h_fan * fan(_t)), ambient_K=_k(t.ambient_degC))
         self.gain, self.p_max = t.zone_gain_W_K, t.zone_max_power_W
+        if self.zones and t.zone_control == "setpoint" and not t.controller_fmu:
+            # the explicit proportional law is a stable discrete loop only while gain dt / C < 2
+            cap = (self.masks * (shell.area * shell.capacity)) @ np.ones(n)
+            r = float(self.gain * t.time_step_s / cap.min())
+            if r > 1.0:
+                raise ScenarioError(f"thermal.zone_gain_W_K = {self.gain!r} W/K with thermal.time_step_s = "
+                                    f"{t.time_step_s!r} s: gain x step / zone heat capacity = {r:.3g} > 1 (the "
+                                    f"smallest zone holds {cap.min():.4g} J/K): the set-point loop would "
+                                    "oscillate; lower the gain or the step")
 
     def zone_T(self, s: ThermalState) -> np.ndarray:
         return (self.masks * self._area) @ s.T / self.zone_area if len(self.zones) else np.zeros(0)

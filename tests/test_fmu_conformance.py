@@ -27,6 +27,7 @@ FMUS = {
     "LumpedLoad": ("robomould.fmus.lumped_load:LumpedLoad", {}, ("load.mass", -1.0)),
     "Mass1": ("robomould.fmus.oscillator:Mass1", {}, ("m1", -1.0)),
     "Mass2": ("robomould.fmus.oscillator:Mass2", {}, ("m2", -1.0)),
+    "MouldThermal": ("robomould.fmus.mould_thermal:MouldThermal", {}, ("scenario.file", "/no/such/scenario.toml")),
 }
 
 

@@ -48,6 +48,7 @@ def test_bad_thermal_keys_are_refused_naming_the_key(over, words):
     ({"thermal.zone1_axial_m": [-0.5, 0.05], "thermal.zone2_setpoint_degC": [240.0],
       "thermal.zone2_axial_m": [0.0, 0.5]}, ["'thermal.zone1' and 'thermal.zone2' overlap"]),
     ({"thermal.zone1_axial_m": [5.0, 6.0]}, ["'thermal.zone1' covers no face", "thermal.zone<k>_axial_m"]),
+    ({"thermal.zone_gain_W_K": 2000.0}, ["thermal.zone_gain_W_K = 2000.0", "thermal.time_step_s", "oscillate"]),
     ({"thermal.wall_thickness_m": 0.05, "thermal.wall_material": "steel", "thermal.h_contact_W_m2K": 500.0},
      ["thermal.wall_thickness_m", "Biot"]),
 ])
@@ -109,7 +110,7 @@ def test_setpoint_control_holds_the_zone_near_its_setpoint():
     P / gain; the run must sit at it."""
     sc, m, sh = liner({"thermal.zone1_setpoint_degC": [150.0], "thermal.cycle_end_s": 6000.0,
                        "thermal.tack_degC": 129.0, "thermal.melt_degC": 130.0, "thermal.h_air_W_m2K": 1.0,
-                       "thermal.time_step_s": 30.0})
+                       "thermal.time_step_s": 20.0})
     none = ScaledContact(np.zeros(sh.n))
     r = run_cycle(sc, sh, none)
     T, P = r.zone_T[-1, 0], r.zone_power[-1, 0]

@@ -66,7 +66,12 @@ def thermal_outputs(sc: Scenario, out: Path, mesh, face_contact_time, duration_s
         return None
     shell = build_shell(sc, *mesh)
     phi = contact_fraction(face_contact_time, duration_s)
-    cycle = run_cycle(sc, shell, ScaledContact(phi, sc.thermal.pool_contact_exponent))
+    control = FmuController(sc.thermal.controller_fmu, sc) if sc.thermal.controller_fmu else None
+    try:
+        cycle = run_cycle(sc, shell, ScaledContact(phi, sc.thermal.pool_contact_exponent), control=control)
+    finally:
+        if control is not None:
+            control.close()
     data = {"time": cycle.time, "air_temperature": cycle.T_air, "pool_temperature": cycle.T_pool,
             "wall_temperature_mean": cycle.T_mean, "pool_mass": cycle.pool_kg,
             "deposited_fraction": cycle.deposited_fraction, "zone_temperature": cycle.zone_T,
@@ -165,3 +170,37 @@ def thermal_pictures(sc: Scenario, out: Path, cycle: CycleResult, mesh, grid: Po
         a2.legend(fontsize=7)
     fig.tight_layout()
     plots.save(fig, out / "temperature_traces.png")
+
+
+class FmuController:
+    """An external zone controller FMU as ``run_cycle``'s ``control``: per thermal step it sets
+    ``zone<k>.setpoint`` (the scenario's set-point schedule at the step end, K; 0 for the zones
+    the FMU has but the scenario does not define) and ``zone<k>.temperature`` (the zone's mean wall
+    temperature at the step start, K), steps the FMU over the thermal step and returns its
+    ``zone<k>.power`` outputs [W].  ``parameters``: start values of the FMU's parameters."""
+
+    def __init__(self, path, sc: Scenario, parameters: dict | None = None):
+        from robomould.master.cosim.slave import FMUSlave
+        from robomould.scenario.thermal import scenario_zones
+        self.zones = [s for _, s in scenario_zones(sc)]
+        if sc.thermal.zone_control != "setpoint":
+            from robomould.scenario.errors import UserError
+            raise UserError("an external zone controller follows set-points: set thermal.zone_control = 'setpoint' "
+                            "and give the zones' thermal.zone<k>_setpoint_degC schedules")
+        self.fmu = FMUSlave(path, "controller")
+        self.fmu.enter_init(0.0, parameters or {})
+        self.fmu.exit_init()
+        n = len(self.zones)
+        self.inputs = [f"zone{k}.{q}" for k in range(1, n + 1) for q in ("setpoint", "temperature")]
+        self.outputs = [f"zone{k}.power" for k in range(1, n + 1)]
+
+    def __call__(self, t0: float, t1: float, zone_T) -> np.ndarray:
+        vals = []
+        for s, T in zip(self.zones, zone_T):
+            vals += [s(t1), float(T)]
+        self.fmu.set(self.inputs, vals)
+        self.fmu.do_step(t0, t1 - t0)
+        return np.asarray(self.fmu.get(self.outputs), float)
+
+    def close(self) -> None:
+        self.fmu.terminate()
