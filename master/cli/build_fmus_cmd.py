@@ -17,7 +17,9 @@ DESCRIPTION = ("Build the robot and the powder FMUs (FMI 2.0 co-simulation, pyth
 
 FMU_CLASSES = {"RobotArm": "robomould.fmus.robot_arm:RobotArm", "PowderDEM": "robomould.fmus.powder_dem:PowderDEM",
                # the deterministic stand-in for the powder (same coupling interface): convergence studies
-               "LumpedLoad": "robomould.fmus.lumped_load:LumpedLoad"}
+               "LumpedLoad": "robomould.fmus.lumped_load:LumpedLoad",
+               # the mould wall and polymer layer, heater powers in: closes a zone controller loop
+               "MouldThermal": "robomould.fmus.mould_thermal:MouldThermal"}
 DOC_BEGIN = "<!-- BEGIN GENERATED VARIABLES (robomould build-fmus --doc) -->"
 DOC_END = "<!-- END GENERATED VARIABLES -->"
 
