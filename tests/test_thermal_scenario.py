@@ -152,6 +152,10 @@ def test_thermal_outputs_write_documented_datasets_timing_line_and_mm(tmp_path):
     assert g_mm.shape == (240,) and np.all(g_mm > 0)
     # uniform contact, one zone: the cylinder's layer is near the mean (the domes differ a little)
     assert np.ptp(g_mm) < 0.25 * g_mm.mean()
+    # and the grid shows the cylinder faces' own layer (the kernel averages mm, it does not scale them)
+    cyl = np.abs(sh.centroid[:, 2]) < 0.3
+    face_mm = 1e3 * float(cyc.thickness_m()[cyl] @ sh.area[cyl]) / sh.area[cyl].sum()
+    assert g_mm.mean() == pytest.approx(face_mm, rel=0.05)
     thermal_pictures(sc, tmp_path, cyc, (m.vertices, m.faces), tables["grid"][0], g_mm)
     for png in ("thickness_mm_heatmap.png", "wall_temperature_maps.png", "layer_buildup.png",
                 "temperature_traces.png"):
