@@ -114,3 +114,16 @@ def test_mould_thermal_fmu_deposits_from_a_runs_contact_map_and_conserves_the_ch
     pool, frac = plant.get(["pool.mass", "deposited_fraction"])
     assert 0 < frac < 1 and pool + frac * sc.powder.mass_kg == pytest.approx(sc.powder.mass_kg, abs=1e-12)
     plant.terminate()
+
+
+def test_the_closed_loop_example_runs_through_the_master(tmp_path, capsys, monkeypatch):
+    """examples/thermal_pi_loop.py: MouldThermal and ZonePI coupled by the master's System."""
+    import runpy
+    monkeypatch.setattr(sys, "argv", ["thermal_pi_loop.py", "--end", "3600", "--out", str(tmp_path)])
+    try:
+        runpy.run_path(str(EXAMPLES / "thermal_pi_loop.py"), run_name="__main__")
+    except SystemExit as e:
+        assert e.code == 0
+    out = capsys.readouterr().out
+    err = float(out.split("final error ")[1].split(" K")[0])
+    assert abs(err) < 0.5 and "60 steps of 60 s" in out
