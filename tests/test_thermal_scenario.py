@@ -168,3 +168,17 @@ def test_disabled_thermal_model_writes_nothing(tmp_path):
     assert thermal_outputs(sc, tmp_path, None, None, 1.0) is None
     assert not any(tmp_path.iterdir())
     thermal_preflight(sc)  # nothing to check
+
+
+@pytest.mark.parametrize("fan", [0.0, 1.0])
+def test_oven_and_fans_reach_the_steady_state_of_their_coefficients(fan):
+    """No powder contact, oven air T_o through h_o, loss and fans h_l + fan h_f to the ambient T_a:
+    the steady wall is (h_o T_o + (h_l + fan h_f) T_a) / (h_o + h_l + fan h_f) (air in equilibrium)."""
+    over = {"thermal.heating": "oven", "thermal.oven_air_degC": [300.0], "thermal.oven_h_W_m2K": 20.0,
+            "thermal.fan_level": [fan], "thermal.cycle_end_s": 20000.0, "thermal.time_step_s": 200.0}
+    sc, m, sh = liner(over)
+    r = run_cycle(sc, sh, ScaledContact(np.zeros(sh.n)))
+    h_o, h_l = 20.0, sc.thermal.loss_h_W_m2K + fan * sc.thermal.fan_h_W_m2K
+    T_ss = (h_o * (300.0 + C_TO_K) + h_l * (20.0 + C_TO_K)) / (h_o + h_l)
+    assert r.final.T == pytest.approx(np.full(sh.n, T_ss), abs=0.05)
+    assert r.T_air[-1] == pytest.approx(T_ss, abs=0.05) and r.zone_T.shape == (len(r.time), 0)

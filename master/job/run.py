@@ -15,6 +15,9 @@ Files in ``out_dir`` (see docs/master.md):
                  the scenario (for ``--resume``): a state file (scenario/statefile.py),
                  data only, loaded without pickle
   thickness.csv, ring.csv, *.png, timing.json
+With thermal.enabled (default) the heating cycle follows the DEM period (master/job/thermal.py,
+docs/thermal.md): thickness_mm in the CSVs, results.h5 thermal/, its pictures, timing.json's
+``thermal`` entry.
 """
 from __future__ import annotations
 
