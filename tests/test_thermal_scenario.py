@@ -182,3 +182,11 @@ def test_oven_and_fans_reach_the_steady_state_of_their_coefficients(fan):
     T_ss = (h_o * (300.0 + C_TO_K) + h_l * (20.0 + C_TO_K)) / (h_o + h_l)
     assert r.final.T == pytest.approx(np.full(sh.n, T_ss), abs=0.05)
     assert r.T_air[-1] == pytest.approx(T_ss, abs=0.05) and r.zone_T.shape == (len(r.time), 0)
+
+
+def test_run_scenario_refuses_bad_zones_before_any_fmu_is_built(tmp_path):
+    from robomould.master.job.run import run_scenario
+    sc = Scenario.load(overrides={**COARSE, "thermal.zone1_axial_m": [5.0, 6.0]})
+    with pytest.raises(ScenarioError, match="covers no face"):
+        run_scenario(sc, tmp_path / "run", progress=False, fmu_dir=tmp_path / "fmus")
+    assert not (tmp_path / "run").exists() and not (tmp_path / "fmus").exists()

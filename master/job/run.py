@@ -194,6 +194,8 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, resume: bool = Fals
     from robomould.master.cosim.observers import HDF5Writer
     from robomould.scenario.provenance import provenance_attrs
 
+    from robomould.scenario.thermal import thermal_preflight
+    thermal_preflight(scenario)  # heater zones against the mesh before minutes of DEM (the CLI's preflight does too)
     out = Path(out_dir)
     ckpt_path = out / CHECKPOINT_FILE
     resume_state = load_checkpoint(ckpt_path, scenario)["master"] if resume else None
