@@ -306,7 +306,8 @@ class _Log:
         ok = bool(res.get("ok"))
         get = lambda k: res.get(k) if ok else [""] * n  # noqa: E731
         row = ([index, kind, self.setup, int(seed)] + [f"{float(values[k]):.6g}" for k in self.names]
-               + [f"{v:.4f}" if ok else "" for v in get("daor")] + [f"{v:.4f}" if ok else "" for v in get("std")]
+               # full precision (repr round-trips): a resumed fit must see the very numbers the first one did
+               + [repr(float(v)) if ok else "" for v in get("daor")] + [repr(float(v)) if ok else "" for v in get("std")]
                + list(get("n")) + list(get("steady")) + [ok, f"{res.get('wall_s', float('nan')):.2f}",
                                                           "" if ok else res.get("error", "")])
         self.w.writerow(row)
@@ -437,13 +438,16 @@ def calibrate(measured: Measured, names: Sequence[str], out_dir, *, base_scenari
         q = int(batch or runner.n_workers)
 
         def run_batch(cands: list):
-            """cands: (values, seed, kind), evaluated in parallel; each logged as it finishes."""
+            """cands: (values, seed, kind), evaluated in parallel; each logged as it finishes, all
+            recorded in the batch's order once it is done (the order results come back in varies
+            with the workers: the surrogate must not, or a resumed fit would not repeat this one)."""
+            got = {}
             n_sub = 0
             for c, sd, kind in cands:
-                i = len(evals) + n_sub
+                i = len(evals) + len(got) + n_sub
                 hit = log.lookup(c, sd)
                 if hit is not None:
-                    record(i, kind, c, hit)
+                    got[i] = (kind, c, hit)
                     continue
                 runner.submit((i, c, sd, kind), candidate_daor, c, base_toml, radius_m, cell_d, proto_d, rpm, sd,
                               key=f"robomould-drum-{setup}-{kind}-{i}-{sd}")
@@ -451,10 +455,10 @@ def calibrate(measured: Measured, names: Sequence[str], out_dir, *, base_scenari
             for (i, c, sd, kind), res in runner.completed():
                 if res.get("ok"):
                     res = dict(res.pop("value"), ok=True, wall_s=res["wall_s"])
-                log.append(i, kind, sd, c, res)
-                if res.get("ok"):  # use what the log holds, so a resumed fit repeats this one exactly
-                    res = dict(res, daor=[round(v, 4) for v in res["daor"]], std=[round(v, 4) for v in res["std"]])
-                record(i, kind, c, res)
+                log.append(i, kind, sd, c, res)  # at full precision: a resumed fit reads these very numbers
+                got[i] = (kind, c, res)
+            for i in sorted(got):
+                record(i, *got[i])
 
         def record(i, kind, c, res):
             evals.append((i, kind, c, res))
