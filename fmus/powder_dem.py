@@ -237,7 +237,7 @@ class PowderDEM(RobomouldSlave):
         we = sim.wrench_end
         self.set_vec("wrench_end.force", we[:3])
         self.set_vec("wrench_end.torque", we[3:])
-        self["kinetic_energy"] = float(sim.kinetic_energy)
+        self["kinetic_energy"] = float(sim.kinetic_energy)  # (read back by _record: computed once a step)
         self["contacts.particle_particle"] = int(sim.n_contacts[0])
         self["contacts.particle_wall"] = int(sim.n_contacts[1])
         self["kinetic_energy_mean"] = float(sim.kinetic_energy_mean)
@@ -339,7 +339,7 @@ class PowderDEM(RobomouldSlave):
             self._open_file()
         sim, st, pos = self.sim, self.sim.state, self._pos
         rows = {"steps": {"time": t_end, "wrench_mean": sim.wrench_mean, "wrench_end": sim.wrench_end,
-                          "kinetic_energy": sim.kinetic_energy, "contacts": np.array(sim.n_contacts, dtype=np.int64),
+                          "kinetic_energy": self["kinetic_energy"], "contacts": np.array(sim.n_contacts, dtype=np.int64),
                           "kinetic_energy_mean": sim.kinetic_energy_mean,
                           "contacts_mean": np.array(sim.n_contacts_mean), "interface_work": self["interface_work"],
                           "mould_pose": self._wall[:7]}}
