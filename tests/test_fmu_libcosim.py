@@ -2,6 +2,8 @@
 outputs as fmpy for the same communication steps."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -201,3 +203,14 @@ def test_robot_and_powder_same_under_libcosim_and_our_jacobi(fmus, tmp_path):
     assert rel.max() < 1e-9
     n_particles_weight = -theirs[0, 4]
     assert 5.0 < n_particles_weight < 15.0      # the settled bed presses on the mould (~1 kg), no explosion
+
+
+def test_the_documented_variable_tables_are_the_built_fmus(fmus):
+    """docs/using_fmus.md's generated tables equal those of FMUs built from this tree (regenerate
+    with ``robomould build-fmus --doc docs/using_fmus.md`` when this fails): a key added to the
+    schema or an FMU shows up in the user's reference, with its unit, range and version."""
+    from robomould.master.cli.build_fmus_cmd import variables_markdown
+    doc = (Path(__file__).resolve().parents[1] / "docs" / "using_fmus.md").read_text()
+    for name, path in fmus.items():
+        table = variables_markdown(path)
+        assert table in doc, f"docs/using_fmus.md: the table of {name} is stale; regenerate it"
