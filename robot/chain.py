@@ -375,3 +375,124 @@ def load_urdf(source: str | Path, tip_link: str | None = None, base=None) -> Cha
     m, c, I = (np.array([x[k] for x in inertials]) for k in range(3))
     return Chain(tuple(joints), tuple(link_names), np.array(origins), np.array(axes), m, c, I,
                  np.eye(4) if base is None else np.asarray(base, float), f"URDF {where}")
+
+
+# --------------------------------------------------------------------------- inertial parameters
+#: order of a body's ten inertial parameters pi: mass, first moment h = m c, inertia about the frame origin
+INERTIAL_NAMES = ("m", "hx", "hy", "hz", "Ixx", "Ixy", "Ixz", "Iyy", "Iyz", "Izz")
+_SYM = ((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))
+
+
+def _sym(v) -> np.ndarray:
+    I = np.zeros((3, 3))
+    for k, (a, b) in enumerate(_SYM):
+        I[a, b] = I[b, a] = v[k]
+    return I
+
+
+def inertial_vector(m, c, I_com) -> np.ndarray:
+    """pi (10,) of a body of mass m [kg], centre c (3,) [m] and inertia about it I_com (3, 3)
+    [kg m^2], all in one frame: (m, m c, I_o) with I_o = I_com + m (c.c 1 - c c^T) about the origin.
+    Inverse dynamics is linear in pi (Atkeson, An & Hollerbach 1986)."""
+    c = np.asarray(c, float)
+    Io = np.asarray(I_com, float) + m * (c @ c * np.eye(3) - np.outer(c, c))
+    return np.concatenate([[m], m * c, [Io[a, b] for a, b in _SYM]])
+
+
+def inertial_from_vector(pi):
+    """(m, c, I_com) of pi (see inertial_vector); m must not be 0."""
+    pi = np.asarray(pi, float)
+    m = float(pi[0])
+    c = pi[1:4] / m
+    return m, c, _sym(pi[4:]) - m * (c @ c * np.eye(3) - np.outer(c, c))
+
+
+def transform_inertial(pi, R, t) -> np.ndarray:
+    """pi given in frame B -> the same body's pi in frame A, where x_A = R x_B + t.  Linear in pi
+    (so it maps parameter corrections too): h_A = R h_B + m t; about A's origin
+    I_A = R I_B R^T + m (t.t 1 - t t^T) + 2 (h'.t) 1 - h' t^T - t h'^T with h' = R h_B."""
+    pi = np.asarray(pi, float)
+    R, t = np.asarray(R, float), np.asarray(t, float)
+    m, hb = pi[0], R @ pi[1:4]
+    I = R @ _sym(pi[4:]) @ R.T + m * (t @ t * np.eye(3) - np.outer(t, t)) + 2 * (hb @ t) * np.eye(3) \
+        - np.outer(hb, t) - np.outer(t, hb)
+    return np.concatenate([[m], hb + m * t, [I[a, b] for a, b in _SYM]])
+
+
+def physically_consistent(pi, tol: float = 1e-9) -> str | None:
+    """None when pi is a real rigid body (m > 0, inertia about the centre positive definite and its
+    principal moments obeying the triangle inequality), else the reason in words."""
+    if not pi[0] > 0:
+        return f"mass {pi[0]:.4g} kg is not positive"
+    _, _, I = inertial_from_vector(pi)
+    ev = np.linalg.eigvalsh(0.5 * (I + I.T))
+    scale = max(1e-12, float(np.abs(ev).max()))
+    if ev[0] < -tol * scale:
+        return f"inertia about the centre of mass not positive (principal moments {', '.join(f'{e:.4g}' for e in ev)})"
+    if ev[0] + ev[1] < ev[2] * (1 - 1e-9) - tol * scale:
+        return f"principal moments {', '.join(f'{e:.4g}' for e in ev)} break the triangle inequality"
+    return None
+
+
+def chain_parameters(chain: Chain) -> np.ndarray:
+    """(n, 10): every link's pi in its own link frame."""
+    return np.array([inertial_vector(chain.mass[i], chain.com[i], chain.inertia[i]) for i in range(chain.n)])
+
+
+def with_parameters(chain: Chain, pis) -> Chain:
+    """The chain with its links' inertial parameters replaced by ``pis`` (n, 10), link frames; raises
+    RobotInputError naming the link when a body is not physically consistent."""
+    mass, com, inertia = np.zeros(chain.n), np.zeros((chain.n, 3)), np.zeros((chain.n, 3, 3))
+    for i, pi in enumerate(np.asarray(pis, float)):
+        why = physically_consistent(pi)
+        if why is not None:
+            raise RobotInputError(f"{chain.source}: link {chain.links[i]!r}: {why}")
+        mass[i], com[i], inertia[i] = inertial_from_vector(pi)
+    return Chain(chain.joints, chain.links, chain.origin, chain.axis, mass, com, inertia, chain.base, chain.source)
+
+
+def regressor(chain: Chain, q, qd, qdd, gravity=(0.0, 0.0, -9.81)) -> np.ndarray:
+    """Y (T, n, 10 n) with inverse_dynamics(q, qd, qdd) = Y @ pi, pi the links' parameters stacked
+    (chain_parameters(chain).ravel(), link frames).  Exact, from the RNEA itself: per link ten probe
+    bodies of known pi (a unit mass at the origin and at each unit axis, and with each unit inertia),
+    their torques T = Y_i P solved for Y_i (torque is linear in pi)."""
+    q = np.atleast_2d(np.asarray(q, float))
+    n = chain.n
+    E = np.eye(3)
+    probes = [(1.0, np.zeros(3), np.zeros((3, 3)))] + [(1.0, E[k], np.zeros((3, 3))) for k in range(3)] + \
+             [(1.0, np.zeros(3), _sym(np.eye(6)[k])) for k in range(6)]
+    P = np.array([inertial_vector(*p) for p in probes]).T      # (10, 10): columns the probes' pi
+    Pinv = np.linalg.inv(P)
+    Y = np.zeros(q.shape + (10 * n,))
+    for i in range(n):
+        T = []
+        for m, c, I in probes:
+            mass, com, inertia = np.zeros(n), np.zeros((n, 3)), np.zeros((n, 3, 3))
+            mass[i], com[i], inertia[i] = m, c, I
+            ch = Chain(chain.joints, chain.links, chain.origin, chain.axis, mass, com, inertia, chain.base,
+                       chain.source)
+            T.append(ch.inverse_dynamics(q, qd, qdd, gravity))
+        Y[:, :, 10 * i:10 * i + 10] = np.stack(T, axis=2) @ Pinv
+    return Y
+
+
+def base_parameters(chain: Chain, gravity=(0.0, 0.0, -9.81), samples: int = 120, seed: int = 0):
+    """The identifiable (base) combinations of the links' inertial parameters: a regressor of random
+    postures, rates and accelerations, QR with column pivoting (Gautier 1990).  Returns (cols (r,)
+    indices of the independent parameters, beta (r, 10 n)) with Y @ pi = Y[:, cols] @ (beta @ pi)
+    for every motion: pi_B = beta @ pi are the base parameters."""
+    from scipy.linalg import qr
+    rng = np.random.default_rng(seed)
+    n = chain.n
+    q = rng.uniform(-math.pi, math.pi, (samples, n))
+    W = regressor(chain, q, rng.uniform(-2, 2, (samples, n)), rng.uniform(-5, 5, (samples, n)), gravity)
+    W = W.reshape(-1, 10 * n)
+    norm = np.linalg.norm(W, axis=0)
+    _, Rm, piv = qr(W / np.maximum(norm, 1e-300) * (norm > 1e-9 * norm.max()), mode="economic", pivoting=True)
+    d = np.abs(np.diag(Rm))
+    r = int(np.sum(d > 1e-8 * d[0]))
+    cols = piv[:r]
+    # dependent columns as combinations of the base columns, in the unscaled regressor
+    beta, *_ = np.linalg.lstsq(W[:, cols], W, rcond=None)
+    beta[np.abs(beta) < 1e-10] = 0.0
+    return np.asarray(cols), beta

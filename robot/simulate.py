@@ -36,9 +36,16 @@ class SimOptions:
     internal_step_s: float = 5e-4
     extra_physics: tuple = ()
     sensor_delay_s: float = 0.002
+    stribeck_Nm: tuple = ()                # per joint, with joint_friction (empty: none)
+    stribeck_velocity_rad_s: tuple = ()    # per joint (empty: 0.2 rad/s)
 
     def __post_init__(self):
         object.__setattr__(self, "extra_physics", tuple(self.extra_physics))
+        for name in ("stribeck_Nm", "stribeck_velocity_rad_s"):
+            v = tuple(float(x) for x in getattr(self, name))
+            if len(v) not in (0, 6):
+                raise RobotInputError(f"robot.{name}: {len(v)} values; expected 6 (one per joint) or none")
+            object.__setattr__(self, name, v)
         for name in self.extra_physics:
             if name not in EXTRA_PHYSICS:
                 raise RobotInputError(f"robot.extra_physics: unknown option {name!r}, allowed "
@@ -68,9 +75,18 @@ class RobotState:
 # --- kernels -----------------------------------------------------------------------------
 
 @njit(cache=True)
+def _stribeck(ep, v, fr):
+    """Adds the Stribeck term tau_s exp(-(v/v_st)^2) tanh(v/v_s) of each joint to fr."""
+    for i in range(6):
+        if ep[7, i] != 0.0:
+            fr[i] += ep[7, i] * math.exp(-(v[i] / ep[8, i]) ** 2) * math.tanh(v[i] / ep[5, 0])
+
+
+@njit(cache=True)
 def _rhs(x, tau_m, wrench, flags, dh, mass, com, inertia, grav, off, ep, dx):
     """dx/dt of the plant with the drive torque tau_m and the wrench held.
-    ep rows: 0 K, 1 D, 2 Jm, 3 coulomb, 4 viscous, 5 [v_s, b, r, F0, k, 0], 6 drive gain."""
+    ep rows: 0 K, 1 D, 2 Jm, 3 coulomb, 4 viscous, 5 [v_s, b, r, F0, k, 0], 6 drive gain,
+    7 Stribeck excess, 8 Stribeck velocity."""
     R = np.empty((7, 3, 3))
     p = np.empty((7, 3))
     q = x[0:6]
@@ -85,6 +101,7 @@ def _rhs(x, tau_m, wrench, flags, dh, mass, com, inertia, grav, off, ep, dx):
     else:
         if flags[F_FRICTION]:
             friction_torque(ep[3], ep[4], ep[5, 0], qd, fr)
+            _stribeck(ep, qd, fr)
         for i in range(6):
             tl[i] = tau_m[i] - fr[i]
     if flags[F_BALANCER]:
@@ -102,6 +119,7 @@ def _rhs(x, tau_m, wrench, flags, dh, mass, com, inertia, grav, off, ep, dx):
     if flags[F_ELASTIC]:
         if flags[F_FRICTION]:
             friction_torque(ep[3], ep[4], ep[5, 0], x[18:24], fr)
+            _stribeck(ep, x[18:24], fr)
         for i in range(6):
             dx[12 + i] = x[18 + i]
             dx[18 + i] = (tau_m[i] - fr[i] - ts[i]) / ep[2, i]
@@ -292,7 +310,7 @@ class RobotSim:
         # the rotor inertia the servo moves (behind the spring or rigidly) is in its loop gains
         self._gains = self.drive.gains(model, np.asarray(motion.home, dtype=float),
                                        elastic=self.elastic or bool(self._flags[F_ROTOR]))
-        ep = np.zeros((7, 6))
+        ep = np.zeros((9, 6))
         ep[0] = model.gear_stiffness
         ep[1] = model.gear_damping
         ep[2] = model.motor_inertia
@@ -301,6 +319,8 @@ class RobotSim:
         ep[5, 0] = model.coulomb_smoothing
         ep[5, 1:5] = model.balancer
         ep[6] = model.drive_gain
+        ep[7] = self.options.stribeck_Nm or np.zeros(6)
+        ep[8] = self.options.stribeck_velocity_rad_s or np.full(6, 0.2)
         self._ep = ep
         self._delay = float(self.options.sensor_delay_s) if self._flags[F_DELAY] else 0.0
         self._min_gap = 0.5 * self.options.internal_step_s

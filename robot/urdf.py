@@ -5,7 +5,10 @@ Mapping from standard DH: URDF joint j<i> turns about z of DH frame i-1, so the 
 Rz(theta_offset_i) Tz(d_i) Tx(a_i) Rx(alpha_i), is the origin of the next joint (URDF rpy =
 (alpha_i, 0, theta_offset_i) since Rz(theta) Rx(alpha) = Rz(yaw) Ry(0) Rx(roll)).  Fixed
 links ``dh<i>`` mark DH frame i (``flange`` = DH frame 6), ``mould`` = M.  Inertias are
-written in the URDF link frame (rpy 0).  Loadable by Pinocchio, MuJoCo and ROS tools.
+written in the URDF link frame (rpy 0).  The mould link carries the mould and the scenario's
+robot.payload_extra_* point mass (merged: a negative correction keeps one positive body), and the
+links the scenario's link_*_delta corrections (the model holds them).  Loadable by Pinocchio,
+MuJoCo and ROS tools.
 """
 from __future__ import annotations
 
@@ -78,7 +81,22 @@ def urdf_text(model, name: str = "fanuc_r2000ia_165f_mould", mould_separate: boo
         parent = lname
     pl = model.payload
     off = model.flange_offset_m
-    inert = _inertial(pl.mass_kg, pl.com_M, pl.inertia_com_M) if pl is not None else ""
+    m, c, I = (pl.mass_kg, np.asarray(pl.com_M, float), np.asarray(pl.inertia_com_M, float)) if pl is not None \
+        else (0.0, np.zeros(3), np.zeros((3, 3)))
+    if model.extra_mass != 0.0:
+        # robot.payload_extra_*: a point mass at extra_com (flange frame) merged into the mould link (frame M is
+        # the flange frame moved by flange_offset_m along z), so a negative correction stays one positive body
+        from robomould.robot.errors import RobotInputError
+        pe = np.asarray(model.extra_com, float) - np.array([0.0, 0.0, off])
+        mt = m + model.extra_mass
+        if mt <= 0:
+            raise RobotInputError(f"robot.payload_extra_mass_kg = {model.extra_mass!r} kg: the mould weighs {m:g} kg; "
+                                  "the URDF's mould link would have no positive mass")
+        ct = (m * c + model.extra_mass * pe) / mt
+        d0, d1 = c - ct, pe - ct
+        I = I + m * (d0 @ d0 * np.eye(3) - np.outer(d0, d0)) + model.extra_mass * (d1 @ d1 * np.eye(3) - np.outer(d1, d1))
+        m, c = mt, ct
+    inert = _inertial(m, c, I)
     out.append(f'  <link name="mould">\n{inert}  </link>\n  <joint name="mould_fixed" type="fixed">\n'
                f'    <parent link="flange"/>\n    <child link="mould"/>\n'
                f'    <origin xyz="0 0 {_f(off)}" rpy="0 0 0"/>\n  </joint>\n')
@@ -89,3 +107,43 @@ def urdf_text(model, name: str = "fanuc_r2000ia_165f_mould", mould_separate: boo
 def write_urdf(model, path) -> None:
     from pathlib import Path
     Path(path).write_text(urdf_text(model))
+
+
+def with_link_corrections(model, mass_delta=(), first_moment_delta=(), inertia_delta=()):
+    """The model with corrections of its six bodies' inertial parameters (the detective's
+    link_inertials: robot.link_mass_delta_kg (6), link_first_moment_delta_kg_m (18: x y z per body),
+    link_inertia_delta_kgm2 (36: xx xy xz yy yz zz per body, about the link frame's origin)), given in
+    the frames of this module's URDF links (link<i> = DH frame i-1 rotated by q_i) and added to the
+    bare links and to the bodies of the dynamics alike (the parameters are linear in them).  Empty
+    = no correction.  Raises RobotInputError naming the key when a body stops being a rigid body."""
+    from dataclasses import replace
+
+    from robomould.robot.chain import inertial_from_vector, inertial_vector, physically_consistent, transform_inertial
+    from robomould.robot.errors import RobotInputError
+    keys = (("link_mass_delta_kg", mass_delta, 1), ("link_first_moment_delta_kg_m", first_moment_delta, 3),
+            ("link_inertia_delta_kgm2", inertia_delta, 6))
+    if not any(len(v) for _, v, _ in keys):
+        return model
+    D = np.zeros((6, 10))
+    col = 0
+    for name, v, w in keys:
+        v = np.asarray(v, float)
+        if v.size:
+            if v.shape != (6 * w,):
+                raise RobotInputError(f"robot.{name}: {v.size} values; expected {6 * w} ({w} per body, 6 bodies)")
+            D[:, col:col + w] = v.reshape(6, w)
+        col += w
+    out = {k: np.array(getattr(model, k)) for k in ("link_mass", "link_com", "link_inertia", "mass", "com", "inertia")}
+    for i in range(6):
+        Rc, tc = _const(model.dh[i])
+        dpi = transform_inertial(D[i], Rc.T, -Rc.T @ tc)    # link<i> frame -> DH frame i
+        for pre in ("link_", ""):
+            pi = inertial_vector(out[pre + "mass"][i], out[pre + "com"][i], out[pre + "inertia"][i]) + dpi
+            why = "mass not positive" if pi[0] <= 0 else (physically_consistent(pi) if pre == "" else None)
+            if why is not None:
+                raise RobotInputError(f"robot.link_*_delta: body {i + 1} ({'bare link' if pre else 'with payload'}) "
+                                      f"is no rigid body with these corrections: {why}")
+            out[pre + "mass"][i], out[pre + "com"][i], out[pre + "inertia"][i] = inertial_from_vector(pi)
+    for a in out.values():
+        a.setflags(write=False)
+    return replace(model, **out)

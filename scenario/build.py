@@ -76,6 +76,8 @@ def make_model(scenario: Scenario, warn: bool = True) -> RobotModel:
     r = scenario.robot
     model = load_model(make_payload(scenario), j6_unlimited=r.j6_unlimited, warn=warn)
     auto = lambda v: None if v == "auto" else v  # noqa: E731
+    from robomould.robot.urdf import with_link_corrections
+    model = with_link_corrections(model, r.link_mass_delta_kg, r.link_first_moment_delta_kg_m, r.link_inertia_delta_kgm2)
     return with_drivetrain(model, coulomb=r.coulomb_Nm or None, viscous=r.viscous_Nm_s_rad or None,
                            gear_stiffness=r.gear_stiffness_Nm_rad or None, rotor_inertia=r.rotor_inertia_kgm2 or None,
                            balancer_preload=auto(r.balancer_preload_N), balancer_stiffness=auto(r.balancer_stiffness_N_m),
@@ -100,7 +102,8 @@ def make_drive(scenario: Scenario) -> Drive:
 def make_options(scenario: Scenario) -> SimOptions:
     r = scenario.robot
     return SimOptions(internal_step_s=r.internal_step_s, extra_physics=tuple(r.extra_physics),
-                      sensor_delay_s=r.sensor_delay_s)
+                      sensor_delay_s=r.sensor_delay_s, stribeck_Nm=tuple(r.stribeck_Nm),
+                      stribeck_velocity_rad_s=tuple(r.stribeck_velocity_rad_s))
 
 
 def make_robot(scenario: Scenario, warn: bool = True) -> RobotSim:

@@ -181,6 +181,20 @@ ROBOT = {
                                "active (in-model), 0 = none.", lo=-1000.0, hi=1000.0),
     "payload_extra_com_m": F([0.0, 0.0, 0.0], "floats", "m", "Position of payload_extra_mass_kg in the flange "
                              "frame (DH frame 6: z along the J6 axis).", lo=-3.0, hi=3.0, length=3),
+    "stribeck_Nm": F([], "floats", "N m", "Stribeck excess of static over Coulomb friction per joint, link side "
+                     "(with 'joint_friction': tau_f = (coulomb + stribeck exp(-(q'/v_st)^2)) tanh(q'/v_s) + viscous "
+                     "q'); empty = 0 (no Stribeck term).", lo=0.0, hi=1e5),
+    "stribeck_velocity_rad_s": F([], "floats", "rad/s", "Stribeck velocity v_st per joint (with stribeck_Nm); "
+                                 "empty = 0.2 rad/s.", lo=1e-3, hi=10.0),
+    "link_mass_delta_kg": F([], "floats", "kg", "Correction of each moving body's mass (in-model; body 6 = the "
+                            "flange link), added to the data file's; empty = none. Frames and order: "
+                            "docs/detective.md (link_inertials).", lo=-1e4, hi=1e4),
+    "link_first_moment_delta_kg_m": F([], "floats", "kg m", "Correction of each body's first moment m c, 3 per "
+                                      "body (x, y, z in the exported URDF's link frame); empty = none.",
+                                      lo=-1e5, hi=1e5),
+    "link_inertia_delta_kgm2": F([], "floats", "kg m^2", "Correction of each body's inertia about its URDF link "
+                                 "frame's origin, 6 per body (xx, xy, xz, yy, yz, zz); empty = none.",
+                                 lo=-1e6, hi=1e6),
     "internal_step_s": F(5e-4, "float", "s", "Step of the robot's own integrator.", lo=1e-6, hi=1e-2),
     "j6_unlimited": F(False, "bool", "-", "true: J6 has no position limit (slip rings), needed for a "
                       "continuous roll (motion.alternate = false); false: the datasheet +-360 deg."),

@@ -16,7 +16,7 @@ import numpy as np
 
 from robomould.robot.chain import Chain
 
-__all__ = ["Param", "Context", "Candidate", "CANDIDATES", "candidate"]
+__all__ = ["Param", "Context", "Candidate", "CANDIDATES", "EXTENSIONS", "candidate", "lookup"]
 
 
 @dataclass(frozen=True)
@@ -30,6 +30,7 @@ class Param:
     hi: float
     off: float
     scale: float
+    inverse: bool = False   # the fitted number is 1 / the key's value (a compliance for a stiffness key)
 
     @property
     def label(self) -> str:
@@ -52,10 +53,14 @@ class Context:
         self.rigid_ev = plant.rigid_torque(self.q, self.qd, self.qdd)
         self.tau_rigid = data.smooth(self.rigid_ev)
         self.moving = np.sqrt(np.mean(self.qd ** 2, axis=0)) > 1e-3
+        self.nominal_extension = "joint_friction" in plant.on and \
+            any(v > 0 for v in plant.values.get(plant.key("stribeck_Nm"), []))
         # tau_true: what the arm needs; tau_nominal: what the nominal model says is recorded (x gain)
         self.tau_true = self.tau_rigid.copy()
         for name in sorted(plant.on - {"drive_gain"}):
             c = CANDIDATES.get(name)
+            if name == "joint_friction" and self.nominal_extension:
+                c = EXTENSIONS["joint_friction"]
             if c is not None and c.applicable(self) is None:
                 self.tau_true += c.contribution(self, self.x_nominal(c))
         self.tau_nominal = self.tau_true.copy()
@@ -67,11 +72,12 @@ class Context:
         v = self.plant.values.get(p.key)
         if v is None:
             return p.off
-        return float(v if p.index is None else v[p.index])
+        v = float(v if p.index is None else v[p.index])
+        return 1.0 / v if p.inverse else v
 
     def x_nominal(self, cand) -> np.ndarray:
         """The candidate's parameters as the nominal model has them (``off`` where it is switched off)."""
-        on = cand.name in self.plant.on or cand.always_on
+        on = cand.effect in self.plant.on or cand.always_on
         return np.array([self.value(p) if on else p.off for p in cand.params(self)])
 
 
@@ -82,6 +88,12 @@ class Candidate:
     doc = ""
     linear = True
     always_on = False   # in-model quantities (payload): their nominal values always act
+    subsumes: tuple = ()   # candidates this one contains (a set never holds both)
+
+    @property
+    def effect(self) -> str:
+        """The robot.extra_physics name of the effect (an extension shares its base's)."""
+        return self.name
 
     def applicable(self, ctx) -> str | None:
         return None
@@ -347,8 +359,240 @@ class Payload(Candidate):
         return np.concatenate([[np.clip(m, -1000, 1000)], np.clip(c, -3, 3)])
 
 
+class JointFrictionStribeck(JointFriction):
+    """joint_friction with a Stribeck term: tried only once joint_friction is kept, kept only when it
+    lowers the hold-out criterion by GAIN again (explain.greedy): "Stribeck only if the data ask"."""
+
+    name = "joint_friction+stribeck"
+    doc = ("Coulomb + viscous + Stribeck friction per moving joint, link side: tau_f = (tau_c + tau_s "
+           "exp(-(q'/v_st)^2)) tanh(q'/v_s) + b q'; tau_s the static excess over Coulomb, v_st the Stribeck "
+           "velocity")
+    linear = False
+
+    @property
+    def effect(self) -> str:
+        return "joint_friction"
+
+    def params(self, ctx):
+        base = super().params(ctx)
+        k1, k2 = ctx.plant.key("stribeck_Nm"), ctx.plant.key("stribeck_velocity_rad_s")
+        vs = ctx.plant.smoothing
+        out = list(base)
+        for j in _moving(ctx):
+            tr = float(np.sqrt(np.mean(ctx.tau[:, j] ** 2))) + 1.0
+            out += [Param(k1, j, 0.0, 1e5, 0.0, tr), Param(k2, j, vs, 10.0, STRIBECK_V, STRIBECK_V)]
+        return out
+
+    def _parts(self, ctx, x):
+        mv = _moving(ctx)
+        nb = 2 * len(mv)
+        Phi, _ = self.cached_regressor(ctx)
+        return mv, nb, Phi, x[nb:].reshape(-1, 2)
+
+    def contribution(self, ctx, x):
+        x = np.asarray(x, float)
+        mv, nb, Phi, sv = self._parts(ctx, x)
+        N, n = ctx.qd.shape
+        st = np.zeros((N, n))
+        for i, j in enumerate(mv):
+            v = ctx.qd[:, j]
+            st[:, j] = sv[i, 0] * np.exp(-(v / sv[i, 1]) ** 2) * np.tanh(v / ctx.plant.smoothing)
+        return Phi @ x[:nb] + ctx.data.smooth(st)
+
+    def jacobian(self, ctx, x):
+        x = np.asarray(x, float)
+        mv, nb, Phi, sv = self._parts(ctx, x)
+        N, n = ctx.qd.shape
+        J = np.zeros((N, n, 2 * len(mv)))
+        for i, j in enumerate(mv):
+            v = ctx.qd[:, j]
+            e = np.exp(-(v / sv[i, 1]) ** 2) * np.tanh(v / ctx.plant.smoothing)
+            J[:, j, 2 * i] = e
+            J[:, j, 2 * i + 1] = sv[i, 0] * e * 2 * v ** 2 / sv[i, 1] ** 3
+        return np.concatenate([Phi, ctx.data.smooth(J)], axis=2)
+
+    def initial(self, ctx, target):
+        # the plain friction's least squares, then a small Stribeck excess to start the gradient in v_st
+        Phi, _ = self.cached_regressor(ctx)
+        s = ctx.sigma[None, :, None]
+        A = (Phi / s).reshape(-1, Phi.shape[2])
+        sol = np.clip(np.linalg.lstsq(A, (target / ctx.sigma[None, :]).ravel(), rcond=None)[0], 0.0, None)
+        extra = []
+        for i, _ in enumerate(_moving(ctx)):
+            extra += [0.1 * sol[2 * i] + 1e-6, STRIBECK_V]
+        return np.concatenate([sol, extra])
+
+
+STRIBECK_V = 0.2   # rad/s: start and 'off' value of the Stribeck velocity (the scenario key's default)
+
+
+class JointElasticity(Candidate):
+    """The gear spring between motor and link (robot/simulate.py's joint_elasticity): the recording
+    holds the MOTOR-side position theta (what the servo measures) and the drive torque,
+
+        tau_rec = J_m theta'' + tau_s,   tau_s = ID(q_link),   q_link = theta - tau_s / K,
+
+    with J_m the reflected rotor (robot.rotor_inertia_kgm2 x ratio^2) and K the gear stiffness
+    (robot.gear_stiffness_Nm_rad); gear damping neglected (D w / K < 1e-3 at the motion's
+    frequencies for the data file's 3 % damping ratio).  To first order in the compliance c = 1/K,
+    with tau_0 = ID(theta) and its time derivatives (a quintic Savitzky-Golay filter),
+    ID(q_link) - ID(theta) = -sum_j c_j [dID/dq_j tau_0j + dID/dq'_j tau_0j' + dID/dq''_j tau_0j'']
+    (directional derivatives by central differences of the chain's RNEA; the neglected term is
+    O((c tau)^2)).  Linear in (rotor, compliance); contains rotor_inertia (c -> 0)."""
+
+    name = "joint_elasticity"
+    doc = ("gear spring K between the motor (recorded position) and the link: tau = J_m theta'' + ID(theta - "
+           "tau_s/K), linearised in the compliance 1/K; the rotor J_m behind the spring")
+    subsumes = ("rotor_inertia",)
+
+    def applicable(self, ctx):
+        return None if _moving(ctx) else "no joint moves"
+
+    def params(self, ctx):
+        rot = RotorInertia.params(CANDIDATES["rotor_inertia"], ctx)
+        k = ctx.plant.key("gear_stiffness_Nm_rad")
+        out = []
+        for p, j in zip(rot, _moving(ctx)):
+            out += [p, Param(k, j, 1e-10, 1e-3, 1e-10, 1e-7, inverse=True)]
+        return out
+
+    def regressor(self, ctx):
+        from scipy.signal import savgol_filter
+        from robomould.master.detective.stages import SG_WINDOW_S
+        rot, _ = CANDIDATES["rotor_inertia"].cached_regressor(ctx)
+        data = ctx.data
+        dt = float(data.t[data.ev[1]] - data.t[data.ev[0]])
+        w = max(11, int(round(2 * SG_WINDOW_S / dt)) | 1)
+        t0 = ctx.rigid_ev
+        d1 = savgol_filter(t0, w, 5, deriv=1, delta=dt, axis=0, mode="interp")
+        d2 = savgol_filter(t0, w, 5, deriv=2, delta=dt, axis=0, mode="interp")
+        mv = _moving(ctx)
+        N, n = ctx.tau.shape
+        Phi = np.zeros((N, n, 2 * len(mv)))
+        for i, j in enumerate(mv):
+            Phi[:, :, 2 * i] = rot[:, :, i]
+            eps = 1e-4 / max(1e-9, float(np.max(np.abs(t0[:, j]))))   # a 1e-4 rad probe deflection
+            dq, dqd, dqdd = (np.zeros_like(ctx.q) for _ in range(3))
+            dq[:, j], dqd[:, j], dqdd[:, j] = eps * t0[:, j], eps * d1[:, j], eps * d2[:, j]
+            up = ctx.plant.rigid_torque(ctx.q - dq, ctx.qd - dqd, ctx.qdd - dqdd)
+            dn = ctx.plant.rigid_torque(ctx.q + dq, ctx.qd + dqd, ctx.qdd + dqdd)
+            Phi[:, :, 2 * i + 1] = data.smooth((up - dn) / (2 * eps))
+        return Phi, np.zeros((N, n))
+
+
+class LinkInertials(Candidate):
+    """In-model: the identifiable (base) inertial parameters of the links.  Inverse dynamics is linear
+    in the links' ten inertial parameters each, tau = Y(q, q', q'') pi (robot/chain.py: regressor);
+    the base combinations pi_B = beta pi (QR of a random-excitation regressor, chain.base_parameters)
+    are what any motion can identify, and of those the recording excites a subset (QR of its whitened
+    regressor).  Fitted: corrections d pi_B of the excited ones, each bounded by +-(|pi_B| + a link
+    scale) (a rough inertial may be wrong by its own size, not more).  The correction of the full
+    parameters is the scale-weighted least-norm d pi with beta d pi = d pi_B; it is reported as the
+    keys link_mass_delta_kg (per link), link_first_moment_delta_kg_m (3 per link), link_inertia_delta_kgm2
+    (6 per link, xx xy xz yy yz zz about the link frame's origin), in the chain's link frames (for a
+    scenario the exported URDF's, docs/detective.md), and checked physically consistent."""
+
+    name = "link_inertials"
+    doc = ("in-model: corrections of the links' base inertial parameters (mass, first moments, inertias in "
+           "the identifiable combinations), linear")
+    always_on = True
+    KEYS = ("link_mass_delta_kg", "link_first_moment_delta_kg_m", "link_inertia_delta_kgm2")
+
+    def _setup(self, ctx):
+        if "link_base" in ctx.cache:
+            return ctx.cache["link_base"]
+        from scipy.linalg import qr
+        from robomould.robot.chain import base_parameters, chain_parameters, regressor
+        ch = ctx.plant.chain
+        cols, beta = base_parameters(ch, ctx.plant.gravity)
+        Yev = regressor(ch, ctx.q, ctx.qd, ctx.qdd, ctx.plant.gravity)[:, :, cols]
+        YB = ctx.data.smooth(Yev)
+        W = (YB / ctx.sigma[None, :, None]).reshape(-1, cols.size)
+        norm = np.linalg.norm(W, axis=0)
+        _, Rm, piv = qr(W / np.maximum(norm, 1e-300), mode="economic", pivoting=True)
+        d = np.abs(np.diag(Rm))
+        # excited: base parameters whose direction the recording resolves (relative 1e-3 of the best)
+        ex = np.sort(piv[:int(np.sum(d > 1e-3 * d[0]))])
+        pi0 = chain_parameters(ch)
+        n = ch.n
+        # a scale per full parameter: m, m L, m L^2 with L the link's reach (joint-to-joint distance, >= 0.1 m)
+        L = np.array([max(0.1, float(np.linalg.norm(ch.origin[i + 1][:3, 3])) if i + 1 < n else 0.3)
+                      for i in range(n)])
+        mref = np.maximum(pi0[:, 0], 0.05 * max(1e-3, float(pi0[:, 0].max())))
+        S = np.concatenate([np.r_[m, m * l * np.ones(3), m * l * l * np.ones(6)] for m, l in zip(mref, L)])
+        K = beta[ex]
+        KS = K * S[None, :]
+        G = (S[:, None] * KS.T) @ np.linalg.pinv(KS @ KS.T)   # least-norm d pi for d pi_B (S-weighted)
+        piB0 = beta @ pi0.ravel()
+        ctx.cache["link_base"] = dict(cols=cols, beta=beta, ex=ex, Phi=YB[:, :, ex], G=G, pi0=pi0, S=S,
+                                      scaleB=np.abs(K) @ S, piB0=piB0[ex])
+        return ctx.cache["link_base"]
+
+    def params(self, ctx):
+        b = self._setup(ctx)
+        return [Param(f"base_{int(k) + 1}", None, -(abs(v) + s), abs(v) + s, 0.0, abs(v) + s)
+                for k, v, s in zip(range(b["ex"].size), b["piB0"], b["scaleB"])]
+
+    def regressor(self, ctx):
+        b = self._setup(ctx)
+        return b["Phi"], np.zeros(ctx.tau.shape)
+
+    def combination(self, ctx, k) -> str:
+        """The base parameter k (of the excited ones) in words: sum of coefficient x link parameter."""
+        from robomould.robot.chain import INERTIAL_NAMES
+        b = self._setup(ctx)
+        row = b["beta"][b["ex"][k]]
+        terms = []
+        for i in np.flatnonzero(np.abs(row) > 1e-9):
+            nm = f"{INERTIAL_NAMES[i % 10]}[{ctx.plant.chain.links[i // 10]}]"
+            terms.append(nm if abs(row[i] - 1) < 1e-9 else f"{row[i]:.4g} {nm}")
+        return " + ".join(terms)
+
+    def report(self, ctx, x, cov):
+        """(values, ci, identifiable, extra) of the scenario keys / parameter-file names for the base
+        corrections x with covariance cov (see class doc)."""
+        from robomould.robot.chain import physically_consistent
+        from robomould.master.detective.explain import IDENTIFIABLE
+        b = self._setup(ctx)
+        n = ctx.plant.n
+        dpi = b["G"] @ x
+        hw = 1.96 * np.sqrt(np.maximum(0.0, np.diag(b["G"] @ cov @ b["G"].T)))
+        D, H = dpi.reshape(n, 10), hw.reshape(n, 10)
+        names = [ctx.plant.key(k) for k in self.KEYS]
+        sl = (slice(0, 1), slice(1, 4), slice(4, 10))
+        values = {nm: [float(v) + float(v0) for v, v0 in zip(D[:, s].ravel(), ctx.plant.values[nm])]
+                  for nm, s in zip(names, sl)}
+        ci = {nm: [[v - float(h), v + float(h)] for v, h in zip(values[nm], H[:, s].ravel())]
+              for nm, s in zip(names, sl)}
+        ident = {nm: [None] * len(values[nm]) for nm in names}
+        hb = 1.96 * np.sqrt(np.maximum(0.0, np.diag(cov)))
+        base = []
+        for k in range(x.size):
+            v = float(b["piB0"][k] + x[k])
+            base.append({"combination": self.combination(ctx, k), "nominal": float(b["piB0"][k]), "value": v,
+                         "ci95": [v - float(hb[k]), v + float(hb[k])],
+                         "identifiable": bool(hb[k] < IDENTIFIABLE * abs(v)) if v != 0 else False})
+        bad = {}
+        for i in range(n):
+            why = physically_consistent(b["pi0"][i] + D[i])
+            if why is not None:
+                bad[ctx.plant.chain.links[i]] = why
+        return values, ci, ident, {"base_parameters": base, "physically_consistent": not bad,
+                                   "inconsistent_links": bad}
+
+
 CANDIDATES: dict[str, Candidate] = {c.name: c for c in (
-    JointFriction(), GravityBalancer(), RotorInertia(), DriveGain(), SensorDelay(), Payload())}
+    JointFriction(), GravityBalancer(), RotorInertia(), JointElasticity(), DriveGain(), SensorDelay(), Payload(),
+    LinkInertials())}
+#: refinements of a kept candidate, tried after the greedy search (explain.greedy)
+EXTENSIONS: dict[str, Candidate] = {"joint_friction": JointFrictionStribeck()}
+
+
+def lookup(name: str) -> Candidate:
+    """A candidate or an extension by name."""
+    if name in CANDIDATES:
+        return CANDIDATES[name]
+    return next(e for e in EXTENSIONS.values() if e.name == name)
 
 
 def candidate(name: str) -> Candidate:

@@ -20,7 +20,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import least_squares
 
-from robomould.master.detective.candidates import CANDIDATES, Context
+from robomould.master.detective.candidates import CANDIDATES, EXTENSIONS, Context, lookup
 
 __all__ = ["Fit", "fit_set", "greedy", "GAIN", "IDENTIFIABLE"]
 
@@ -40,15 +40,35 @@ class Fit:
     criterion: float
     k: int
     params: dict = field(default_factory=dict)
+    cov: dict = field(default_factory=dict)
+    added: str = ""      # the candidate this greedy step added
 
 
 def _target(ctx: Context, names) -> np.ndarray:
+    """Recorded minus nominal rigid torque minus the nominal's effects that ``names`` do not refit
+    (an effect is refit by its own candidate, an extension of it, or one that subsumes it)."""
+    refit = set()
+    for nm in names:
+        c = lookup(nm)
+        refit |= {c.effect, *c.subsumes}
     y = ctx.tau - ctx.tau_rigid
     for name in ctx.plant.on:
         c = CANDIDATES.get(name)
-        if c is not None and name not in names and c.applicable(ctx) is None:
-            y = y - c.contribution(ctx, ctx.x_nominal(c))
+        if c is None or name in refit or c.applicable(ctx) is not None:
+            continue
+        if name == "joint_friction" and ctx.nominal_extension:
+            c = EXTENSIONS[name]
+        y = y - c.contribution(ctx, ctx.x_nominal(c))
     return y
+
+
+def admissible(names, nm) -> tuple | None:
+    """The set ``names`` with ``nm`` added (what it subsumes dropped), or None when a member
+    already subsumes it or it is there."""
+    c = lookup(nm)
+    if nm in names or any(nm in lookup(o).subsumes for o in names):
+        return None
+    return tuple(o for o in names if o not in c.subsumes) + (nm,)
 
 
 def criterion(resid_w, hold, fit, k) -> float:
@@ -64,7 +84,7 @@ def fit_set(ctx: Context, names) -> Fit:
     fitm, hold = ctx.data.fit, ctx.data.hold
     s = ctx.sigma[None, :]
     y = _target(ctx, names)
-    cands = [CANDIDATES[nm] for nm in names]
+    cands = [lookup(nm) for nm in names]
     plist = [c.params(ctx) for c in cands]
     sizes = [len(p) for p in plist]
     if sum(sizes) == 0:
@@ -104,6 +124,7 @@ def fit_set(ctx: Context, names) -> Fit:
     f = Fit(names, {nm: x[cuts[i]:cuts[i + 1]] for i, nm in enumerate(names)},
             {nm: half[cuts[i]:cuts[i + 1]] for i, nm in enumerate(names)}, r, criterion(r, hold, fitm, k), k)
     f.params = {nm: plist[i] for i, nm in enumerate(names)}
+    f.cov = {nm: cov[cuts[i]:cuts[i + 1], cuts[i]:cuts[i + 1]] for i, nm in enumerate(names)}
     return f
 
 
@@ -117,25 +138,39 @@ def greedy(ctx: Context, max_effects: int = 4):
     kept: list[Fit] = []
     current = nominal
     trials: dict[tuple, Fit] = {}
+    step_of: dict[tuple, tuple] = {}     # trial set -> the set it grew from
     while len(kept) < max_effects:
         best = None
         for nm in pool:
-            if nm in current.names:
+            names = admissible(current.names, nm)
+            if names is None:
                 continue
-            f = fit_set(ctx, current.names + (nm,))
-            trials[current.names + (nm,)] = f
+            f = fit_set(ctx, names)
+            trials[names] = f
+            step_of[names] = current.names
+            f.added = nm
             if best is None or f.criterion < best.criterion:
                 best = f
         if best is None or best.criterion > current.criterion - GAIN:
             break
         kept.append(best)
         current = best
+    # refinements ("Stribeck only if the data ask"): kept only when they pay on the hold-out again
+    for base, ext in EXTENSIONS.items():
+        if base in current.names and ext.applicable(ctx) is None:
+            f = fit_set(ctx, tuple(ext.name if o == base else o for o in current.names))
+            if f.criterion < current.criterion - GAIN:
+                f.added = ext.name
+                kept.append(f)
+                current = f
     groups = []
     for i, f in enumerate(kept):
         added = f.names[-1]
-        before = f.names[:-1]
-        rivals = [nm for (names, g) in trials.items() if names[:-1] == before and names[-1] != added
-                  and g.criterion - f.criterion < GAIN for nm in [names[-1]]]
+        before = step_of.get(f.names)
+        if before is None:
+            continue
+        rivals = [names[-1] for (names, g) in trials.items() if step_of[names] == before and names[-1] != added
+                  and g.criterion - f.criterion < GAIN]
         if rivals:
             groups.append([added] + rivals)
     return nominal, kept, skipped, groups

@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from robomould.master.detective import stages
-from robomould.master.detective.candidates import CANDIDATES, Context
+from robomould.master.detective.candidates import CANDIDATES, EXTENSIONS, Context, lookup
 from robomould.master.detective.explain import IDENTIFIABLE, Fit, fit_set, greedy
 from robomould.master.detective.plant import Plant, plant_from_scenario, plant_from_urdf, to_model_convention
 from robomould.master.detective.recording import Recording, read_recording
@@ -66,41 +66,60 @@ def _per_channel(r, mask):
     return [float(v) for v in np.sqrt(np.mean(r[mask] ** 2, axis=0))]
 
 
-def _finding(ctx, fit: Fit, before: Fit, name: str, final: Fit) -> dict:
-    """The finding of ``name``: its parameters from the ``final`` joint fit of every kept effect,
-    its RMS before/after from the greedy step that added it (``before`` -> ``fit``)."""
+def _values(ctx, cand, params, x, half):
+    """Scenario keys (per-joint keys as lists over all joints, nominal where not fitted) -> value, CI,
+    identifiable.  A stiffness fitted as its compliance c = 1/K reports K with CI [1/(c+h), 1/(c-h)]
+    (the key's bound where c - h <= 0)."""
     plant = ctx.plant
-    params = final.params[name]
-    x, half = final.x[name], final.half[name]
-    values: dict = {}
-    ci: dict = {}
-    ident: dict = {}
+    values, ci, ident = {}, {}, {}
     for p, v, h in zip(params, x, half):
+        ok = bool(h < IDENTIFIABLE * abs(v)) if v != 0 else False
+        if p.inverse:
+            lo_v, hi_v = 1.0 / (v + h), (1.0 / (v - h) if v - h > 0 else 1.0 / p.lo)
+            v, iv = 1.0 / v, [float(lo_v), float(hi_v)]
+        else:
+            iv = [float(v - h), float(v + h)]
         nominal = plant.values.get(p.key)
         if p.index is None:
-            values[p.key], ci[p.key] = float(v), [float(v - h), float(v + h)]
-            ident[p.key] = bool(h < IDENTIFIABLE * abs(v)) if v != 0 else False
-        else:
-            if p.key not in values:
-                base = list(nominal) if isinstance(nominal, (list, tuple)) else [p.off] * plant.n
-                values[p.key] = [float(b) for b in base]
-                ci[p.key] = [None] * len(base)
-                ident[p.key] = [None] * len(base)
-            values[p.key][p.index] = float(v)
-            ci[p.key][p.index] = [float(v - h), float(v + h)]
-            ident[p.key][p.index] = bool(h < IDENTIFIABLE * abs(v)) if v != 0 else False
-    cand = CANDIDATES[name]
+            values[p.key], ci[p.key], ident[p.key] = float(v), iv, ok
+            continue
+        if p.key not in values:
+            base = list(nominal) if isinstance(nominal, (list, tuple)) and nominal else [p.off] * plant.n
+            if p.inverse and not (isinstance(nominal, (list, tuple)) and nominal):
+                base = [1.0 / p.off] * plant.n
+            values[p.key] = [float(b) for b in base]
+            ci[p.key] = [None] * len(base)
+            ident[p.key] = [None] * len(base)
+        values[p.key][p.index] = float(v)
+        ci[p.key][p.index] = iv
+        ident[p.key][p.index] = ok
+    return values, ci, ident
+
+
+def _finding(ctx, fit: Fit, before: Fit, name: str, final: Fit) -> dict:
+    """The finding of ``name``: its parameters from the ``final`` joint fit of every kept effect
+    (an extension of it there, e.g. joint_friction with Stribeck, when one was kept), its RMS
+    before/after from the greedy step that added it (``before`` -> ``fit``)."""
+    use = name if name in final.params else next(e.name for b, e in EXTENSIONS.items() if b == name)
+    cand = lookup(use)
+    extra = {}
+    if hasattr(cand, "report"):
+        values, ci, ident, extra = cand.report(ctx, final.x[use], final.cov[use])
+    else:
+        values, ci, ident = _values(ctx, cand, final.params[use], final.x[use], final.half[use])
     joints = [j + 1 for j in cand.joints_of(ctx)]
     if not joints:
         gain = np.mean(before.resid_w ** 2, axis=0) - np.mean(fit.resid_w ** 2, axis=0)
         joints = [int(j) + 1 for j in np.flatnonzero(gain > 0.05 * max(1e-300, gain.max()))]
     fm, hm = ctx.data.fit, ctx.data.hold
-    return {"effect": name, "joints": joints, "parameters": values, "ci95": ci, "identifiable": ident,
-            "criterion": float(fit.criterion), "criterion_gain": float(before.criterion - fit.criterion),
-            "fit_rms_before": _rms(before.resid_w, fm), "fit_rms_after": _rms(fit.resid_w, fm),
-            "holdout_rms_before": _rms(before.resid_w, hm), "holdout_rms_after": _rms(fit.resid_w, hm),
-            "holdout_rms_per_channel_before": _per_channel(before.resid_w, hm),
-            "holdout_rms_per_channel_after": _per_channel(fit.resid_w, hm)}
+    out = {"effect": cand.effect, "joints": joints, "parameters": values, "ci95": ci, "identifiable": ident,
+           "criterion": float(fit.criterion), "criterion_gain": float(before.criterion - fit.criterion),
+           "fit_rms_before": _rms(before.resid_w, fm), "fit_rms_after": _rms(fit.resid_w, fm),
+           "holdout_rms_before": _rms(before.resid_w, hm), "holdout_rms_after": _rms(fit.resid_w, hm),
+           "holdout_rms_per_channel_before": _per_channel(before.resid_w, hm),
+           "holdout_rms_per_channel_after": _per_channel(fit.resid_w, hm)}
+    out.update(extra)
+    return out
 
 
 def load_plant(scenario=None, urdf=None) -> Plant:
@@ -141,7 +160,16 @@ def diagnose(recording: Recording | str | Path, scenario=None, urdf=None, joint_
         before = nominal
         final = kept[-1] if kept else nominal
         for f in kept:
-            findings.append(_finding(ctx, f, before, f.names[-1], final))
+            ext = next((b for b, e in EXTENSIONS.items() if e.name == f.added), None)
+            if ext is not None:   # a refinement of an earlier finding: reported inside it
+                base = next(x for x in findings if x["effect"] == ext)
+                base.update({k: v for k, v in _finding(ctx, f, before, ext, final).items()
+                             if k in ("parameters", "ci95", "identifiable")})
+                base["extension"] = {"name": f.added.split("+")[1], "criterion_gain": float(before.criterion - f.criterion),
+                                     "holdout_rms_before": _rms(before.resid_w, data.hold),
+                                     "holdout_rms_after": _rms(f.resid_w, data.hold)}
+            else:
+                findings.append(_finding(ctx, f, before, f.added or f.names[-1], final))
             before = f
         hold = data.hold
         cols_h = [c[hold] for c in cols]

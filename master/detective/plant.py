@@ -69,8 +69,7 @@ def plant_from_scenario(scenario) -> Plant:
     Rc, tc = _const(model.dh[5])
     F = np.eye(4)
     F[:3, :3], F[:3, 3] = Rc, tc
-    if model.extra_mass != 0.0:  # the URDF has no negative masses: merge the point mass here
-        chain = with_point_mass(chain, model.extra_mass, tc + Rc @ np.asarray(model.extra_com))
+    # the URDF holds the mould with payload_extra and the link corrections (robot/urdf.py)
     r = scenario.robot
     values = {
         "robot.coulomb_Nm": list(model.coulomb), "robot.viscous_Nm_s_rad": list(model.viscous),
@@ -80,6 +79,11 @@ def plant_from_scenario(scenario) -> Plant:
         "robot.drive_gain": list(model.drive_gain), "robot.sensor_delay_s": float(r.sensor_delay_s),
         "robot.payload_extra_mass_kg": float(r.payload_extra_mass_kg),
         "robot.payload_extra_com_m": list(r.payload_extra_com_m),
+        "robot.stribeck_Nm": list(r.stribeck_Nm) or [0.0] * 6,
+        "robot.stribeck_velocity_rad_s": list(r.stribeck_velocity_rad_s) or [0.2] * 6,
+        "robot.link_mass_delta_kg": list(r.link_mass_delta_kg) or [0.0] * 6,
+        "robot.link_first_moment_delta_kg_m": list(r.link_first_moment_delta_kg_m) or [0.0] * 18,
+        "robot.link_inertia_delta_kgm2": list(r.link_inertia_delta_kgm2) or [0.0] * 36,
     }
     on = set(r.extra_physics)
     return Plant(chain, np.asarray(model.gravity, float), "scenario", values, on, np.asarray(model.gear_ratio, float),
@@ -93,7 +97,9 @@ def plant_from_urdf(path, gravity=(0.0, 0.0, -9.81)) -> Plant:
     n = chain.n
     values = {"coulomb_Nm": [0.0] * n, "viscous_Nm_s_rad": [0.0] * n, "rotor_inertia_link_kgm2": [0.0] * n,
               "gear_stiffness_Nm_rad": [1e12] * n, "drive_gain": [1.0] * n, "sensor_delay_s": 0.0,
-              "payload_mass_kg": 0.0, "payload_com_m": [0.0, 0.0, 0.0]}
+              "payload_mass_kg": 0.0, "payload_com_m": [0.0, 0.0, 0.0], "stribeck_Nm": [0.0] * n,
+              "stribeck_velocity_rad_s": [0.2] * n, "link_mass_delta_kg": [0.0] * n,
+              "link_first_moment_delta_kg_m": [0.0] * (3 * n), "link_inertia_delta_kgm2": [0.0] * (6 * n)}
     return Plant(chain, np.asarray(gravity, float), "urdf", values, set(), None, None, 0.05, np.eye(4), None,
                  str(path))
 
