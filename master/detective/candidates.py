@@ -423,6 +423,20 @@ class JointFrictionStribeck(JointFriction):
         return np.concatenate([sol, extra])
 
 
+def _pseudo_basis():
+    """A_k (10, 4, 4): the pseudo-inertia J(pi) = sum_k pi_k A_k (LinkInertials._pseudo_min_eig)."""
+    A = np.zeros((10, 4, 4))
+    A[0, 3, 3] = 1.0
+    for k in range(3):
+        A[1 + k, k, 3] = A[1 + k, 3, k] = 1.0
+    for k, (a, b) in enumerate(((0, 0), (0, 1), (0, 2), (1, 1), (1, 2), (2, 2))):
+        E = np.zeros((3, 3))
+        E[a, b] = E[b, a] = 1.0
+        A[4 + k, :3, :3] = 0.5 * np.trace(E) * np.eye(3) - E
+    return A
+
+
+_PSEUDO_BASIS = _pseudo_basis()
 STRIBECK_V = 0.2   # rad/s: start and 'off' value of the Stribeck velocity (the scenario key's default)
 
 
@@ -555,7 +569,7 @@ class LinkInertials(Candidate):
         from robomould.master.detective.explain import IDENTIFIABLE
         b = self._setup(ctx)
         n = ctx.plant.n
-        dpi = b["G"] @ x
+        dpi, how = self._consistent(b, np.asarray(x, float), ctx=ctx)
         hw = 1.96 * np.sqrt(np.maximum(0.0, np.diag(b["G"] @ cov @ b["G"].T)))
         D, H = dpi.reshape(n, 10), hw.reshape(n, 10)
         names = [ctx.plant.key(k) for k in self.KEYS]
@@ -578,7 +592,109 @@ class LinkInertials(Candidate):
             if why is not None:
                 bad[ctx.plant.chain.links[i]] = why
         return values, ci, ident, {"base_parameters": base, "physically_consistent": not bad,
-                                   "inconsistent_links": bad}
+                                   "inconsistent_links": bad, "correction": how}
+
+    @staticmethod
+    def _pseudo_min_eig(pi):
+        """Smallest eigenvalue of the pseudo-inertia [[tr(I)/2 1 - I, h], [h^T, m]] (I about the frame
+        origin): >= 0 exactly when pi is a real body (Wensing, Kim & Slotine 2017)."""
+        from robomould.robot.chain import _sym
+        I = _sym(pi[4:])
+        J = np.zeros((4, 4))
+        J[:3, :3] = 0.5 * np.trace(I) * np.eye(3) - I
+        J[:3, 3] = J[3, :3] = pi[1:4]
+        J[3, 3] = pi[0]
+        return float(np.linalg.eigvalsh(J)[0])
+
+    def project(self, ctx, x, cov):
+        """The physically consistent base corrections nearest to the fit x in the fit's own metric
+        (Mahalanobis, cov^-1: directions the recording does not resolve move freely), the unexcited
+        base parameters held, a 1e-3 S-weighted ridge fixing the null space.  Every link is a real
+        body by construction: its pseudo-inertia J = U U^T with U upper triangular of positive
+        (exponentiated) diagonal (log-Cholesky, Rucker & Wensing 2022), m = J33, h = J[:3, 3],
+        I = tr(S) 1 - S with S = J[:3, :3]; solved by unconstrained least squares from the nominal
+        bodies.  Returns x itself when the least-norm correction is already consistent."""
+        from scipy.optimize import least_squares
+        b = self._setup(ctx)
+        x = np.asarray(x, float)
+        d0, how = self._consistent(b, x, search=False)
+        if how == "least-norm":
+            return x
+        beta, ex, S, pi0 = b["beta"], b["ex"], b["S"], b["pi0"]
+        n = pi0.shape[0]
+        K = beta[ex]
+        rest = np.setdiff1d(np.arange(beta.shape[0]), ex)
+        w, V = np.linalg.eigh(0.5 * (cov + cov.T))
+        Lm = (V / np.sqrt(np.maximum(w, 1e-300 * max(1e-300, w.max())))).T     # Lm^T Lm = cov^-1
+        iu = np.triu_indices(4)
+
+        def to_pi(u):
+            out = np.zeros((n, 10))
+            for i in range(n):
+                U = np.zeros((4, 4))
+                U[iu] = u[10 * i:10 * i + 10]
+                U[np.diag_indices(4)] = np.exp(np.clip(np.diag(U), -60.0, 60.0))
+                J = U @ U.T
+                Sg = J[:3, :3]
+                I = np.trace(Sg) * np.eye(3) - Sg
+                out[i] = np.r_[J[3, 3], J[:3, 3], I[0, 0], I[0, 1], I[0, 2], I[1, 1], I[1, 2], I[2, 2]]
+            return out
+
+        def from_pi(pis):
+            u = np.zeros(10 * n)
+            for i, pi in enumerate(pis):
+                J = np.tensordot(pi, _PSEUDO_BASIS, axes=1)
+                # J = U U^T with U upper triangular: the Cholesky factor of the index-reversed J
+                R = np.linalg.cholesky(J[::-1, ::-1] + 1e-12 * np.trace(J) * np.eye(4))[::-1, ::-1]
+                R[np.diag_indices(4)] = np.log(np.diag(R))
+                u[10 * i:10 * i + 10] = R[iu]
+            return u
+
+        def resid(u):
+            d = (to_pi(u) - pi0).ravel()
+            r = [Lm @ (K @ d - x), 1e-3 * d / S]
+            if rest.size:
+                r.append(1e3 * (beta[rest] @ d) / np.maximum(1e-12, np.abs(beta[rest]) @ S))
+            return np.concatenate(r)
+        try:
+            u0 = from_pi(pi0)
+        except np.linalg.LinAlgError:
+            return x
+        sol = least_squares(resid, u0, method="trf", max_nfev=100, xtol=1e-10, ftol=1e-10)
+        d = (to_pi(sol.x) - pi0).ravel()
+        xc = K @ d
+        ctx.cache[("link_dpi", xc.tobytes())] = d
+        return xc
+
+    def _consistent(self, b, x, search=True, ctx=None):
+        """The full correction d pi of the base corrections x: every base parameter the recording does not
+        excite kept, the excited ones equal to x, and among those the one nearest (S-weighted) to no
+        change that leaves every link a real body (SLSQP over the null space of beta, pseudo-inertia
+        constraints).  Returns (d pi, 'least-norm' | 'consistent' | 'no consistent correction found')."""
+        from scipy.linalg import null_space
+        from scipy.optimize import minimize
+        beta, ex, S, pi0 = b["beta"], b["ex"], b["S"], b["pi0"]
+        n = pi0.shape[0]
+        target = np.zeros(beta.shape[0])
+        target[ex] = x
+        BS = beta * S[None, :]
+        d0 = S * (np.linalg.pinv(BS) @ target)            # least-norm correction meeting every base value
+        eig = lambda d: np.array([self._pseudo_min_eig(pi0[i] + d.reshape(n, 10)[i]) for i in range(n)])  # noqa: E731
+        margin = 1e-6 * np.array([max(1e-9, self._pseudo_min_eig(pi0[i])) for i in range(n)])
+        if np.all(eig(d0) >= margin):
+            return d0, "least-norm"
+        if ctx is not None and ("link_dpi", x.tobytes()) in ctx.cache:
+            return ctx.cache[("link_dpi", x.tobytes())], "consistent (nearest in the fit's metric)"
+        if not search:
+            return d0, "none"
+        N = S[:, None] * null_space(BS)
+        res = minimize(lambda z: float(np.sum(((d0 + N @ z) / S) ** 2)), np.zeros(N.shape[1]), method="SLSQP",
+                       constraints=[{"type": "ineq", "fun": lambda z: eig(d0 + N @ z) - margin}],
+                       options={"maxiter": 200, "ftol": 1e-10})
+        d = d0 + N @ res.x
+        if np.all(eig(d) >= 0.0):
+            return d, "consistent"
+        return d0, "no consistent correction found"
 
 
 CANDIDATES: dict[str, Candidate] = {c.name: c for c in (

@@ -78,8 +78,9 @@ def criterion(resid_w, hold, fit, k) -> float:
     return Nh * math.log(max(1e-300, sse / Nh)) + k * math.log(Nf)
 
 
-def fit_set(ctx: Context, names) -> Fit:
-    """Fit the candidates ``names`` together (module doc)."""
+def fit_set(ctx: Context, names, project: bool = False) -> Fit:
+    """Fit the candidates ``names`` together (module doc); ``project``: in-model parameters made
+    physically consistent after the fit (link_inertials' project(), done once on the final set)."""
     names = tuple(names)
     fitm, hold = ctx.data.fit, ctx.data.hold
     s = ctx.sigma[None, :]
@@ -112,8 +113,17 @@ def fit_set(ctx: Context, names) -> Fit:
     sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale=scale, method="trf",
                         max_nfev=50 if all_linear else 30, xtol=1e-10, ftol=1e-10)
     x = sol.x
-    r = (y - model(x)) / s
     J = jac(x)
+    if project and any(hasattr(c, "project") for c in cands):
+        # in-model parameters kept physically consistent (link_inertials): projected in the fit's metric
+        e0 = fun(x)
+        s2p = float(e0 @ e0) / max(1, e0.size - x.size)
+        covp = s2p * np.linalg.pinv(J.T @ J)
+        for i, c in enumerate(cands):
+            if hasattr(c, "project"):
+                sl = slice(cuts[i], cuts[i + 1])
+                x[sl] = c.project(ctx, x[sl], covp[sl, sl])
+    r = (y - model(x)) / s
     k = x.size
     e = r[fitm]
     N = e.size
@@ -163,6 +173,10 @@ def greedy(ctx: Context, max_effects: int = 4):
                 f.added = ext.name
                 kept.append(f)
                 current = f
+    if kept and any(hasattr(lookup(nm), "project") for nm in current.names):
+        f = fit_set(ctx, current.names, project=True)
+        f.added = current.added
+        kept[-1] = current = f
     groups = []
     for i, f in enumerate(kept):
         added = f.names[-1]
