@@ -85,7 +85,7 @@ def main(argv=None):
                     if f is not None:
                         rms_n += 1
                         rms_ok += f["holdout_rms_after"] <= 0.8 * f["holdout_rms_before"]
-                        n_id, n_in = _params(f, e, p[e])
+                        n_id, n_in = _params(f, e, p[e], v, model)
                         param_n += n_id
                         param_ok += n_in
             rows.append((e, gen, traj, snr, "+".join(sorted(set(p) - {e})) or "-", v.top, ok))
@@ -119,12 +119,18 @@ def main(argv=None):
     print(f"detective_top1: {top_ok / max(1, top_n):.3f} fpr: {fpr:.3f}")
 
 
-def _params(f, e, p):
+def _params(f, e, p, v=None, model=None):
+    if e == "link_inertials":   # the identifiable base combinations against the true bodies'
+        b = v.ctx.cache["link_base"]
+        truth = b["beta"][b["ex"]] @ G.link_truth_parameters(model, p).ravel()
+        pairs = [(bp["value"], tv) for bp, tv in zip(f["base_parameters"], truth) if bp["identifiable"]]
+        return len(pairs), sum(abs(x - tv) <= 0.15 * abs(tv) for x, tv in pairs)
     keys = {"joint_friction": [("robot.coulomb_Nm", "coulomb"), ("robot.viscous_Nm_s_rad", "viscous")],
             "gravity_balancer": [("robot.balancer_preload_N", "preload"), ("robot.balancer_stiffness_N_m", "stiffness")],
             "rotor_inertia": [("robot.rotor_inertia_kgm2", "rotor")], "drive_gain": [("robot.drive_gain", "gain")],
             "sensor_delay": [("robot.sensor_delay_s", "delay")],
-            "payload": [("robot.payload_extra_mass_kg", "mass"), ("robot.payload_extra_com_m", "com")]}[e]
+            "payload": [("robot.payload_extra_mass_kg", "mass"), ("robot.payload_extra_com_m", "com")],
+            "joint_elasticity": [("robot.gear_stiffness_Nm_rad", "stiffness"), ("robot.rotor_inertia_kgm2", "rotor")]}[e]
     n = ok = 0
     for key, name in keys:
         val, ident, tv = f["parameters"][key], f["identifiable"][key], np.asarray(p[name])

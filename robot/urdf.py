@@ -81,21 +81,19 @@ def urdf_text(model, name: str = "fanuc_r2000ia_165f_mould", mould_separate: boo
         parent = lname
     pl = model.payload
     off = model.flange_offset_m
-    m, c, I = (pl.mass_kg, np.asarray(pl.com_M, float), np.asarray(pl.inertia_com_M, float)) if pl is not None \
-        else (0.0, np.zeros(3), np.zeros((3, 3)))
-    if model.extra_mass != 0.0:
-        # robot.payload_extra_*: a point mass at extra_com (flange frame) merged into the mould link (frame M is
-        # the flange frame moved by flange_offset_m along z), so a negative correction stays one positive body
-        from robomould.robot.errors import RobotInputError
-        pe = np.asarray(model.extra_com, float) - np.array([0.0, 0.0, off])
-        mt = m + model.extra_mass
-        if mt <= 0:
-            raise RobotInputError(f"robot.payload_extra_mass_kg = {model.extra_mass!r} kg: the mould weighs {m:g} kg; "
-                                  "the URDF's mould link would have no positive mass")
-        ct = (m * c + model.extra_mass * pe) / mt
-        d0, d1 = c - ct, pe - ct
-        I = I + m * (d0 @ d0 * np.eye(3) - np.outer(d0, d0)) + model.extra_mass * (d1 @ d1 * np.eye(3) - np.outer(d1, d1))
-        m, c = mt, ct
+    # the mould link is what body 6 of the dynamics holds beyond the bare flange link: the mould, the
+    # robot.payload_extra_* point mass and the body-6 link correction (one positive body even when the
+    # corrections are negative); frame M = the flange frame (DH 6) moved by flange_offset_m along z
+    from robomould.robot.chain import inertial_from_vector, inertial_vector, transform_inertial
+    from robomould.robot.errors import RobotInputError
+    rest = inertial_vector(model.mass[5], model.com[5], model.inertia[5]) - \
+        inertial_vector(model.link_mass[5], model.link_com[5], model.link_inertia[5])
+    m, c, I = 0.0, np.zeros(3), np.zeros((3, 3))
+    if abs(rest[0]) > 1e-12 or np.abs(rest).max() > 1e-9:
+        if rest[0] <= 0:
+            raise RobotInputError(f"robot.payload_extra_mass_kg / link corrections: the mould link would weigh "
+                                  f"{rest[0]:g} kg; the URDF needs a positive mass")
+        m, c, I = inertial_from_vector(transform_inertial(rest, np.eye(3), np.array([0.0, 0.0, -off])))
     inert = _inertial(m, c, I)
     out.append(f'  <link name="mould">\n{inert}  </link>\n  <joint name="mould_fixed" type="fixed">\n'
                f'    <parent link="flange"/>\n    <child link="mould"/>\n'
@@ -114,7 +112,8 @@ def with_link_corrections(model, mass_delta=(), first_moment_delta=(), inertia_d
     link_inertials: robot.link_mass_delta_kg (6), link_first_moment_delta_kg_m (18: x y z per body),
     link_inertia_delta_kgm2 (36: xx xy xz yy yz zz per body, about the link frame's origin)), given in
     the frames of this module's URDF links (link<i> = DH frame i-1 rotated by q_i) and added to the
-    bare links and to the bodies of the dynamics alike (the parameters are linear in them).  Empty
+    bare links and to the bodies of the dynamics alike (the parameters are linear in them; body 6's
+    to the load it carries: urdf_text's mould link).  Empty
     = no correction.  Raises RobotInputError naming the key when a body stops being a rigid body."""
     from dataclasses import replace
 
@@ -137,7 +136,8 @@ def with_link_corrections(model, mass_delta=(), first_moment_delta=(), inertia_d
     for i in range(6):
         Rc, tc = _const(model.dh[i])
         dpi = transform_inertial(D[i], Rc.T, -Rc.T @ tc)    # link<i> frame -> DH frame i
-        for pre in ("link_", ""):
+        # body 6's correction goes to what it carries (urdf_text's mould link), the bare flange stays
+        for pre in (("link_", "") if i < 5 else ("",)):
             pi = inertial_vector(out[pre + "mass"][i], out[pre + "com"][i], out[pre + "inertia"][i]) + dpi
             why = "mass not positive" if pi[0] <= 0 else (physically_consistent(pi) if pre == "" else None)
             if why is not None:

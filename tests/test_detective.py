@@ -38,13 +38,25 @@ def truth_counted(v, truth):
 def check_parameters(v, effect, params):
     """Every identifiable fitted parameter of the truth lies within 15 % of its true value."""
     f = next(f for f in v.data["findings"] if f["effect"] == effect)
+    if effect == "link_inertials":   # the identifiable base combinations against the true bodies'
+        b = v.ctx.cache["link_base"]
+        truth_b = b["beta"][b["ex"]] @ G.link_truth_parameters(MODEL, params).ravel()
+        checked = 0
+        for bp, tv in zip(f["base_parameters"], truth_b):
+            if bp["identifiable"]:
+                assert abs(bp["value"] - tv) <= 0.15 * abs(tv), (bp, tv)
+                checked += 1
+        assert f["physically_consistent"], f["inconsistent_links"]
+        return checked
     truth = {"joint_friction": {"robot.coulomb_Nm": params.get("coulomb"), "robot.viscous_Nm_s_rad": params.get("viscous")},
              "gravity_balancer": {"robot.balancer_preload_N": params.get("preload"),
                                   "robot.balancer_stiffness_N_m": params.get("stiffness")},
              "rotor_inertia": {"robot.rotor_inertia_kgm2": params.get("rotor")},
              "drive_gain": {"robot.drive_gain": params.get("gain")},
              "sensor_delay": {"robot.sensor_delay_s": params.get("delay")},
-             "payload": {"robot.payload_extra_mass_kg": params.get("mass"), "robot.payload_extra_com_m": params.get("com")}
+             "payload": {"robot.payload_extra_mass_kg": params.get("mass"), "robot.payload_extra_com_m": params.get("com")},
+             "joint_elasticity": {"robot.gear_stiffness_Nm_rad": params.get("stiffness"),
+                                  "robot.rotor_inertia_kgm2": params.get("rotor")},
              }[effect]
     checked = 0
     for key, tv in truth.items():
@@ -78,7 +90,10 @@ def test_concealed_effect_is_named_fitted_and_improves_the_holdout(effect, gener
     assert f["holdout_rms_after"] <= 0.8 * f["holdout_rms_before"]
     # the improved scenario reproduces the fit when re-read and re-evaluated from scratch
     sc = Scenario.load(tmp_path / "improved.toml")
-    assert sc.robot.extra_physics == [] or effect == "payload" or effect in sc.robot.extra_physics
+    in_model = ("payload", "link_inertials")
+    assert sc.robot.extra_physics == [] or effect in in_model or effect in sc.robot.extra_physics
+    if effect == "joint_friction":   # plain friction: no Stribeck term invented
+        assert "extension" not in f
     assert v.data["improved"]["holdout_rms_reevaluated"] == pytest.approx(v.data["holdout_rms_final"], rel=0.02)
 
 
