@@ -141,8 +141,9 @@ def with_link_corrections(model, mass_delta=(), first_moment_delta=(), inertia_d
             pi = inertial_vector(out[pre + "mass"][i], out[pre + "com"][i], out[pre + "inertia"][i]) + dpi
             why = "mass not positive" if pi[0] <= 0 else (physically_consistent(pi) if pre == "" else None)
             if why is not None:
-                raise RobotInputError(f"robot.link_*_delta: body {i + 1} ({'bare link' if pre else 'with payload'}) "
-                                      f"is no rigid body with these corrections: {why}")
+                raise RobotInputError(f"robot.link_mass_delta_kg, link_first_moment_delta_kg_m, link_inertia_delta_kgm2: "
+                                      f"body {i + 1} ({'bare link' if pre else 'with its load'}) is no rigid body with "
+                                      f"these corrections: {why}")
             out[pre + "mass"][i], out[pre + "com"][i], out[pre + "inertia"][i] = inertial_from_vector(pi)
     for a in out.values():
         a.setflags(write=False)

@@ -254,3 +254,173 @@ def test_cli_writes_valid_verdict_and_urdf_kind(tmp_path):
     got = np.array(d["findings"][0]["parameters"]["coulomb_Nm"])
     assert np.allclose(got, fc, rtol=0.15)
     assert (tmp_path / "o" / "improved_parameters.toml").is_file()
+
+
+# --------------------------------------------------------------------------- Stribeck only if the data ask
+@pytest.mark.parametrize("generator", ["robomould", "pinocchio"])
+def test_stribeck_friction_is_kept_as_an_extension_of_joint_friction(generator, tmp_path):
+    if generator == "pinocchio":
+        pytest.importorskip("pinocchio")
+    rng = np.random.default_rng(3)
+    p = G.random_params("stribeck", rng, MODEL, "excitation")
+    t, q, tau, _ = G.make_case({"joint_friction": p}, generator, "excitation", snr=2.0, seed=3, **FAST)
+    v = diagnose(Recording(t, q, tau), out=tmp_path, figures=False)
+    validate(json.loads((tmp_path / "verdict.json").read_text()))
+    f = v.data["findings"][0]
+    assert f["effect"] == "joint_friction" and f["extension"]["name"] == "stribeck"
+    assert f["extension"]["criterion_gain"] > 10
+    assert any(x > 0 for x in f["parameters"]["robot.stribeck_Nm"])
+    sc = Scenario.load(tmp_path / "improved.toml")
+    assert sc.robot.stribeck_Nm == pytest.approx(f["parameters"]["robot.stribeck_Nm"])
+    assert v.data["improved"]["holdout_rms_reevaluated"] == pytest.approx(v.data["holdout_rms_final"], rel=0.02)
+
+
+def test_robot_sim_honours_the_stribeck_keys():
+    """The simulator's friction with the Stribeck keys: its q'' obeys M q'' = tau - c - g - tau_f(q')."""
+    from robomould.robot.dynamics import inverse_dynamics
+    st = [200.0, 200.0, 100.0, 40.0, 40.0, 20.0]
+    keys = {"robot.stribeck_Nm": st, "robot.stribeck_velocity_rad_s": [0.3] * 6}
+    sim, (q, qd, qdd, tau, _) = _sim(["joint_friction"], **keys)
+    m = sim.model
+    fr = np.asarray(m.coulomb) * np.tanh(qd / m.coulomb_smoothing) + np.asarray(m.viscous) * qd \
+        + np.array(st) * np.exp(-(qd / 0.3) ** 2) * np.tanh(qd / m.coulomb_smoothing)
+    rigid = np.array([inverse_dynamics(m, q[k], qd[k], qdd[k]) for k in range(len(q))])
+    assert np.allclose(tau - fr, rigid, atol=1e-6 * np.abs(tau).max())
+    assert np.abs(np.array(st) * np.exp(-(qd / 0.3) ** 2) * np.tanh(qd / m.coulomb_smoothing)).max() > 1.0
+
+
+# --------------------------------------------------------------------------- link inertials
+def test_rough_urdf_inertials_are_named_not_blamed_on_friction(tmp_path):
+    """A UR5 whose URDF inertials are rough (the recording made with the true ones): link_inertials,
+    the identifiable base combinations right, a consistent improved parameter file."""
+    from importlib import metadata
+    pin = pytest.importorskip("pinocchio")
+    dist = metadata.distribution("example-robot-data")
+    path = str(dist.locate_file(next(f for f in dist.files if str(f).endswith("/ur5_robot.urdf"))))
+    pm = pin.buildModelFromUrdf(path)
+    pd = pm.createData()
+    rng = np.random.default_rng(11)
+    for i in range(1, 7):    # the truth: masses, centres and inertias off the URDF's
+        I = pm.inertias[i]
+        pm.inertias[i] = pin.Inertia(I.mass * rng.uniform(0.7, 1.4), I.lever + rng.uniform(-0.03, 0.03, 3),
+                                     I.inertia * rng.uniform(0.6, 1.6))
+    rate, T = 125.0, 24.0
+    t = np.arange(int(T * rate)) / rate
+    q, qd, qdd = G.excitation(t, 5)
+    tau = np.array([pin.rnea(pm, pd, q[k], qd[k], qdd[k]) for k in range(t.size)])
+    tau = tau + rng.normal(0, 0.05, tau.shape)
+    v = diagnose(Recording(t, q, tau), urdf=path, out=tmp_path, figures=False)
+    validate(json.loads((tmp_path / "verdict.json").read_text()))
+    assert v.top == "link_inertials", [f["effect"] for f in v.data["findings"]]
+    f = v.data["findings"][0]
+    assert f["physically_consistent"]
+    b = v.ctx.cache["link_base"]
+    from robomould.robot.chain import inertial_vector
+    truth = b["beta"][b["ex"]] @ np.concatenate(
+        [inertial_vector(pm.inertias[i].mass, pm.inertias[i].lever, pm.inertias[i].inertia) for i in range(1, 7)])
+    ok = [abs(bp["value"] - tv) <= 0.15 * abs(tv) for bp, tv in zip(f["base_parameters"], truth) if bp["identifiable"]]
+    assert len(ok) >= 5 and all(ok)
+    assert f["holdout_rms_after"] <= 0.8 * f["holdout_rms_before"]
+    assert "link_mass_delta_kg" in (tmp_path / "improved_parameters.toml").read_text()
+
+
+def test_link_corrections_move_the_model_the_urdf_and_pinocchio_alike():
+    """robot.link_*_delta and payload_extra: the DH dynamics and Pinocchio on the exported URDF agree,
+    and the chain's parameters moved by exactly the corrections (link frames)."""
+    pin = pytest.importorskip("pinocchio")
+    from robomould.robot.chain import chain_parameters, load_urdf
+    from robomould.robot.dynamics import inverse_dynamics
+    from robomould.robot.urdf import urdf_text
+    dm = [0.0, 5.0, -3.0, 1.0, 0.0, -4.0]
+    dh = [0.0] * 3 + [0.5, 0.0, 0.0] + [0.0] * 9 + [0.0, 0.02, 0.05]
+    dI = [0.0] * 6 + [1.0, 0.0, 0.0, 2.0, 0.0, 0.5] + [0.0] * 24
+    base = Scenario().with_values({"robot.payload_extra_mass_kg": -12.0, "robot.payload_extra_com_m": [0.05, 0.0, 0.3]})
+    keys = {"robot.link_mass_delta_kg": dm, "robot.link_first_moment_delta_kg_m": dh, "robot.link_inertia_delta_kgm2": dI}
+    m0, m1 = make_model(base, warn=False), make_model(base.with_values(keys), warn=False)
+    d = chain_parameters(load_urdf(urdf_text(m1))) - chain_parameters(load_urdf(urdf_text(m0)))
+    want = np.column_stack([np.reshape(dm, (6, 1)), np.reshape(dh, (6, 3)), np.reshape(dI, (6, 6))])
+    assert np.allclose(d, want, atol=1e-9)
+    pm = pin.buildModelFromXML(urdf_text(m1))
+    pm.gravity.linear = np.asarray(m1.gravity)
+    pd = pm.createData()
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        q, qd, qdd = rng.normal(size=(3, 6))
+        assert np.allclose(pin.rnea(pm, pd, q, qd, qdd), inverse_dynamics(m1, q, qd, qdd), atol=1e-8)
+
+
+@pytest.mark.parametrize("key, value, message", [
+    ("robot.link_mass_delta_kg", [1.0] * 5, "expected 6"),
+    ("robot.link_first_moment_delta_kg_m", [0.0] * 17 + [-500.0], "no rigid body"),
+    ("robot.link_mass_delta_kg", [0.0, -500.0, 0, 0, 0, 0], "no rigid body"),
+    ("robot.stribeck_Nm", [1.0, 2.0], "expected 6"),
+])
+def test_bad_new_keys_are_one_line_errors(key, value, message, tmp_path):
+    from robomould.scenario.build import make_robot
+    bad = tmp_path / "bad.toml"
+    sec, name = key.split(".")
+    extra = '\nextra_physics = ["joint_friction"]' if "stribeck" in key else ""
+    bad.write_text(f"[{sec}]\n{name} = {value!r}{extra}\n")
+    with pytest.raises(Exception) as e:
+        make_robot(Scenario.load(bad), warn=False)
+    assert message in str(e.value) and key.split(".")[1].split("_delta")[0] in str(e.value) and "\n" not in str(e.value)
+
+
+# --------------------------------------------------------------------------- --run: the powder wrench
+def _run_folder(path, sc, T=40.0, dt=0.01):
+    """A run folder in results.h5's format: the rock-and-roll motion and a powder wrench (a 5 kg bed low in
+    the mould, sloshing), written by the project's series writer."""
+    from robomould.scenario.h5series import SeriesWriter
+    t = np.arange(int(T / dt)) * dt
+    q = G.rockroll(t, sc)[0]
+    F = np.column_stack([3.0 * np.sin(2 * np.pi * t / 3.0), 2.0 * np.cos(2 * np.pi * t / 5.0), -5.0 * 9.81 + 0 * t])
+    r = np.column_stack([0.08 * np.sin(2 * np.pi * t / 4.0), 0.05 * np.cos(2 * np.pi * t / 7.0), -0.1 + 0 * t])
+    w = np.hstack([F, np.cross(r, F)])
+    path.mkdir(parents=True, exist_ok=True)
+    with SeriesWriter(path / "results.h5", ["robot/q", "powder/wrench"], scenario_toml=sc.to_toml()) as sw:
+        for k in range(t.size):
+            sw.append(float(t[k]), robot__q=q[k], powder__wrench=w[k])
+    return t, w
+
+
+def test_run_wrench_explains_a_powder_recording(tmp_path):
+    """A recording made with a run's powder wrench (tau = ID - J_M^T w): --run claims no mismatch (its
+    clock offset found from the motion), without --run the mismatch is claimed and found unexplained
+    or at least not fully explained as robot physics."""
+    from robomould.robot.kinematics import jacobian
+    from robomould.robot.dynamics import inverse_dynamics
+    sc = Scenario().with_values({"motion.periods": 3.0})
+    tr, w = _run_folder(tmp_path / "run", sc)
+    rate, start, T = 125.0, 3.3, 24.0
+    t_run = start + np.arange(int(T * rate)) / rate
+    q, qd, qdd = G.rockroll(t_run, sc)
+    model = make_model(sc, warn=False)
+    wk = np.stack([np.interp(t_run, tr, w[:, c]) for c in range(6)], axis=1)
+    tau = np.array([inverse_dynamics(model, q[k], qd[k], qdd[k]) - jacobian(model, q[k]).T @ wk[k]
+                    for k in range(t_run.size)])
+    # the wrench's sign convention is robot/'s: the same torque as its RNEA with the wrench on M
+    assert np.allclose(tau[7], inverse_dynamics(model, q[7], qd[7], qdd[7], wk[7]), atol=1e-6)
+    rng = np.random.default_rng(3)   # (seed 2 draws a 1-in-20 noise false alarm at J3: p 0.0075 < 0.05 / 6)
+    tau = tau + rng.normal(0, 1, tau.shape) * (0.002 * np.sqrt(np.mean(tau ** 2, axis=0)) + 0.2)
+    rec = Recording(t_run + 500.0, q, tau)
+    v_run = diagnose(rec, run=tmp_path / "run", out=tmp_path / "with", figures=False)
+    validate(json.loads((tmp_path / "with" / "verdict.json").read_text()))
+    assert v_run.data["model"]["powder_run"]["offset_s"] == pytest.approx(start, abs=0.02)
+    assert not v_run.mismatch and v_run.data["holdout_rms_nominal"] < 1.3
+    v_no = diagnose(rec, scenario=sc, out=tmp_path / "without", figures=False)
+    validate(json.loads((tmp_path / "without" / "verdict.json").read_text()))
+    assert v_no.mismatch and v_no.data["holdout_rms_nominal"] > 3.0
+
+
+def test_run_errors_are_one_line(tmp_path, good_case):
+    t, q, tau, _ = good_case
+    rec = tmp_path / "rec.csv"
+    _csv(rec, t, q, tau)
+    (tmp_path / "empty").mkdir()
+    for args, msg in ((["--run", str(tmp_path / "nope")], "no such folder"),
+                      (["--run", str(tmp_path / "empty")], "no results.h5")):
+        r = _cli("robot", str(rec), "--out", str(tmp_path / "o"), *args)
+        assert r.returncode == 2 and msg in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    _run_folder(tmp_path / "run", Scenario().with_values({"motion.periods": 3.0}), T=20.0)
+    r = _cli("robot", str(rec), "--out", str(tmp_path / "o"), "--run", str(tmp_path / "run"))
+    assert r.returncode == 2 and "matches the run's nowhere" in r.stderr, r.stderr

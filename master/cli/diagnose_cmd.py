@@ -20,7 +20,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("recording", metavar="RECORDING.csv", help="the recording")
     p.add_argument("--scenario", default=None, help="scenario TOML of the nominal model (default: built-in defaults)")
     p.add_argument("--run", default=None, metavar="RUN_DIR",
-                   help="a run whose powder wrench acts on the mould (not supported yet for robot recordings)")
+                   help="a run whose powder wrench acts on the mould (aligned to the recording by its motion; "
+                        "its scenario unless --scenario)")
     p.add_argument("--urdf", default=None, metavar="FILE", help="diagnose the serial revolute robot of this URDF")
     p.add_argument("--joint-convention", default="model", choices=("model", "fanuc"),
                    help="joint angles of the recording: the model's, or FANUC's (J3 from the horizontal)")
@@ -34,13 +35,10 @@ def run(args) -> int:
     from robomould.master.detective import diagnose
     if args.kind not in KINDS:
         raise UserError(f"KIND {args.kind!r}: allowed {', '.join(KINDS)} (drum and thickness follow)")
-    if args.run is not None:
-        raise UserError("--run: the powder wrench of a run is not supported yet for robot recordings; diagnose "
-                        "a recording of the robot without powder, or leave --run out (zero wrench)")
     if args.urdf is not None and args.scenario is not None:
         raise UserError("--urdf and --scenario: give one nominal model")
     v = diagnose(args.recording, scenario=args.scenario, urdf=args.urdf, joint_convention=args.joint_convention,
-                 torque_side=args.torque_side, out=args.out, figures=not args.no_figures)
+                 torque_side=args.torque_side, out=args.out, figures=not args.no_figures, run=args.run)
     d = v.data
     if not d["mismatch"]:
         print(f"robomould diagnose: no mismatch beyond noise (5 % false-alarm rate) -> {args.out}/verdict.json")

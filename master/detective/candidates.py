@@ -51,6 +51,8 @@ class Context:
         self.q, self.qd, self.qdd = data.q[ev], data.qd[ev], data.qdd[ev]
         self.tau = data.at("tau")
         self.rigid_ev = plant.rigid_torque(self.q, self.qd, self.qdd)
+        if plant.external is not None:   # loads beyond the chain (the powder wrench of --run)
+            self.rigid_ev = self.rigid_ev + plant.external(data.t[ev], self.q)
         self.tau_rigid = data.smooth(self.rigid_ev)
         self.moving = np.sqrt(np.mean(self.qd ** 2, axis=0)) > 1e-3
         self.nominal_extension = "joint_friction" in plant.on and \

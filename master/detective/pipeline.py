@@ -131,16 +131,35 @@ def load_plant(scenario=None, urdf=None) -> Plant:
 
 
 def diagnose(recording: Recording | str | Path, scenario=None, urdf=None, joint_convention: str = "model",
-             torque_side: str = "link", out: str | Path | None = None, figures: bool = True) -> Verdict:
+             torque_side: str = "link", out: str | Path | None = None, figures: bool = True, run=None) -> Verdict:
     """Diagnose a robot recording against the scenario's FANUC (or ``urdf``'s robot); with ``out``
-    write verdict.json, report.md, improved.toml (or improved_parameters.toml) and figures there."""
+    write verdict.json, report.md, improved.toml (or improved_parameters.toml) and figures there.
+    ``run``: a run folder whose powder wrench acts on the mould (master/detective/powder.py; its
+    scenario is the nominal one unless ``scenario`` is given)."""
     rec = recording if isinstance(recording, Recording) else read_recording(recording)
     rec.check()
+    if run is not None:
+        if urdf is not None:
+            raise UserError("--run with --urdf: a run's powder wrench acts on the scenario's FANUC and mould; "
+                            "give --scenario (or nothing: the run's own scenario) instead of --urdf")
+        from robomould.master.detective.powder import load_run_wrench
+        rw = load_run_wrench(run)
+        if scenario is None:
+            from robomould.master.analysis.compare import _scenario_of
+            scenario = _scenario_of(Path(run))[0]
     plant = load_plant(scenario, urdf)
     if rec.n != plant.n:
         raise UserError(f"{rec.source}: {rec.n} joints recorded (q1..q{rec.n}), the model {plant.name!r} has "
                         f"{plant.n}")
     q, tau = to_model_convention(rec.q, rec.tau, plant, joint_convention, torque_side)
+    run_info = None
+    if run is not None:
+        from robomould.master.detective.powder import align
+        from robomould.scenario.build import make_model
+        align(rw, rec.t, q)
+        model = make_model(plant.scenario, warn=False)
+        plant.external = lambda t, qq: rw.torque(model, t, qq)
+        run_info = {"source": rw.source, "offset_s": float(rw.offset), "motion_misfit_rad": float(rw.misfit_rad)}
     data = stages.condition(rec.t, q, tau, rec.qd)
     ctx = Context(plant, data)
     data.sigma = stages.noise_sigma(data, ctx.tau - ctx.tau_nominal)
@@ -159,6 +178,7 @@ def diagnose(recording: Recording | str | Path, scenario=None, urdf=None, joint_
         nominal, kept, skipped, groups = greedy(ctx)
         before = nominal
         final = kept[-1] if kept else nominal
+        replaced: dict = {}
         for f in kept:
             ext = next((b for b, e in EXTENSIONS.items() if e.name == f.added), None)
             if ext is not None:   # a refinement of an earlier finding: reported inside it
@@ -169,8 +189,18 @@ def diagnose(recording: Recording | str | Path, scenario=None, urdf=None, joint_
                                      "holdout_rms_before": _rms(before.resid_w, data.hold),
                                      "holdout_rms_after": _rms(f.resid_w, data.hold)}
             else:
-                findings.append(_finding(ctx, f, before, f.added or f.names[-1], final))
+                name = f.added or f.names[-1]
+                if name not in final.params and not any(e.name in final.params for b, e in EXTENSIONS.items()
+                                                         if b == name):
+                    # superseded later by a candidate that contains it (joint_elasticity holds rotor_inertia)
+                    sup = next(nm for nm in final.names if name in lookup(nm).subsumes)
+                    replaced.setdefault(sup, []).append(name)
+                else:
+                    findings.append(_finding(ctx, f, before, name, final))
             before = f
+        for x in findings:
+            if x["effect"] in replaced:
+                x["replaces"] = replaced[x["effect"]]
         hold = data.hold
         cols_h = [c[hold] for c in cols]
         still, p_after, _ = stages.detect(final.resid_w[hold], cols_h)
@@ -195,7 +225,7 @@ def diagnose(recording: Recording | str | Path, scenario=None, urdf=None, joint_
                              "duration_s": float(rec.t[-1] - rec.t[0]), "filter_window_samples": int(data.window),
                              "analysis_samples": int(data.idx.size)},
                "model": {"name": plant.name, "joints": plant.n, "keyspace": plant.keyspace,
-                         "extra_physics_on": sorted(plant.on)}}
+                         "extra_physics_on": sorted(plant.on), "powder_run": run_info}}
     v = Verdict(verdict, plant, ctx, nominal, final)
     if out is not None:
         from robomould.master.detective.show import write_outputs

@@ -44,6 +44,9 @@ class Plant:
     flange: np.ndarray = field(default_factory=lambda: np.eye(4))
     scenario: object = None
     name: str = "robot"
+    #: torque of loads outside the chain (--run: the powder wrench), f(t [s from the recording's first
+    #: sample] (k,), q (k, n)) -> (k, n) [N m] added to the rigid torque; None = none
+    external: object = None
 
     @property
     def n(self) -> int:

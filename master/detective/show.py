@@ -47,7 +47,9 @@ def reevaluate(verdict, scenario) -> float:
     """Hold-out whitened RMS of ``scenario``'s nominal model on the verdict's recording."""
     from robomould.master.detective.plant import plant_from_scenario
     ctx0 = verdict.ctx
-    ctx = Context(plant_from_scenario(scenario), ctx0.data)
+    plant = plant_from_scenario(scenario)
+    plant.external = verdict.plant.external      # the run's powder wrench stays
+    ctx = Context(plant, ctx0.data)
     r = (ctx.tau - ctx.tau_nominal) / ctx0.sigma[None, :]
     h = ctx0.data.hold
     return float(np.sqrt(np.mean(r[h] ** 2)))
