@@ -630,16 +630,34 @@ class LinkInertials(Candidate):
         Lm = (V / np.sqrt(np.maximum(w, 1e-300 * max(1e-300, w.max())))).T     # Lm^T Lm = cov^-1
         iu = np.triu_indices(4)
 
+        di = np.arange(4)
+
+        def pi_of(J):   # (..., 4, 4) pseudo-inertias -> (..., 10) parameters (linear)
+            Sg = J[..., :3, :3]
+            I = np.trace(Sg, axis1=-2, axis2=-1)[..., None, None] * np.eye(3) - Sg
+            return np.stack([J[..., 3, 3], J[..., 0, 3], J[..., 1, 3], J[..., 2, 3], I[..., 0, 0], I[..., 0, 1],
+                             I[..., 0, 2], I[..., 1, 1], I[..., 1, 2], I[..., 2, 2]], axis=-1)
+
+        def factor(u):
+            U = np.zeros((n, 4, 4))
+            U[:, iu[0], iu[1]] = u.reshape(n, 10)
+            U[:, di, di] = np.exp(np.clip(U[:, di, di], -60.0, 60.0))
+            return U
+
         def to_pi(u):
-            out = np.zeros((n, 10))
-            for i in range(n):
-                U = np.zeros((4, 4))
-                U[iu] = u[10 * i:10 * i + 10]
-                U[np.diag_indices(4)] = np.exp(np.clip(np.diag(U), -60.0, 60.0))
-                J = U @ U.T
-                Sg = J[:3, :3]
-                I = np.trace(Sg) * np.eye(3) - Sg
-                out[i] = np.r_[J[3, 3], J[:3, 3], I[0, 0], I[0, 1], I[0, 2], I[1, 1], I[1, 2], I[2, 2]]
+            U = factor(u)
+            return pi_of(U @ np.transpose(U, (0, 2, 1)))
+
+        def dpi_du(u):   # block diagonal (10 n, 10 n): d pi_i / d u_i from dJ = dU U^T + U dU^T
+            U = factor(u)
+            out = np.zeros((10 * n, 10 * n))
+            for k, (a, c) in enumerate(zip(*iu)):
+                E = np.zeros((n, 4, 4))
+                E[:, a, c] = U[:, a, a] if a == c else 1.0
+                dJ = E @ np.transpose(U, (0, 2, 1)) + U @ np.transpose(E, (0, 2, 1))
+                d = pi_of(dJ)                       # (n, 10)
+                for i in range(n):
+                    out[10 * i:10 * i + 10, 10 * i + k] = d[i]
             return out
 
         def from_pi(pis):
@@ -658,11 +676,17 @@ class LinkInertials(Candidate):
             if rest.size:
                 r.append(1e3 * (beta[rest] @ d) / np.maximum(1e-12, np.abs(beta[rest]) @ S))
             return np.concatenate(r)
+        def jac(u):
+            D = dpi_du(u)
+            r = [Lm @ (K @ D), 1e-3 * D / S[:, None]]
+            if rest.size:
+                r.append(1e3 * (beta[rest] @ D) / np.maximum(1e-12, np.abs(beta[rest]) @ S)[:, None])
+            return np.vstack(r)
         try:
             u0 = from_pi(pi0)
         except np.linalg.LinAlgError:
             return x
-        sol = least_squares(resid, u0, method="trf", max_nfev=100, xtol=1e-10, ftol=1e-10)
+        sol = least_squares(resid, u0, jac=jac, method="trf", max_nfev=100, xtol=1e-8, ftol=1e-8)
         d = (to_pi(sol.x) - pi0).ravel()
         xc = K @ d
         ctx.cache[("link_dpi", xc.tobytes())] = d

@@ -110,9 +110,18 @@ def fit_set(ctx: Context, names, project: bool = False) -> Fit:
         return -(J / s[:, :, None])[fitm].reshape(-1, J.shape[2])
 
     all_linear = all(c.linear for c in cands)
-    sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale=scale, method="trf",
-                        max_nfev=50 if all_linear else 30, xtol=1e-10, ftol=1e-10)
-    x = sol.x
+    x = None
+    if all_linear:   # linear: the unbounded least squares, kept when it is inside the bounds
+        A = -jac(x0)
+        xl = np.linalg.lstsq(A, fun(np.zeros_like(x0)), rcond=None)[0]
+        if np.all(xl >= lo) and np.all(xl <= hi):
+            x = xl
+        else:
+            x0 = np.clip(xl, lo + 1e-12 * (hi - lo), hi - 1e-12 * (hi - lo))
+    if x is None:
+        sol = least_squares(fun, x0, jac=jac, bounds=(lo, hi), x_scale=scale, method="trf",
+                            max_nfev=50 if all_linear else 30, xtol=1e-10, ftol=1e-10)
+        x = sol.x
     J = jac(x)
     if project and any(hasattr(c, "project") for c in cands):
         # in-model parameters kept physically consistent (link_inertials): projected in the fit's metric
@@ -155,7 +164,8 @@ def greedy(ctx: Context, max_effects: int = 4):
             names = admissible(current.names, nm)
             if names is None:
                 continue
-            f = fit_set(ctx, names)
+            # an in-model candidate is judged physically consistent when it enters (and on the final set)
+            f = fit_set(ctx, names, project=hasattr(lookup(nm), "project"))
             trials[names] = f
             step_of[names] = current.names
             f.added = nm
