@@ -42,7 +42,11 @@ _RENAME = {"cosim.settle_time_s": "powder.settle_time"}
 _COMPONENTS = {"robot.home_pose_deg": tuple(f"j{i}" for i in range(1, 7)),
                "mould.inertia_kgm2": ("xx", "yy", "zz"),
                **{f"robot.{k}": tuple(f"j{i}" for i in range(1, 7)) for k in (
-                   "coulomb_Nm", "viscous_Nm_s_rad", "gear_stiffness_Nm_rad", "rotor_inertia_kgm2", "drive_gain")},
+                   "coulomb_Nm", "viscous_Nm_s_rad", "gear_stiffness_Nm_rad", "rotor_inertia_kgm2", "drive_gain",
+                   "stribeck_Nm", "stribeck_velocity_rad_s", "link_mass_delta_kg")},
+               "robot.link_first_moment_delta_kg_m": tuple(f"b{i}_{c}" for i in range(1, 7) for c in "xyz"),
+               "robot.link_inertia_delta_kgm2": tuple(f"b{i}_{c}" for i in range(1, 7)
+                                                      for c in ("xx", "xy", "xz", "yy", "yz", "zz")),
                "robot.payload_extra_com_m": ("x", "y", "z")}
 # suffix -> (FMU unit, factor FMU value = factor x scenario value); longest first
 _SUFFIX = [("_kg_m3", "kg/m3", 1.0), ("_kgm2", "kg.m2", 1.0), ("_deg", "rad", math.pi / 180.0),

@@ -185,7 +185,7 @@ ROBOT = {
                      "(with 'joint_friction': tau_f = (coulomb + stribeck exp(-(q'/v_st)^2)) tanh(q'/v_s) + viscous "
                      "q'); empty = 0 (no Stribeck term).", lo=0.0, hi=1e5),
     "stribeck_velocity_rad_s": F([], "floats", "rad/s", "Stribeck velocity v_st per joint (with stribeck_Nm); "
-                                 "empty = 0.2 rad/s.", lo=1e-3, hi=10.0),
+                                 "empty = 0.2 rad/s.", lo=0.0, hi=10.0, lo_open=True),
     "link_mass_delta_kg": F([], "floats", "kg", "Correction of each moving body's mass (in-model; body 6 = the "
                             "flange link), added to the data file's; empty = none. Frames and order: "
                             "docs/detective.md (link_inertials).", lo=-1e4, hi=1e4),
