@@ -641,7 +641,7 @@ class LinkInertials(Candidate):
         def factor(u):
             U = np.zeros((n, 4, 4))
             U[:, iu[0], iu[1]] = u.reshape(n, 10)
-            U[:, di, di] = np.exp(np.clip(U[:, di, di], -60.0, 60.0))
+            U[:, di, di] = np.exp(np.clip(U[:, di, di], -30.0, 30.0))
             return U
 
         def to_pi(u):

@@ -10,7 +10,8 @@ the Jacobian at the solution, s^2 (J^T J)^-1, s^2 inflated by (1 + rho)/(1 - rho
 residual's lag-1 autocorrelation rho; a parameter is identifiable when the half-width is under
 15 % of its value.  Greedy search: add the candidate that lowers C most, keep it only if C drops
 by more than GAIN; two sets whose C differ by less than GAIN are indistinguishable on this
-recording.
+recording.  Then backward: an effect whose removal raises C by less than GAIN (it no longer
+pays, given the others) is dropped, and the kept chain refitted in order (stepwise selection).
 """
 from __future__ import annotations
 
@@ -78,9 +79,10 @@ def criterion(resid_w, hold, fit, k) -> float:
     return Nh * math.log(max(1e-300, sse / Nh)) + k * math.log(Nf)
 
 
-def fit_set(ctx: Context, names, project: bool = False) -> Fit:
+def fit_set(ctx: Context, names, project: bool = True) -> Fit:
     """Fit the candidates ``names`` together (module doc); ``project``: in-model parameters made
-    physically consistent after the fit (link_inertials' project(), done once on the final set)."""
+    physically consistent after the fit (link_inertials' project()), so every set is judged with
+    parameters a real robot can have."""
     names = tuple(names)
     fitm, hold = ctx.data.fit, ctx.data.hold
     s = ctx.sigma[None, :]
@@ -127,11 +129,18 @@ def fit_set(ctx: Context, names, project: bool = False) -> Fit:
         # in-model parameters kept physically consistent (link_inertials): projected in the fit's metric
         e0 = fun(x)
         s2p = float(e0 @ e0) / max(1, e0.size - x.size)
-        covp = s2p * np.linalg.pinv(J.T @ J)
+        # the metric of a block with the other parameters held (what the projection does): the inverse of
+        # its own information J_b^T J_b, regularised in its own scales so that directions the data do not
+        # resolve get a large variance and move freely (a pseudo-inverse would give them none)
+        def covp_of(sl):
+            Jb = J[:, sl] * scale[None, sl]
+            A = Jb.T @ Jb
+            Ai = np.linalg.inv(A + 1e-9 * np.trace(A) / A.shape[0] * np.eye(A.shape[0]))
+            return s2p * scale[sl, None] * Ai * scale[None, sl]
         for i, c in enumerate(cands):
             if hasattr(c, "project"):
                 sl = slice(cuts[i], cuts[i + 1])
-                x[sl] = c.project(ctx, x[sl], covp[sl, sl])
+                x[sl] = c.project(ctx, x[sl], covp_of(sl))
     r = (y - model(x)) / s
     k = x.size
     e = r[fitm]
@@ -154,27 +163,67 @@ def greedy(ctx: Context, max_effects: int = 4):
     pool = [nm for nm, why in skipped.items() if why is None]
     skipped = {nm: why for nm, why in skipped.items() if why is not None}
     nominal = fit_set(ctx, ())
-    kept: list[Fit] = []
-    current = nominal
     trials: dict[tuple, Fit] = {}
     step_of: dict[tuple, tuple] = {}     # trial set -> the set it grew from
-    while len(kept) < max_effects:
-        best = None
-        for nm in pool:
-            names = admissible(current.names, nm)
-            if names is None:
-                continue
-            # an in-model candidate is judged physically consistent when it enters (and on the final set)
-            f = fit_set(ctx, names, project=hasattr(lookup(nm), "project"))
-            trials[names] = f
-            step_of[names] = current.names
-            f.added = nm
-            if best is None or f.criterion < best.criterion:
-                best = f
-        if best is None or best.criterion > current.criterion - GAIN:
-            break
-        kept.append(best)
-        current = best
+
+    def search(pool):
+        kept: list[Fit] = []
+        current = nominal
+        while len(kept) < max_effects:
+            best = None
+            for nm in pool:
+                names = admissible(current.names, nm)
+                if names is None:
+                    continue
+                f = fit_set(ctx, names)
+                trials[names] = f
+                step_of[names] = current.names
+                f.added = nm
+                if best is None or f.criterion < best.criterion:
+                    best = f
+            if best is None or best.criterion > current.criterion - GAIN:
+                break
+            kept.append(best)
+            current = best
+        # backward: an effect that no longer pays GAIN given the others (a flexible in-model candidate that
+        # entered first and absorbed part of two effects, say) is dropped; the chain is then refitted in order
+        dropped = False
+        while len(current.names) > 1:
+            best = None
+            for nm in current.names:
+                rest = tuple(o for o in current.names if o != nm)
+                f = fit_set(ctx, rest)
+                if f.criterion - current.criterion < GAIN and (best is None or f.criterion < best.criterion):
+                    best = f
+            if best is None:
+                break
+            current, dropped = best, True
+        if dropped:
+            kept, prev = [], ()
+            for nm in current.names:
+                step_of[prev + (nm,)] = prev
+                prev = prev + (nm,)
+                f = fit_set(ctx, prev)
+                f.added = nm
+                trials[prev] = f
+                kept.append(f)
+            current = kept[-1]
+        return kept, current
+
+    kept, current = search(pool)
+    alt_group = None
+    # a flexible in-model candidate (link_inertials: ~36 parameters) that entered first may have absorbed
+    # parts of two physical effects the greedy path then never tries together: search again without it
+    # and keep the better end (indistinguishable when within GAIN)
+    flex = [nm for nm in current.names if hasattr(lookup(nm), "project")]
+    if flex:
+        kept2, current2 = search([nm for nm in pool if nm not in flex])
+        if kept2 and current2.criterion < current.criterion:
+            if current.criterion - current2.criterion < GAIN:
+                alt_group = [kept2[0].added, kept[0].added]
+            kept, current = kept2, current2
+        elif kept2 and current2.criterion - current.criterion < GAIN:
+            alt_group = [kept[0].added, kept2[0].added]
     # refinements ("Stribeck only if the data ask"): kept only when they pay on the hold-out again
     for base, ext in EXTENSIONS.items():
         if base in current.names and ext.applicable(ctx) is None:
@@ -183,10 +232,6 @@ def greedy(ctx: Context, max_effects: int = 4):
                 f.added = ext.name
                 kept.append(f)
                 current = f
-    if kept and any(hasattr(lookup(nm), "project") for nm in current.names):
-        f = fit_set(ctx, current.names, project=True)
-        f.added = current.added
-        kept[-1] = current = f
     groups = []
     for i, f in enumerate(kept):
         added = f.names[-1]
@@ -197,4 +242,6 @@ def greedy(ctx: Context, max_effects: int = 4):
                   and g.criterion - f.criterion < GAIN]
         if rivals:
             groups.append([added] + rivals)
+    if alt_group and alt_group[0] != alt_group[1] and alt_group not in groups:
+        groups.insert(0, alt_group)
     return nominal, kept, skipped, groups
