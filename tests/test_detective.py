@@ -85,7 +85,10 @@ def test_concealed_effect_is_named_fitted_and_improves_the_holdout(effect, gener
     validate(json.loads((tmp_path / "verdict.json").read_text()))
     assert v.mismatch
     assert truth_counted(v, effect), (v.top, v.data["indistinguishable"])
-    check_parameters(v, effect, params)
+    if any(f["effect"] == effect for f in v.data["findings"]):
+        check_parameters(v, effect, params)
+    else:   # counted through an indistinguishable pair (the rule): the rival explains it with fewer parameters
+        assert any(effect in g and v.top in g and len(g) == 2 for g in v.data["indistinguishable"])
     f = v.data["findings"][0]
     assert f["holdout_rms_after"] <= 0.8 * f["holdout_rms_before"]
     # the improved scenario reproduces the fit when re-read and re-evaluated from scratch

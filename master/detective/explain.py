@@ -101,19 +101,47 @@ def fit_set(ctx: Context, names, project: bool = True) -> Fit:
     x0 = np.concatenate([c.initial(ctx, y) for c in cands])
     x0 = np.clip(x0, lo + 1e-12 * (hi - lo), hi - 1e-12 * (hi - lo))
 
+    ig = names.index("drive_gain") if "drive_gain" in names else None
+
+    def gains(x):
+        """(n,) recorded / true torque per joint: a drive gain scales every other effect's torque too."""
+        g = np.ones(ctx.plant.n)
+        if ig is not None:
+            for p, v in zip(plist[ig], x[cuts[ig]:cuts[ig + 1]]):
+                g[p.index] = v
+        return g
+
     def model(x):
-        return sum(c.contribution(ctx, x[cuts[i]:cuts[i + 1]]) for i, c in enumerate(cands))
+        g = gains(x)
+        out = 0.0
+        for i, c in enumerate(cands):
+            ci = c.contribution(ctx, x[cuts[i]:cuts[i + 1]])
+            out = out + (ci if i == ig else ci * g[None, :])
+        return out
 
     def fun(x):
         return ((y - model(x)) / s)[fitm].ravel()
 
     def jac(x):
-        J = np.concatenate([c.jacobian(ctx, x[cuts[i]:cuts[i + 1]]) for i, c in enumerate(cands)], axis=2)
+        g = gains(x)
+        blocks = []
+        for i, c in enumerate(cands):
+            Jc = c.jacobian(ctx, x[cuts[i]:cuts[i + 1]])
+            if i == ig:   # d/dg_j of g_j (tau_true + others)_j
+                others = sum((cands[k].contribution(ctx, x[cuts[k]:cuts[k + 1]]) for k in range(len(cands))
+                              if k != ig), np.zeros_like(y))
+                Jc = Jc.copy()
+                for col, p in enumerate(plist[ig]):
+                    Jc[:, p.index, col] += others[:, p.index]
+            else:
+                Jc = Jc * g[None, :, None]
+            blocks.append(Jc)
+        J = np.concatenate(blocks, axis=2)
         return -(J / s[:, :, None])[fitm].reshape(-1, J.shape[2])
 
     all_linear = all(c.linear for c in cands)
     x = None
-    if all_linear:   # linear: the unbounded least squares, kept when it is inside the bounds
+    if all_linear and (ig is None or len(cands) == 1):   # linear: the unbounded least squares, kept when it is inside the bounds
         A = -jac(x0)
         xl = np.linalg.lstsq(A, fun(np.zeros_like(x0)), rcond=None)[0]
         if np.all(xl >= lo) and np.all(xl <= hi):
