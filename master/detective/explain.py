@@ -12,6 +12,8 @@ residual's lag-1 autocorrelation rho; a parameter is identifiable when the half-
 by more than GAIN; two sets whose C differ by less than GAIN are indistinguishable on this
 recording.  Then backward: an effect whose removal raises C by less than GAIN (it no longer
 pays, given the others) is dropped, and the kept chain refitted in order (stepwise selection).
+The kept effects are reported best first: ordered by the rise of C when each alone is dropped from
+the final set.
 """
 from __future__ import annotations
 
@@ -260,6 +262,26 @@ def greedy(ctx: Context, max_effects: int = 4):
                 f.added = ext.name
                 kept.append(f)
                 current = f
+    # findings best first: by what each adds to the final set (the criterion's rise when it alone is
+    # dropped), not by the order they entered -- a small one-parameter effect that mimics part of a
+    # larger one may enter first and still matter least
+    if len(current.names) > 1:
+        rise = {}
+        for nm in current.names:
+            rest = tuple(o for o in current.names if o != nm)
+            rise[nm] = (trials.get(rest) or fit_set(ctx, rest)).criterion - current.criterion
+        order = tuple(sorted(current.names, key=lambda nm: -rise[nm]))
+        if order != current.names:
+            kept, prev = [], ()
+            for nm in order:
+                if prev + (nm,) not in step_of:
+                    step_of[prev + (nm,)] = prev
+                prev = prev + (nm,)
+                f = trials.get(prev) or fit_set(ctx, prev)
+                f.added = nm
+                trials[prev] = f
+                kept.append(f)
+            current = kept[-1]
     groups = []
     for i, f in enumerate(kept):
         added = f.names[-1]
