@@ -72,14 +72,19 @@ def box_mesh(extents_m) -> trimesh.Trimesh:
     return _inward(trimesh.creation.box(extents=ext))
 
 
-def check_container(mesh: trimesh.Trimesh, name: str = "mesh") -> None:
-    """Refuse a mesh that cannot hold powder: open (holes), inconsistent winding, outward normals."""
-    if len(mesh.faces) == 0:
-        raise DemInputError(f"{name}: has no faces")
+def check_finite_vertices(mesh: trimesh.Trimesh, name: str) -> None:
+    """Refuse vertices with non-finite coordinates (a damaged file)."""
     bad = ~np.all(np.isfinite(np.asarray(mesh.vertices)), axis=1)
     if np.any(bad):
         raise DemInputError(f"{name}: {int(bad.sum())} vertices have coordinates that are not finite numbers "
                             f"(first: vertex {int(np.argmax(bad))}); the file is damaged")
+
+
+def check_container(mesh: trimesh.Trimesh, name: str = "mesh") -> None:
+    """Refuse a mesh that cannot hold powder: open (holes), inconsistent winding, outward normals."""
+    if len(mesh.faces) == 0:
+        raise DemInputError(f"{name}: has no faces")
+    check_finite_vertices(mesh, name)
     areas = mesh.area_faces
     if np.any(areas <= 1e-14 * max(areas.max(), 1e-30)):
         raise DemInputError(f"{name}: {int(np.sum(areas <= 0))} degenerate (zero-area) triangles")
@@ -153,11 +158,7 @@ def load_mesh(path: str | Path, scale: float = 1.0, max_extent_m: float | None =
             # trimesh's processing drops non-finite vertices (and their faces): check them first,
             # or a damaged file reads as a mesh with holes
             if isinstance(mesh, trimesh.Trimesh) and len(mesh.vertices):
-                bad = ~np.all(np.isfinite(np.asarray(mesh.vertices)), axis=1)
-                if np.any(bad):
-                    raise DemInputError(f"mesh file {str(p)!r}: {int(bad.sum())} vertices have coordinates that "
-                                        f"are not finite numbers (first: vertex {int(np.argmax(bad))}); the file is "
-                                        "damaged")
+                check_finite_vertices(mesh, f"mesh file {str(p)!r}")
                 mesh.process()
     except DemInputError:
         raise
