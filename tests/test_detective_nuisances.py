@@ -73,3 +73,47 @@ def test_a_duplicated_row_is_named_as_such():
     q = np.zeros((t.size, 6))
     with pytest.raises(UserError, match=r"row 702 .*repeats the time of the row before"):
         Recording(t, q, q.copy()).check()
+
+
+def test_torque_filter_response_is_the_exact_first_order_lowpass():
+    """TorqueFilter.lowpass against the continuous filter T y' + y = u with u linear between
+    samples, integrated by scipy (lsim): the same numbers, and a ramp comes out T late."""
+    from scipy.signal import lsim
+    from robomould.master.detective.candidates import TorqueFilter
+    h, T = 0.004, 0.0053
+    t = np.arange(0, 2, h)
+    u = np.c_[np.sin(2 * np.pi * 3 * t) + 0.5 * np.sin(2 * np.pi * 17 * t), 2 * t]
+    y = TorqueFilter.lowpass(u, h, T)
+    for j in range(2):
+        _, ref, _ = lsim(([1.0], [T, 1.0]), u[:, j], t, X0=[u[0, j] / 1.0 * T])
+        # lsim's state x has y = x / T for this realisation; compare outputs after scaling
+        assert np.max(np.abs(y[:, j] - ref)) < 1e-6 * max(1.0, np.max(np.abs(u[:, j])))
+    assert abs((2 * t[-1] - y[-1, 1]) / 2 - T) < 1e-9
+
+
+@pytest.mark.parametrize("effect", [None, "joint_friction"])
+def test_a_drive_torque_filter_is_named_as_the_recording_not_the_robot(tmp_path, effect):
+    """Torques low-passed by a drive's current filter (first order, T = 8 ms, applied to signal and
+    noise by scipy's lsim): the null recording is named ``torque_filter`` and nothing else (before,
+    it claimed joint friction), the friction recording keeps its friction, T is recovered, and
+    improved.toml carries no recording key."""
+    from scipy.signal import lsim
+    T = 0.008
+    model = make_model(Scenario(), warn=False)
+    rng = np.random.default_rng(7)
+    effects = {} if effect is None else {effect: G.random_params(effect, rng, model, "excitation")}
+    t, q, tau, _ = G.make_case(effects, "pinocchio", "excitation", duration=20.0, rate=250.0, snr=2.0, seed=3,
+                               irregular=False)
+    tau_f = np.column_stack([lsim(([1.0], [T, 1.0]), tau[:, j], t, X0=[tau[0, j] * T])[1]
+                             for j in range(tau.shape[1])])
+    v = diagnose(Recording(t, q, tau_f), figures=False, out=tmp_path)
+    names = [f["effect"] for f in v.data["findings"]]
+    assert "torque_filter" in names, (names, v.data["unexplained"])
+    if effect is None:
+        assert names == ["torque_filter"], names
+    else:
+        assert names[0] == effect or names[1] == effect, names
+    got = v.data["recording_channel"]["recording.torque_filter_s"]
+    assert abs(got - T) < 0.1 * T, got
+    text = (tmp_path / "improved.toml").read_text() if (tmp_path / "improved.toml").exists() else ""
+    assert "torque_filter" not in text and "recording" not in text

@@ -90,6 +90,7 @@ class Candidate:
     doc = ""
     linear = True
     always_on = False   # in-model quantities (payload): their nominal values always act
+    channel = False     # a property of the recording channel, not of the robot: never in improved.toml
     subsumes: tuple = ()   # candidates this one contains (a set never holds both)
 
     @property
@@ -288,6 +289,74 @@ class SensorDelay(Candidate):
         s = ctx.sigma[None, :]
         d = float(np.sum(J / s * target / s) / max(1e-300, np.sum((J / s) ** 2)))
         return np.array([min(0.1, max(0.0, d))])
+
+
+class TorqueFilter(Candidate):
+    """The recording channel, not the robot: the recorded torques went through a first-order low-pass
+    of time constant T (a drive's current filter), T tau_rec' + tau_rec = tau.  Its contribution is
+    (L_T - 1) applied to the rigid torque on the evaluation grid, L_T the filter's exact response to a
+    piecewise-linear input: y_k = a y_{k-1} + (1 - a) u_{k-1} + (u_k - u_{k-1}) (1 - (T/h)(1 - a)),
+    a = exp(-h/T), started settled (y_0 = u_0).  For slow torques L_T ~ a lag of T, so it is the
+    torque-side twin of a sensor delay (which makes the positions lag); the two part where the
+    torque has content near 1/(2 pi T), where the filter also attenuates.  A channel finding is kept
+    out of improved.toml (it is no robot physics); verdict.json reports it under
+    ``recording_channel``, and the re-evaluation of improved.toml filters the model's torques by it."""
+
+    name = "torque_filter"
+    doc = ("the recorded torques are low-passed by the drive (first order, time constant T): a property of the "
+           "recording channel, not of the robot")
+    linear = False
+    channel = True
+
+    def applicable(self, ctx):
+        return None if _moving(ctx) else "no joint moves"
+
+    def params(self, ctx):
+        return [Param("recording.torque_filter_s", None, 0.0, 0.1, 0.0, 0.002)]
+
+    @staticmethod
+    def lowpass(u, h: float, T: float) -> np.ndarray:
+        """First-order low-pass of samples u (k, ...) spaced h apart (class doc); T <= 0: u itself."""
+        if T <= 0.0:
+            return np.array(u, dtype=float)
+        from scipy.signal import lfilter, lfilter_zi
+        a = np.exp(-h / T)
+        b1 = 1.0 - (T / h) * (1.0 - a)        # weight of u_k
+        b0 = (1.0 - a) - b1                   # weight of u_{k-1}
+        u = np.asarray(u, dtype=float)
+        b, den = [b1, b0], [1.0, -a]
+        # y_k - a y_{k-1} = b1 u_k + b0 u_{k-1}, its state set so that y_0 = u_0 (settled)
+        zi = lfilter_zi(b, den).reshape((1,) + (1,) * (u.ndim - 1)) * u[:1]
+        y, _ = lfilter(b, den, u, axis=0, zi=zi)
+        return y
+
+    def contribution(self, ctx, x):
+        T = float(x[0])
+        if T == 0.0:
+            return np.zeros_like(ctx.tau_rigid)
+        t = ctx.data.t[ctx.data.ev]
+        h = float(np.median(np.diff(t)))
+        return ctx.data.smooth(self.lowpass(ctx.rigid_ev, h, T)) - ctx.tau_rigid
+
+    def acts_on(self, ctx, series, x) -> np.ndarray:
+        """(L_T - 1) of another contribution ``series`` (Nd, n[, k]) on the analysis samples: the
+        filter acts on every torque the recording carries, so a set that holds it filters the
+        other effects' torques too (explain.fit_set)."""
+        T = float(x[0])
+        if T == 0.0:
+            return np.zeros_like(series)
+        ta = ctx.data.t[ctx.data.idx]
+        h = float(np.median(np.diff(ta)))
+        sh = series.shape
+        flat = series.reshape(sh[0], -1)
+        return (self.lowpass(flat, h, T) - flat).reshape(sh)
+
+    def initial(self, ctx, target):
+        # linearised: contribution ~ -T d/dt tau_rigid (a lag)
+        J = self.jacobian(ctx, np.array([1e-3]))[:, :, 0]
+        s = ctx.sigma[None, :]
+        T = float(np.sum(J / s * target / s) / max(1e-300, np.sum((J / s) ** 2)))
+        return np.array([min(0.1, max(0.0, T))])
 
 
 class Payload(Candidate):
@@ -724,8 +793,8 @@ class LinkInertials(Candidate):
 
 
 CANDIDATES: dict[str, Candidate] = {c.name: c for c in (
-    JointFriction(), GravityBalancer(), RotorInertia(), JointElasticity(), DriveGain(), SensorDelay(), Payload(),
-    LinkInertials())}
+    JointFriction(), GravityBalancer(), RotorInertia(), JointElasticity(), DriveGain(), SensorDelay(), TorqueFilter(),
+    Payload(), LinkInertials())}
 #: refinements of a kept candidate, tried after the greedy search (explain.greedy)
 EXTENSIONS: dict[str, Candidate] = {"joint_friction": JointFrictionStribeck()}
 

@@ -113,12 +113,20 @@ def fit_set(ctx: Context, names, project: bool = True) -> Fit:
                 g[p.index] = v
         return g
 
+    # a recording-channel operator (torque_filter) acts on the torque of every other effect as well
+    ich = next((i for i, c in enumerate(cands) if c.channel), None)
+
     def model(x):
         g = gains(x)
-        out = 0.0
+        out, rest = 0.0, 0.0
         for i, c in enumerate(cands):
             ci = c.contribution(ctx, x[cuts[i]:cuts[i + 1]])
-            out = out + (ci if i == ig else ci * g[None, :])
+            ci = ci if i == ig else ci * g[None, :]
+            out = out + ci
+            if i != ich:
+                rest = rest + ci
+        if ich is not None and not np.isscalar(rest):
+            out = out + cands[ich].acts_on(ctx, rest, x[cuts[ich]:cuts[ich + 1]])
         return out
 
     def fun(x):
@@ -138,6 +146,21 @@ def fit_set(ctx: Context, names, project: bool = True) -> Fit:
             else:
                 Jc = Jc * g[None, :, None]
             blocks.append(Jc)
+        if ich is not None and len(cands) > 1:
+            xc = x[cuts[ich]:cuts[ich + 1]]
+            for i in range(len(cands)):
+                if i != ich:     # the filter passes each other effect's torque through it
+                    blocks[i] = blocks[i] + cands[ich].acts_on(ctx, blocks[i], xc)
+            rest = sum((cands[k].contribution(ctx, x[cuts[k]:cuts[k + 1]]) * (1.0 if k == ig else g[None, :])
+                        for k in range(len(cands)) if k != ich), np.zeros_like(y))
+            for col, p in enumerate(plist[ich]):   # and its own parameter moves what it does to them
+                h = 1e-4 * max(abs(xc[col]), p.scale)
+                xp, xm = xc.copy(), xc.copy()
+                xp[col] += h
+                xm[col] = max(p.lo, xm[col] - h)
+                blocks[ich] = blocks[ich].copy()
+                blocks[ich][:, :, col] += (cands[ich].acts_on(ctx, rest, xp) - cands[ich].acts_on(ctx, rest, xm)) \
+                    / (xp[col] - xm[col])
         J = np.concatenate(blocks, axis=2)
         return -(J / s[:, :, None])[fitm].reshape(-1, J.shape[2])
 

@@ -33,6 +33,12 @@ SEPARATE = {
                                         "the torque changes)",
     ("rotor_inertia", "sensor_delay"): "vary accelerations at constant torque rate (inertia follows q'', a delay "
                                        "the torque's rate)",
+    ("sensor_delay", "torque_filter"): "move faster, with torque content near 1/(2 pi T) (a filter attenuates there, "
+                                       "a delay only shifts); or record the motor currents unfiltered",
+    ("joint_friction", "torque_filter"): "hold constant speeds for a while (friction stays, a filter acts only where "
+                                         "the torque changes)",
+    ("rotor_inertia", "torque_filter"): "vary accelerations at constant torque rate (inertia follows q'', a filter "
+                                        "the torque's rate)",
     ("drive_gain", "rotor_inertia"): "move at constant speed under gravity (a gain scales gravity, a rotor does not)",
     ("payload", "rotor_inertia"): "tilt the wrist under gravity at rest (a payload has weight, a rotor none)",
 }
@@ -219,6 +225,8 @@ def diagnose(recording: Recording | str | Path, scenario=None, urdf=None, joint_
     verdict = {"schema_version": SCHEMA_VERSION, "kind": "robot", "mismatch": bool(mismatch), "located": located,
                "findings": findings, "indistinguishable": groups, "separating_motion": hints,
                "unexplained": unexplained, "not_applicable": skipped,
+               "recording_channel": {k: v for f in findings if lookup(f["effect"]).channel
+                                     for k, v in f["parameters"].items()},
                "holdout_rms_nominal": _rms(nominal.resid_w, data.hold),
                "holdout_rms_final": _rms(final.resid_w, data.hold),
                "recording": {"source": rec.source, "samples": int(rec.t.size), "rate_hz": float(rec.rate_hz),

@@ -26,6 +26,8 @@ def improved_values(verdict) -> dict:
     vals: dict = {}
     effects = set(plant.on)
     for f in verdict.data["findings"]:
+        if CANDIDATES[f["effect"]].channel:     # the recording's, not the robot's: no scenario key
+            continue
         vals.update(f["parameters"])
         if not CANDIDATES[f["effect"]].always_on:
             effects.add(f["effect"])
@@ -44,13 +46,19 @@ def _improved_scenario(verdict):
 
 
 def reevaluate(verdict, scenario) -> float:
-    """Hold-out whitened RMS of ``scenario``'s nominal model on the verdict's recording."""
+    """Hold-out whitened RMS of ``scenario``'s nominal model on the verdict's recording (through the
+    recording channel the verdict found, e.g. a torque filter)."""
     from robomould.master.detective.plant import plant_from_scenario
     ctx0 = verdict.ctx
     plant = plant_from_scenario(scenario)
     plant.external = verdict.plant.external      # the run's powder wrench stays
     ctx = Context(plant, ctx0.data)
-    r = (ctx.tau - ctx.tau_nominal) / ctx0.sigma[None, :]
+    model = ctx.tau_nominal
+    for f in verdict.data["findings"]:      # the recording channel's findings act on every model's torques
+        c = CANDIDATES[f["effect"]]
+        if c.channel:
+            model = model + c.contribution(ctx, np.array([f["parameters"][p.key] for p in c.params(ctx)]))
+    r = (ctx.tau - model) / ctx0.sigma[None, :]
     h = ctx0.data.hold
     return float(np.sqrt(np.mean(r[h] ** 2)))
 
