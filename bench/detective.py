@@ -11,8 +11,20 @@ noise at SNR 1, 2, 5 (effect RMS on the most affected joint over sigma; sigma pe
 the first's effect RMS (most affected joint).  Top-1 counts when the first finding is the truth or an indistinguishable set of at
 most two effects holding it.  Null recordings (no effect) give the false-positive rate.
 
-Usage: python bench/detective.py [--cases-per-effect N] [--nulls N] [--duration S] [--rate HZ]
-Last line: ``detective_top1: X fpr: Y`` (top-1 over the excitation cases at SNR >= 2).
+Drum kind (``--kind drum`` or ``both``): DAOR tables of a reduced cell at ``--drum-rpm``, made with
+rolling resistance or cohesion at random values (cohesion up to Bond number 1.6) on seeds the
+diagnosis never uses, in a third of the cases by LIGGGHTS (bench/liggghts: epsd2 with the wall pair
+off, as this engine's relative-spin wall term differs from LIGGGHTS' absolute one; sjkr at both
+pairs, as this engine applies it), in every second case with a small sliding-friction error
+(mu_pp x (1 +- 3..8 %)) as a nuisance; ``--drum-nulls`` null tables (the nominal powder, other
+seeds).  Every diagnosis shares one simulation cache (the nominal and design runs are made once).
+Top-1 counts as for the robot.  Scored: top-1, identifiable fits within 15 %, hold-out RMS down
+>= 20 %, null false alarms, cost (runs, wall time).
+
+Usage: python bench/detective.py [--kind robot|drum|both] [--cases-per-effect N] [--nulls N] [--duration S]
+                                 [--rate HZ] [--drum-cases N] [--drum-nulls N] [--drum-rpm R ...]
+Last line: ``detective_top1: X fpr: Y drum_top1: A drum_fpr: B`` (robot: top-1 over the excitation
+cases at SNR >= 2; a kind not run prints nan).
 """
 from __future__ import annotations
 
@@ -41,12 +53,26 @@ def counted(v, truth):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--kind", choices=("robot", "drum", "both"), default="both")
     ap.add_argument("--cases-per-effect", type=int, default=6)
     ap.add_argument("--nulls", type=int, default=200)
     ap.add_argument("--duration", type=float, default=30.0)
     ap.add_argument("--rate", type=float, default=250.0)
     ap.add_argument("--rockroll", type=int, default=1, help="rock-and-roll cases per effect")
+    ap.add_argument("--drum-cases", type=int, default=9, help="drum tables with a concealed effect")
+    ap.add_argument("--drum-nulls", type=int, default=10, help="drum null tables")
+    ap.add_argument("--drum-rpm", type=float, nargs="+", default=[8.0, 20.0, 40.0])
+    ap.add_argument("--drum-cache", default=None, help="simulation cache folder (default: a temporary one)")
     a = ap.parse_args(argv)
+    robot = drum = (float("nan"), float("nan"))
+    if a.kind in ("robot", "both"):
+        robot = robot_scorecard(a)
+    if a.kind in ("drum", "both"):
+        drum = drum_scorecard(a)
+    print(f"detective_top1: {robot[0]:.3f} fpr: {robot[1]:.3f} drum_top1: {drum[0]:.3f} drum_fpr: {drum[1]:.3f}")
+
+
+def robot_scorecard(a):
     model = make_model(Scenario(), warn=False)
     rng = np.random.default_rng(2026)
     effects = list(G.EFFECTS)
@@ -116,7 +142,135 @@ def main(argv=None):
     print(f"hold-out RMS down >= 20 % (found cases): {rms_ok}/{rms_n}")
     print(f"null recordings: {fp}/{a.nulls} claimed a mismatch (bound 5 % + 2 sigma = {100 * bound:.1f} %)")
     print(f"speed: 60 s at 250 Hz diagnosed in {speed:.1f} s")
-    print(f"detective_top1: {top_ok / max(1, top_n):.3f} fpr: {fpr:.3f}")
+    return top_ok / max(1, top_n), fpr
+
+
+# ------------------------------------------------------------------------------------------ drum
+def drum_setup():
+    from robomould.dem.drum import DrumCell, DrumProtocol
+    sc = Scenario().with_values({"powder.youngs_modulus_pa": 1e6})
+    cell = DrumCell(diameter_m=0.030, width_m=0.006, mu_wall=0.5, fill_level=0.5, segments=40)
+    proto = DrumProtocol(n_snapshots=8, snapshot_interval_s=0.06, probe_interval_s=0.04, window=5,
+                         daor_tol_deg=1.0, ke_rtol=0.1, max_spinup_s=1.5, pixel_m=0.25e-3)
+    return sc, cell, proto
+
+
+def liggghts_table(sc, cell, proto, rpm, values, seed, workdir):
+    """DAOR rows (daor, std) of LIGGGHTS on the same cell, powder and image analysis (dem.daor)."""
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+    from bench.daor_vs_liggghts import daor_of, liggghts_snapshots
+    from bench.liggghts.deck import DrumCase
+    from robomould.dem.drum import drum_particle_count
+    from robomould.master.studies.drum import drum_powder, material_overrides
+    s2 = sc.with_values(material_overrides({f"powder.{k}": v for k, v in values.items()}))
+    p = drum_powder(s2, 1e-3)
+    rows = []
+    for r in rpm:
+        case = DrumCase(diameter_m=cell.diameter_m, width_m=cell.width_m, segments=cell.segments, radius_m=1e-3,
+                        n_particles=drum_particle_count(cell, 1e-3), density=p.density, youngs=p.youngs_modulus,
+                        poisson=p.poisson_ratio, restitution=p.restitution, mu_pp=p.mu_pp, mu_pw=cell.mu_wall,
+                        mu_r=values.get("rolling_friction", 0.0), mu_r_wall=0.0,
+                        ced=values.get("cohesion_energy_density", 0.0),
+                        ced_wall=values.get("cohesion_energy_density", 0.0), rpm=r, seed=seed, z_jitter_r=0.009,
+                        n_settle=12000)
+        every = max(1, int(round(proto.snapshot_interval_s / case.time_step)))
+        spin = every * int(math.ceil(max(1.2, 15.0 / r) / case.time_step / every))
+        case = case.replace(n_settle=every * int(math.ceil(case.n_settle / every)))
+        import tempfile
+        with tempfile.TemporaryDirectory(dir=workdir) as wd:
+            res = daor_of(liggghts_snapshots(case, spin, every, proto.n_snapshots, Path(wd)), case, proto.pixel_m)
+        rows.append((res.daor_deg, res.daor_std_deg))
+    return rows
+
+
+def drum_scorecard(a):
+    import tempfile
+
+    from robomould.master.detective.drum import diagnose_drum
+    from robomould.master.detective.drum_candidates import DRUM_CANDIDATES
+    from robomould.master.studies.drumcache import DrumRuns
+    try:
+        sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+        from bench.liggghts.deck import find_liggghts
+        find_liggghts()
+        have_liggghts = True
+    except Exception as e:   # noqa: BLE001 -- any reason LIGGGHTS cannot run: our own tables only
+        print(f"LIGGGHTS not available ({e}); every drum table from this engine")
+        have_liggghts = False
+    from distributed import Client, LocalCluster
+    sc, cell, proto = drum_setup()
+    rpm = [float(r) for r in a.drum_rpm]
+    rng = np.random.default_rng(1414)
+    work = Path(a.drum_cache or tempfile.mkdtemp(prefix="drumbench-"))
+    cache = work / "cache"
+    t0 = time.perf_counter()
+    top_ok = par_ok = par_n = rms_ok = rms_n = fp = 0
+    runs = cached = 0
+    walls = []
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      env={"NUMBA_NUM_THREADS": "1"}) as cl, Client(cl) as client:
+        gen = DrumRuns(cache, sc.to_toml(), 1e-3, cell, proto, runner_kw=dict(client=client))
+
+        def table(name, values, seed, by_liggghts):
+            if by_liggghts:
+                rows = liggghts_table(sc, cell, proto, rpm, values, seed, work)
+            else:
+                rows = [(x["daor_deg"], x["daor_std_deg"]) for x in gen.get([(values, r, seed) for r in rpm])]
+            p = work / f"{name}.csv"
+            p.write_text("rpm,daor_deg,daor_std_deg\n" + "".join(f"{r:g},{d!r},{s!r}\n" for r, (d, s) in zip(rpm, rows)))
+            return p
+
+        def diag(p, name):
+            nonlocal runs, cached
+            t = time.perf_counter()
+            v = diagnose_drum(p, sc, cell=cell, protocol=proto, radius_m=1e-3, out=work / name, cache=cache,
+                              client=client, replicates=3, design=5, seed=1)
+            walls.append(time.perf_counter() - t)
+            runs += v.data["cost"]["simulations_run"]
+            cached += v.data["cost"]["simulations_from_cache"]
+            return v
+        effects = ["rolling_resistance", "cohesion"]
+        for k in range(a.drum_cases):
+            e = effects[k % 2]
+            c = DRUM_CANDIDATES[e]
+            lo, hi = c.bounds(sc, 1e-3)
+            val = float(rng.uniform(0.25, 0.8) * hi) if e == "cohesion" else float(rng.uniform(0.06, 0.25))
+            values = {c.param: val}
+            if k % 2 == 1:
+                values["mu_pp"] = sc.powder.mu_pp * (1 + rng.choice([-1, 1]) * rng.uniform(0.03, 0.08))
+            lig = have_liggghts and k % 3 == 2
+            v = diag(table(f"case{k}", values, 500 + k, lig), f"case{k}")
+            d = v.data
+            ok = counted(v, e)
+            top_ok += ok
+            f = next((f for f in d["findings"] if f["effect"] == e), None)
+            note = ""
+            if f is not None:
+                x = f["parameters"][c.key]
+                rms_n += 1
+                rms_ok += f["holdout_rms_after"] <= 0.8 * f["holdout_rms_before"]
+                if f["identifiable"][c.key]:
+                    par_n += 1
+                    par_ok += abs(x - val) <= 0.15 * val
+                note = (f"fit {x:.4g} (CI {f['ci95'][c.key][0]:.4g}..{f['ci95'][c.key][1]:.4g}), hold-out "
+                        f"{f['holdout_rms_before']:.2f} -> {f['holdout_rms_after']:.2f}")
+            print(f"drum case {k + 1:2d} {e:18s} {'LIGGGHTS' if lig else 'robomould':9s} truth {val:.4g}"
+                  + (f" mu_pp {values['mu_pp']:.3f}" if "mu_pp" in values else "") + f" -> {v.top!s:18s} "
+                  f"{'ok' if ok else 'MISS'} {note} {d['indistinguishable'] or ''} ({walls[-1]:.0f} s)", flush=True)
+        for i in range(a.drum_nulls):
+            v = diag(table(f"null{i}", {}, 900 + i, False), f"null{i}")
+            fp += v.mismatch
+            print(f"drum null {i + 1:2d}: {'FALSE ALARM ' + str(v.top) if v.mismatch else 'no finding'} "
+                  f"({v.data['located']['words']})", flush=True)
+    n = max(1, a.drum_cases)
+    wall = time.perf_counter() - t0
+    print(f"\ndrum top-1: {top_ok}/{a.drum_cases}")
+    print(f"drum identifiable parameters within 15 %: {par_ok}/{par_n}")
+    print(f"drum hold-out RMS down >= 20 % (found cases): {rms_ok}/{rms_n}")
+    print(f"drum null tables: {fp}/{a.drum_nulls} claimed a mismatch")
+    print(f"drum cost: {runs} runs simulated, {cached} from the cache; {wall:.0f} s in all; one diagnosis "
+          f"{np.median(walls):.0f} s median ({len(rpm)} speeds, {cell.diameter_m * 1e3:g} mm cell)")
+    return top_ok / n, fp / max(1, a.drum_nulls)
 
 
 def _params(f, e, p, v=None, model=None):

@@ -25,7 +25,7 @@ from robomould.dem.neighbours import PLANE_SKIP
 
 N_CHUNKS = 2
 # kernel constants (DemParams.kernel_constants)
-C_YPP, C_GPP, C_BPP, C_MUPP, C_YPW, C_GPW, C_BPW, C_MUR, C_KCOH, C_LIMIT, C_ROLL = range(11)
+C_YPP, C_GPP, C_BPP, C_MUPP, C_YPW, C_GPW, C_BPW, C_MUR, C_KCOH, C_LIMIT, C_ROLL, C_KCOHW = range(12)
 
 
 @njit(cache=True, inline="always")
@@ -59,6 +59,7 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
     ypp = const[C_YPP]; gpp = const[C_GPP]; bpp = const[C_BPP]; mupp = const[C_MUPP]
     ypw = const[C_YPW]; gpw = const[C_GPW]; bpw = const[C_BPW]; mur = const[C_MUR]
     kcoh = const[C_KCOH]; limit = const[C_LIMIT] > 0.5; roll = const[C_ROLL] > 0.5
+    kcohw = const[C_KCOHW]  # particle-wall sjkr: the wall is another material than the grain
     for c in prange(nch):
         fb = fbuf[c]
         tb = tbuf[c]
@@ -228,8 +229,8 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
                 vt1 = vr1 - vn * e1 - (w2 * e0 - w0 * e2)
                 vt2 = vr2 - vn * e2 - (w0 * e1 - w1 * e0)
                 fcoh = 0.0
-                if kcoh > 0.0:
-                    fcoh = kcoh * sjkr_area_pw(dist, ri)
+                if kcohw > 0.0:
+                    fcoh = kcohw * sjkr_area_pw(dist, ri)
                 fn, ft0, ft1, ft2, kt = hertz_history(delta, vn, vt0, vt1, vt2, e0, e1, e2, whist, k, ri, mi,
                                                       ypw, gpw, bpw, tri_mu[t], limit, fcoh, dt)
                 f0 = fn * e0 + ft0; f1 = fn * e1 + ft1; f2 = fn * e2 + ft2

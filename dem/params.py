@@ -69,7 +69,8 @@ class DemParams:
     and restitution_wall.  Friction: mu_pp here; the wall friction mu_pw is a property of
     each :class:`dem.walls.MeshWall` (``mu_pw`` here is the default a wall takes).
     Options (off by default, LIGGGHTS names): rolling_model 'epsd2' with rolling_friction
-    mu_r; cohesion_model 'sjkr' with cohesion_energy_density k (J/m^3).
+    mu_r; cohesion_model 'sjkr' with cohesion_energy_density k (J/m^3) between particles and
+    wall_cohesion_energy_density (J/m^3, default 0) between a particle and a wall (another material).
     limit_force: False = the normal force may turn tensile near separation (LIGGGHTS'
     default); True = clipped at zero (``limitForce on``).
     dt: time step (None = DT_DEFAULT_FRACTION x Rayleigh time).  skin: Verlet skin (m).
@@ -90,6 +91,7 @@ class DemParams:
     rolling_friction: float = 0.0
     cohesion_model: str = "off"
     cohesion_energy_density: float = 0.0
+    wall_cohesion_energy_density: float = 0.0
     limit_force: bool = False
     gravity: tuple = (0.0, 0.0, -9.81)
     dt: float | None = None
@@ -102,7 +104,8 @@ class DemParams:
                       restitution=0.5, mu_pp=0.8, mu_pw=0.3, *, radius_spread=0.0,
                       wall_youngs_modulus=None, wall_poisson_ratio=None, restitution_wall=None,
                       rolling_model="off", rolling_friction=0.0, cohesion_model="off",
-                      cohesion_energy_density=0.0, limit_force=False, gravity=(0.0, 0.0, -9.81),
+                      cohesion_energy_density=0.0, wall_cohesion_energy_density=0.0, limit_force=False,
+                      gravity=(0.0, 0.0, -9.81),
                       dt=None, skin=None, ke_settled=1e-6) -> "DemParams":
         """Validated parameters; every bad value raises DemInputError naming field, value, range."""
         p = cls(radius=radius, radius_spread=radius_spread, density=density, youngs_modulus=youngs_modulus,
@@ -112,7 +115,8 @@ class DemParams:
                 restitution=restitution, restitution_wall=restitution if restitution_wall is None else
                 restitution_wall, mu_pp=mu_pp, mu_pw=mu_pw, rolling_model=rolling_model,
                 rolling_friction=rolling_friction, cohesion_model=cohesion_model,
-                cohesion_energy_density=cohesion_energy_density, limit_force=bool(limit_force),
+                cohesion_energy_density=cohesion_energy_density,
+                wall_cohesion_energy_density=wall_cohesion_energy_density, limit_force=bool(limit_force),
                 gravity=tuple(float(g) for g in gravity), dt=dt, skin=skin, ke_settled=ke_settled)
         p.validate()
         return p
@@ -140,6 +144,7 @@ class DemParams:
             raise DemInputError(f"cohesion_model = {self.cohesion_model!r}: allowed 'off' or 'sjkr'")
         _check("rolling_friction", self.rolling_friction, 0.0, None)
         _check("cohesion_energy_density", self.cohesion_energy_density, 0.0, None, unit="J/m^3")
+        _check("wall_cohesion_energy_density", self.wall_cohesion_energy_density, 0.0, None, unit="J/m^3")
         if len(self.gravity) != 3 or not all(math.isfinite(g) for g in self.gravity):
             raise DemInputError(f"gravity = {self.gravity!r}: expected 3 finite numbers (m/s^2, world axes)")
         _check("ke_settled", self.ke_settled, 0.0, None, lo_open=True)
@@ -203,4 +208,6 @@ class DemParams:
                          self.rolling_friction if self.rolling_model == "epsd2" else 0.0,
                          self.cohesion_energy_density if self.cohesion_model == "sjkr" else 0.0,
                          1.0 if self.limit_force else 0.0,
-                         1.0 if self.rolling_model == "epsd2" else 0.0], dtype=np.float64)
+                         1.0 if self.rolling_model == "epsd2" else 0.0,
+                         self.wall_cohesion_energy_density if self.cohesion_model == "sjkr" else 0.0],
+                        dtype=np.float64)

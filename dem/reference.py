@@ -68,7 +68,7 @@ def reference_forces(params, state, walls, poses, pair_hist, wall_hist, dt):
     pair_hist/wall_hist: dicts of the histories before the call (missing = zeros)."""
     from robomould.dem.walls import pack_walls
     c = params.kernel_constants()
-    ypp, gpp, bpp, mupp, ypw, gpw, bpw, mur, kcoh, limit, roll = c
+    ypp, gpp, bpp, mupp, ypw, gpw, bpw, mur, kcoh, limit, roll, kcohw = c
     x, v, om, r, m = state.x, state.v, state.omega, state.radius, state.mass
     n = len(x)
     F = np.zeros((n, 3))
@@ -132,7 +132,7 @@ def reference_forces(params, state, walls, poses, pair_hist, wall_hist, dt):
             vn = np.dot(vr, en)
             ci = r[i] - delta / 2
             vt = vr - vn * en - np.cross(ci * om[i], en)
-            fcoh = kcoh * (r[i] ** 2 - dist ** 2) * math.pi if kcoh > 0 else 0.0
+            fcoh = kcohw * (r[i] ** 2 - dist ** 2) * math.pi if kcohw > 0 else 0.0
             h = wall_hist.get((i, t), np.zeros(6))
             fn, ft, s, kt = _law(delta, vn, vt, en, h[:3], r[i], m[i], ypw, gpw, bpw, wp["tri_mu"][t], limit > 0.5,
                                  fcoh, dt)

@@ -161,6 +161,7 @@ def dem_params(scenario) -> DemParams:
         poisson_ratio=pw.poisson_ratio, restitution=pw.restitution, mu_pp=pw.mu_pp, mu_pw=pw.mu_pw,
         radius_spread=pw.radius_spread, rolling_model=pw.rolling_model, rolling_friction=pw.rolling_friction,
         cohesion_model=pw.cohesion_model, cohesion_energy_density=pw.cohesion_energy_density,
+        wall_cohesion_energy_density=pw.wall_cohesion_energy_density,
         limit_force=pw.limit_force, dt=dt)
 
 

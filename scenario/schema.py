@@ -256,8 +256,11 @@ POWDER = {
     "rolling_friction": F(0.0, "float", "-", "Rolling resistance coefficient mu_r (with rolling_model = "
                           "'epsd2').", lo=0.0, hi=1.0),
     "cohesion_model": F("off", "str", "-", "Cohesion model: off, or LIGGGHTS' sjkr.", choices=("off", "sjkr")),
-    "cohesion_energy_density": F(0.0, "float", "J/m^3", "Cohesion energy density k (with cohesion_model = "
-                                 "'sjkr').", lo=0.0, hi=1e8),
+    "cohesion_energy_density": F(0.0, "float", "J/m^3", "Cohesion energy density k particle-particle (with "
+                                 "cohesion_model = 'sjkr').", lo=0.0, hi=1e8),
+    "wall_cohesion_energy_density": F(0.0, "float", "J/m^3", "Cohesion energy density particle-wall (with "
+                                      "cohesion_model = 'sjkr'); its own key, as a wall is another material than "
+                                      "the grain; 0 = no cohesion at the wall.", lo=0.0, hi=1e8),
     "limit_force": F(False, "bool", "-", "true: normal force limited at zero (LIGGGHTS limitForce on); "
                      "false: may turn tensile near separation (LIGGGHTS default)."),
     "time_step_s": F("auto", "float_or_auto", "s", "DEM time step; 'auto' = a fixed fraction of the "
@@ -511,6 +514,7 @@ class _Section:
 NEEDS_SWITCH: tuple[tuple[str, str, tuple], ...] = (
     ("powder.rolling_friction", "powder.rolling_model", ("epsd2",)),
     ("powder.cohesion_energy_density", "powder.cohesion_model", ("sjkr",)),
+    ("powder.wall_cohesion_energy_density", "powder.cohesion_model", ("sjkr",)),
     ("robot.sensor_delay_s", "robot.extra_physics", ("sensor_delay",)),
     ("cosim.adaptive_tolerance_j", "cosim.adaptive", (True,)),
     ("cosim.min_interval_s", "cosim.adaptive", (True,)),

@@ -200,7 +200,7 @@ def good_case():
     ("short", "too short"),
     ("joints", "5 joints recorded"),
     ("urdf", "prismatic"),
-    ("kind", "KIND 'drum'"),
+    ("kind", "KIND 'sandpile'"),
 ])
 def test_cli_bad_input_one_line_exit_2(case, message, tmp_path, good_case):
     t, q, tau, _ = good_case
@@ -225,7 +225,7 @@ def test_cli_bad_input_one_line_exit_2(case, message, tmp_path, good_case):
         args += ["--urdf", str(u)]
     elif case == "kind":
         _csv(rec, t, q, tau)
-        args[0] = "drum"
+        args[0] = "sandpile"
     r = _cli(*args)
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1

@@ -58,6 +58,9 @@ class DrumCase:
     mu_pp: float = 0.8
     mu_pw: float = 0.3          # the drum cell's wall
     mu_r: float = 0.0           # epsd2 rolling friction coefficient; 0 = off
+    mu_r_wall: float | None = None  # epsd2 at the particle-wall pair (None: mu_r)
+    ced: float = 0.0            # sjkr cohesion energy density particle-particle, J/m^3; 0 (and ced_wall 0) = off
+    ced_wall: float = 0.0       # sjkr cohesion energy density particle-wall, J/m^3
     limit_force: bool = False   # False: LIGGGHTS default (tensile allowed); True: limitForce on
     rpm: float = 15.0
     dt: float = 0.0             # 0 -> dt_fraction * Rayleigh time
@@ -171,6 +174,8 @@ def write_data(case: DrumCase, positions: np.ndarray, path: Path) -> Path:
 
 def _models(case: DrumCase) -> str:
     s = "model hertz tangential history"
+    if case.ced > 0 or case.ced_wall > 0:
+        s += " cohesion sjkr"
     if case.mu_r > 0:
         s += " rolling_friction epsd2"
     if case.limit_force:
@@ -201,6 +206,8 @@ def write_deck(case: DrumCase, workdir: Path, dump_every: int = 0, timed_runs: b
         "newton off",
         "communicate single vel yes",
         "units si",
+        # LIGGGHTS refuses E < 5 MPa in SI units unless told the particles are meant to be soft
+        *(["soft_particles yes"] if case.youngs < 5e6 else []),
         # split the domain across x only: the bed fills the lower half (-y), a y split idles a rank
         "processors * 1 1",
         "read_data drum.data",
@@ -213,8 +220,13 @@ def write_deck(case: DrumCase, workdir: Path, dump_every: int = 0, timed_runs: b
         f"fix m4 all property/global coefficientFriction peratomtypepair 2 {mpp} {mpw} {mpw} {mpw}",
     ]
     if mu_r > 0:
+        mrw = mu_r if case.mu_r_wall is None else case.mu_r_wall
         L.append(f"fix m5 all property/global coefficientRollingFriction peratomtypepair 2 "
-                 f"{mu_r} {mu_r} {mu_r} {mu_r}")
+                 f"{mu_r} {mrw} {mrw} {mrw}")
+    if case.ced > 0 or case.ced_wall > 0:
+        # (1,1) particle-particle, (1,2) = (2,1) particle-wall; (2,2) never meets
+        L.append(f"fix m6 all property/global cohesionEnergyDensity peratomtypepair 2 "
+                 f"{case.ced} {case.ced_wall} {case.ced_wall} {case.ced_wall}")
     L += [
         f"pair_style gran {_models(case)}",
         "pair_coeff * *",

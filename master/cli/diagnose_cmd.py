@@ -11,8 +11,11 @@ DESCRIPTION = (
     ">= 50 Hz, irregular sampling and an unknown time origin tolerated.  The nominal model is the scenario's FANUC "
     "with its mould, or with --urdf any serial robot of revolute joints.  Writes DIR/verdict.json "
     "(master/detective/verdict.schema.json), report.md, residual figures and improved.toml (for --urdf "
-    "improved_parameters.toml).  See docs/detective.md.")
-KINDS = ("robot",)
+    "improved_parameters.toml).  KIND drum: TABLE.csv with rpm,daor_deg[,daor_std_deg,cohesive_index] (the table "
+    "'robomould calibrate' reads) against the scenario's [powder] in the drum cell of the drum options; names "
+    "rolling_resistance, cohesion or sliding_friction, fits it, writes improved.toml and daor_vs_rpm.png.  "
+    "See docs/detective.md.")
+KINDS = ("robot", "drum")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -29,12 +32,25 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="side of the gears the recorded torques are measured on")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory (created)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
+    from robomould.master.cli.drum_cmd import add_cell_arguments
+    g = p.add_argument_group("drum kind")
+    g.add_argument("--replicates", type=int, default=3, help="seeds of the nominal powder (its run-to-run scatter)")
+    g.add_argument("--design", type=int, default=5, help="design values per candidate, each run at every speed")
+    g.add_argument("--cache", default=None, metavar="DIR",
+                   help="drum simulations, content-addressed (default: OUT/../drum-cache); re-used by any diagnosis")
+    g.add_argument("--measured-images", type=int, default=None,
+                   help="images behind each measured DAOR (default: --snapshots)")
+    g.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default: one per core)")
+    g.add_argument("--scheduler", default=None, metavar="ADDRESS", help="existing Dask scheduler tcp://HOST:PORT")
+    add_cell_arguments(p, scenario=False)
 
 
 def run(args) -> int:
     from robomould.master.detective import diagnose
     if args.kind not in KINDS:
         raise UserError(f"KIND {args.kind!r}: allowed {', '.join(KINDS)} (drum and thickness follow)")
+    if args.kind == "drum":
+        return _drum(args)
     if args.urdf is not None and args.scenario is not None:
         raise UserError("--urdf and --scenario: give one nominal model")
     v = diagnose(args.recording, scenario=args.scenario, urdf=args.urdf, joint_convention=args.joint_convention,
@@ -51,4 +67,38 @@ def run(args) -> int:
     if d["unexplained"]:
         print(f"  {d['unexplained']}")
     print(f"  -> {args.out}/verdict.json, report.md")
+    return 0
+
+
+def _drum(args) -> int:
+    from robomould.master.cli.drum_cmd import study_inputs
+    from robomould.master.cli.options import check_out_dir
+    from robomould.master.detective.drum import diagnose_drum
+    check_out_dir(args.out)
+    for flag, v, lo in (("--workers", args.workers, 1), ("--measured-images", args.measured_images, 2)):
+        if v is not None and v < lo:
+            raise UserError(f"{flag} = {v}: must be >= {lo}")
+    sc, cell, proto = study_inputs(args)
+    v = diagnose_drum(args.recording, sc, cell=cell, protocol=proto, radius_m=1e-3 * args.radius_mm, out=args.out,
+                      cache=args.cache, replicates=args.replicates, design=args.design, seed=args.seed,
+                      measured_images=args.measured_images, scheduler=args.scheduler, n_workers=args.workers,
+                      threads=args.threads, figures=not args.no_figures, progress=lambda m: print(m, flush=True))
+    d = v.data
+    c = d["cost"]
+    cost = (f"cost: {c['simulations']} drum runs ({c['simulations_run']} run, {c['simulations_from_cache']} from the "
+            f"cache), {c['wall_s']:.0f} s wall")
+    if not d["mismatch"]:
+        print(f"robomould diagnose drum: no mismatch beyond the nominal powder's scatter; {cost} -> {args.out}/verdict.json")
+        return 0
+    print(f"robomould diagnose drum: {d['located']['words']}")
+    for f in d["findings"]:
+        for k, x in f["parameters"].items():
+            lo, hi = f["ci95"][k]
+            print(f"  {f['effect']}: {k} = {x:.4g} (95 % CI {lo:.4g}..{hi:.4g}), hold-out whitened RMS "
+                  f"{f['holdout_rms_before']:.3g} -> {f['holdout_rms_after']:.3g}; mould: {f['mould']['keys']}")
+    for g, h in zip(d["indistinguishable"], d["separating_measurement"]):
+        print(f"  indistinguishable on these speeds: {' / '.join(g)}; to separate them: {h}")
+    if d["unexplained"]:
+        print(f"  {d['unexplained']}")
+    print(f"  {cost} -> {args.out}/verdict.json, report.md")
     return 0

@@ -19,7 +19,7 @@ DESCRIPTION = (
     "line), DIR/daor_vs_rpm.png, DIR/drum.h5 (snapshots) and DIR/drum.json.  See docs/calibration.md.")
 
 
-def add_cell_arguments(p: argparse.ArgumentParser) -> None:
+def add_cell_arguments(p: argparse.ArgumentParser, scenario: bool = True) -> None:
     """Drum cell, protocol and powder options shared by ``drum`` and ``calibrate``
     (master.studies.drum.CELL_OPTIONS, and --scenario / --set for the powder)."""
     g = p.add_argument_group("drum cell and protocol")
@@ -41,7 +41,8 @@ def add_cell_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--seed", type=int, default=1, help="random seed of the fill")
     g.add_argument("--threads", type=int, default=1, help="numba threads for the DEM kernels")
     w = p.add_argument_group("powder")
-    w.add_argument("--scenario", default=None, metavar="FILE", help="scenario TOML whose [powder] material is used")
+    if scenario:   # a parser that has its own --scenario (diagnose) leaves it out
+        w.add_argument("--scenario", default=None, metavar="FILE", help="scenario TOML whose [powder] material is used")
     add_set_argument(w, example="powder.mu_pp=0.4", what="a [powder] material key (overrides --scenario's)")
 
 

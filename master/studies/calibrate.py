@@ -76,9 +76,14 @@ class Measured:
 MIN_SPEED_STEP_RPM = 0.1
 
 
-def read_measured(path) -> Measured:
+TABLE_COLUMNS = ("rpm", "daor_deg", "daor_std_deg", "cohesive_index")
+
+
+def read_measured(path, strict: bool = False) -> Measured:
     """Read ``rpm,daor_deg[,daor_std_deg,cohesive_index]``; every problem is a one-line UserError
-    naming the file, row, column and value."""
+    naming the file, row, column and value.  ``strict`` (the diagnosis): a column other than those
+    is an error, DAOR must lie in (0, 90) and at least two distinct speeds are needed (one speed
+    cannot tell a trend with speed from an offset)."""
     from robomould.master.analysis.tables import csv_rows
     p = Path(path)
     numbered = csv_rows(p, "measured DAOR file")
@@ -90,7 +95,12 @@ def read_measured(path) -> Measured:
     if missing:
         raise UserError(f"measured DAOR file {p}: missing column(s) {', '.join(missing)}; found columns "
                         f"{', '.join(repr(h) for h in head)}; expected rpm,daor_deg[,daor_std_deg,cohesive_index]")
-    cols = {c: head.index(c) for c in ("rpm", "daor_deg", "daor_std_deg", "cohesive_index") if c in head}
+    if strict:
+        other = [h for h in head if h not in TABLE_COLUMNS]
+        if other:
+            raise UserError(f"measured DAOR file {p}: unknown column(s) {', '.join(repr(h) for h in other)}; "
+                            f"allowed {','.join(TABLE_COLUMNS)}")
+    cols = {c: head.index(c) for c in TABLE_COLUMNS if c in head}
     data: dict[str, list[float]] = {c: [] for c in cols}
     for (n, row) in numbered[1:]:
         if len(row) > len(head):
@@ -101,8 +111,9 @@ def read_measured(path) -> Measured:
             v = number(cell, f"measured DAOR file {p}, line {n}: {c} = ")
             if c == "rpm" and not 0 < v <= 200:
                 raise UserError(f"measured DAOR file {p}, line {n}: rpm = {cell}: allowed (0, 200]")
-            if c == "daor_deg" and not 0 <= v < 90:
-                raise UserError(f"measured DAOR file {p}, line {n}: daor_deg = {cell}: allowed [0, 90)")
+            if c == "daor_deg" and not (0 < v < 90 if strict else 0 <= v < 90):
+                raise UserError(f"measured DAOR file {p}, line {n}: daor_deg = {cell}: allowed "
+                                f"{'(0, 90)' if strict else '[0, 90)'}")
             if c in ("daor_std_deg", "cohesive_index") and v < 0:
                 raise UserError(f"measured DAOR file {p}, line {n}: {c} = {cell}: allowed >= 0")
             data[c].append(v)
@@ -118,6 +129,9 @@ def read_measured(path) -> Measured:
         a, b = order[close[0]], order[close[0] + 1]
         raise UserError(f"measured DAOR file {p}: speeds {a:g} and {b:g} rpm are closer than {MIN_SPEED_STEP_RPM:g} "
                         "rpm, one speed for the drum; one row per distinct speed")
+    if strict and len(rpm) < 2:
+        raise UserError(f"measured DAOR file {p}: one speed ({rpm[0]:g} rpm); a diagnosis needs at least two "
+                        "distinct speeds (an offset at one speed fits any candidate)")
     get = lambda c: np.array(data[c]) if c in data else None  # noqa: E731
     return Measured(rpm, get("daor_deg"), get("daor_std_deg"), get("cohesive_index"), str(p))
 
@@ -355,7 +369,10 @@ def _to_unit(values: dict, names, bounds) -> np.ndarray:
 class _Surrogate:
     """One GP per speed and the chi2 against the measurement."""
 
-    def __init__(self, X, D, S, N, tau2, meas: Measured, sigma_floor_deg: float, meas_images: int, seed: int):
+    def __init__(self, X, D, S, N, tau2, meas: Measured, sigma_floor_deg: float, meas_images: int, seed: int,
+                 meas_var=None):
+        """``meas_var``: the measurement variance per column when given (columns other than DAOR
+        in degrees, e.g. a log spread: no degree floor); otherwise from the measured std."""
         self.gps = []
         for s in range(D.shape[1]):
             se2 = np.maximum((S[:, s] ** 2) / np.maximum(N[:, s], 1), tau2[s])
@@ -365,8 +382,8 @@ class _Surrogate:
             np.full(len(self.m), sigma_floor_deg ** 2)
         # measurement variance + the simulator's run-to-run variance (replicates) + what the GP adds
         self.tau2 = np.asarray(tau2, dtype=float)
-        self.sigma2 = (np.maximum(ms, sigma_floor_deg ** 2) + self.tau2
-                       + np.array([g.extra_noise_var for g in self.gps]))
+        ms = np.maximum(ms, sigma_floor_deg ** 2) if meas_var is None else np.asarray(meas_var, dtype=float)
+        self.sigma2 = ms + self.tau2 + np.array([g.extra_noise_var for g in self.gps])
 
     def predict(self, U):
         out = [g.predict(U) for g in self.gps]
@@ -396,6 +413,31 @@ def _minimise(fun, d: int, seed: int, n_sobol: int = 1024, n_polish: int = 3) ->
         if r.fun < best_f:
             best_u, best_f = r.x, float(r.fun)
     return np.clip(best_u, 0, 1)
+
+
+def curvature(sur: _Surrogate, u_best, names, bounds, columns=None) -> tuple[np.ndarray, dict]:
+    """Gauss-Newton covariance of the surrogate chi2 at its optimum ``u_best``, in parameter units:
+    Cov = (J^T W J)^-1, J = d mu_c / d theta (central differences of the GP means, one-sided at a
+    bound), W = diag(1 / sigma_c^2) over the columns c (``columns``: a subset, e.g. the fitted
+    speeds of a hold-out fit).  Returns (Cov, {name: 1-sigma}); inf where not constrained."""
+    d = len(names)
+    cols = np.arange(len(sur.gps)) if columns is None else np.asarray(columns)
+    J = np.zeros((len(cols), d))
+    for j, nm in enumerate(names):
+        h = 1e-3
+        up, dn = np.array(u_best, dtype=float), np.array(u_best, dtype=float)
+        up[j] = min(1.0, up[j] + h)
+        dn[j] = max(0.0, dn[j] - h)
+        J[:, j] = (sur.predict(up[None, :])[0][0] - sur.predict(dn[None, :])[0][0])[cols] / \
+            ((up[j] - dn[j]) * (bounds[nm][1] - bounds[nm][0]))
+    H = J.T @ (J / sur.sigma2[cols][:, None])
+    try:
+        cov = np.linalg.inv(H) if np.linalg.cond(H) < 1e12 else np.full((d, d), np.inf)
+    except np.linalg.LinAlgError:
+        cov = np.full((d, d), np.inf)
+    sigma = {nm: float(math.sqrt(cov[j, j])) if np.isfinite(cov[j, j]) and cov[j, j] >= 0 else float("inf")
+             for j, nm in enumerate(names)}
+    return cov, sigma
 
 
 def calibrate(measured: Measured, names: Sequence[str], out_dir, *, base_scenario=None, radius_m: float = 1e-3,
@@ -505,22 +547,7 @@ def calibrate(measured: Measured, names: Sequence[str], out_dir, *, base_scenari
         u_best = _minimise(lambda U: sur.chi2(U, 0.0), d, seed + 7)
         best = _from_unit(u_best, names, bounds)
         mu_best, _ = sur.predict(u_best[None, :])
-        # Gauss-Newton curvature of the surrogate chi2 at the optimum, in parameter units
-        J = np.zeros((len(rpm), d))
-        for j, nm in enumerate(names):
-            h = 1e-3
-            up, dn = u_best.copy(), u_best.copy()
-            up[j] = min(1.0, up[j] + h)
-            dn[j] = max(0.0, dn[j] - h)
-            J[:, j] = (sur.predict(up[None, :])[0][0] - sur.predict(dn[None, :])[0][0]) / \
-                ((up[j] - dn[j]) * (bounds[nm][1] - bounds[nm][0]))
-        H = J.T @ (J / sur.sigma2[:, None])
-        try:
-            cov = np.linalg.inv(H) if np.linalg.cond(H) < 1e12 else np.full((d, d), np.inf)
-        except np.linalg.LinAlgError:
-            cov = np.full((d, d), np.inf)
-        sigma = {nm: float(math.sqrt(cov[j, j])) if np.isfinite(cov[j, j]) and cov[j, j] >= 0 else float("inf")
-                 for j, nm in enumerate(names)}
+        cov, sigma = curvature(sur, u_best, names, bounds)
         at_bound = {nm: bool(u_best[j] < 1e-3 or u_best[j] > 1 - 1e-3) for j, nm in enumerate(names)}
         # confirmation run of the simulator at the optimum: the residual per speed
         n_before = len(evals)

@@ -44,7 +44,9 @@ POWDER_KEYS = ("density_kg_m3", "youngs_modulus_pa", "poisson_ratio", "restituti
                "rolling_friction", "cohesion_model", "cohesion_energy_density", "limit_force", "radius_spread",
                "time_step_s")
 _NOT_POWDER = {"mass_kg": "--fill (the drum's fill level)", "particle_radius_m": "--radius-mm",
-               "mu_pw": "--mu-wall (the drum wall's own friction)", "seed": "--seed", "threads": "--threads"}
+               "mu_pw": "--mu-wall (the drum wall's own friction)", "seed": "--seed", "threads": "--threads",
+               "wall_cohesion_energy_density": "nothing: the mould wall's cohesion is not the drum wall's, which "
+                                               "is taken non-cohesive"}
 
 
 @dataclass(frozen=True)
@@ -102,9 +104,12 @@ def match_froude_rpm(scenario, diameter_m: float, n_speeds: int = 3, min_ratio: 
 
 
 def drum_powder(scenario, radius_m: float):
-    """DemParams of the scenario's powder material with the drum's particle radius (SI)."""
+    """DemParams of the scenario's powder material with the drum's particle radius (SI).  The
+    particle-wall cohesion is the mould wall's (another material than the drum's): 0 here, as the
+    drum wall's friction is the cell's own (DrumCell.mu_wall), not powder.mu_pw."""
     from robomould.scenario.build import dem_params
-    return dem_params(scenario.with_values({"powder.particle_radius_m": float(radius_m)}))
+    return dem_params(scenario.with_values({"powder.particle_radius_m": float(radius_m)})).replace(
+        wall_cohesion_energy_density=0.0)
 
 
 def material_overrides(values: dict) -> dict:
@@ -188,14 +193,16 @@ def candidate_daor(values: dict, powder_toml_text: str, radius_m: float, cell: d
 
 def plot_daor_vs_rpm(path, rpm, daor_deg, std_deg=None, label: str = "simulation", other=None,
                      title: str = "") -> Path:
-    """DAOR against rpm with error bars; ``other`` = (rpm, daor, std, label) drawn beside it."""
+    """DAOR against rpm with error bars; ``other`` = (rpm, daor, std, label) drawn beside it, or a
+    list of such series."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
     fig, ax = plt.subplots(figsize=(5.5, 4), dpi=110)
     series = [(rpm, daor_deg, std_deg, label, "o-")]
-    if other is not None:
-        series.append((*other, "s--"))
+    others = [] if other is None else (list(other) if isinstance(other, list) else [other])
+    for o, fmt in zip(others, ("s--", "^:", "v-.", "d--")):
+        series.append((*o, fmt))
     for r, d, s, lab, fmt in series:
         order = np.argsort(np.asarray(r, dtype=float))
         r = np.asarray(r, dtype=float)[order]

@@ -1,0 +1,513 @@
+"""The drum kind of ``robomould diagnose``: a measured DAOR-vs-rpm table against the claimed powder.
+
+Stages (docs/detective.md, "drum"):
+
+1. **Nominal** -- the claimed powder (the scenario's [powder], the drum's sphere radius) simulated at
+   every measured speed with ``replicates`` seeds (master.studies.drumcache: one cached run per
+   speed and seed), giving per statistic c and speed s the nominal mean x0_cs and the pooled
+   run-to-run variance tau_c^2 (S (K - 1) degrees of freedom; at least the runs' mean within-run
+   sampling variance: std^2/N for the mean, 1/(2(N-1)) for a log spread).  Statistics: mean DAOR (deg), the
+   image-to-image spread (log of daor_std_deg) when the table gives it, the cohesive index (log)
+   when the table gives it (our own definition: only for tables from our analysis).
+2. **Detect and locate** -- z_cs = (m_cs - x0_cs) / sqrt(v_cs), v_cs = tau_c^2 (1 + 1/K) + e_cs
+   (e: the measurement's own variance beyond a simulated run's, daor_std^2/N - the runs' mean
+   within-run variance, >= 0, plus ``floor_deg``^2 for the mean).  A realisation of the nominal
+   process gives sum_s z_cs^2 / S ~ F(S, S(K-1)) (exact for Gaussian, homoscedastic runs); a
+   statistic is flagged at p < alpha / (statistics tested) (Bonferroni), a speed where its own
+   F(1, S(K-1)) p-value is below the same level.
+3. **Explain** -- per candidate (drum_candidates) a space-filling design of ``design`` values over
+   its bounds (calibrate._design: seeded, so the runs are shared by every table) run at every
+   speed, plus the nominal runs where the nominal value lies in the bounds; one GP per statistic
+   and speed (calibrate._Surrogate); the fit minimises the surrogate chi2, its 95 % CI is
+   1.96 sigma from the Gauss-Newton curvature (calibrate.curvature); leave-one-speed-out hold-out:
+   the whitened RMS over the held-out speeds of (prediction from the other speeds' fit - measured)
+   against the nominal's.  A candidate is accepted when its chi2 drop exceeds chi2_1(0.95) and its
+   hold-out RMS falls by at least ``HOLDOUT_GAIN``; the accepted are ranked by chi2 (one parameter
+   each: no penalty needed); those within ``INDISTINGUISHABLE`` of the best are indistinguishable
+   and the separating measurement is named.  Pairs (two parameters, AIC) only with >= 5 speeds,
+   when the best single still leaves a residual beyond noise.
+4. **Show** -- a re-simulation at the fitted value (confirm), improved.toml (the scenario with the
+   mould-valid keys: drum_candidates.mould_values, never the cell's wall friction), verdict.json,
+   report.md, daor_vs_rpm.png (measured / nominal / fitted with spreads), and the cost.
+"""
+from __future__ import annotations
+
+import itertools
+import json
+import math
+import time
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from robomould.master.detective.drum_candidates import DRUM_CANDIDATES, SEPARATE_DRUM
+from robomould.master.studies.calibrate import (Measured, _design, _minimise, _Surrogate, _to_unit, curvature,
+                                                read_measured)
+from robomould.scenario.errors import UserError
+
+__all__ = ["diagnose_drum", "DrumVerdict", "STATISTICS", "HOLDOUT_GAIN", "INDISTINGUISHABLE"]
+
+ALPHA = 0.05
+#: accepted candidates must lower the leave-one-speed-out whitened RMS by at least this fraction
+HOLDOUT_GAIN = 0.1
+#: chi2 difference below which two fits are the same on this table (Delta AIC <= 2, one parameter each)
+INDISTINGUISHABLE = 2.0
+STATISTICS = ("mean_daor", "spread", "cohesive_index")
+_WORDS = {"mean_daor": "mean DAOR", "spread": "image-to-image spread", "cohesive_index": "cohesive index"}
+
+
+def _stat(res: dict, c: str) -> float:
+    """Statistic ``c`` of one run: deg, or the log of the spread / cohesive index (a scale quantity)."""
+    if c == "mean_daor":
+        return float(res["daor_deg"])
+    v = res["daor_std_deg"] if c == "spread" else res["cohesive_index"]
+    return math.log(max(float(v), 1e-6))
+
+
+def _within_var(res: dict, c: str) -> float:
+    """Sampling variance of statistic ``c`` within one run of N images."""
+    n = max(int(res["images"]), 2)
+    if c == "mean_daor":
+        return float(res["daor_std_deg"]) ** 2 / n
+    return 1.0 / (2.0 * (n - 1)) if c == "spread" else 0.0
+
+
+@dataclass
+class Table:
+    """The measured statistics: ``stats`` names, ``m`` (n_stats, S), ``extra`` (n_stats, S) the
+    measurement variance beyond a simulated run's."""
+    measured: Measured
+    stats: list
+    m: np.ndarray
+    images: int
+
+    @property
+    def rpm(self):
+        return [float(r) for r in self.measured.rpm]
+
+
+def _table(meas: Measured, images: int) -> Table:
+    stats = ["mean_daor"]
+    rows = [np.asarray(meas.daor_deg, dtype=float)]
+    if meas.daor_std_deg is not None:
+        stats.append("spread")
+        rows.append(np.log(np.maximum(meas.daor_std_deg, 1e-6)))
+    if meas.cohesive_index is not None:
+        stats.append("cohesive_index")
+        rows.append(np.log(np.maximum(meas.cohesive_index, 1e-6)))
+    return Table(meas, stats, np.array(rows), int(images))
+
+
+@dataclass
+class Nominal:
+    x0: np.ndarray         # (n_stats, S) mean over the replicate runs
+    tau2: np.ndarray       # (n_stats,) pooled run-to-run variance
+    within: np.ndarray     # (n_stats, S) mean within-run sampling variance
+    runs: list             # [seed][speed] result dicts
+    dof: int
+
+
+def _nominal(table: Table, runs) -> Nominal:
+    K, S = len(runs), len(table.rpm)
+    X = np.array([[[_stat(runs[k][s], c) for s in range(S)] for c in table.stats] for k in range(K)])
+    W = np.array([[[_within_var(runs[k][s], c) for s in range(S)] for c in table.stats] for k in range(K)])
+    x0 = X.mean(axis=0)
+    dof = S * (K - 1)
+    # a run's statistic is never known better than its own images tell (a few seeds can show less
+    # scatter by chance, and a spread scatters more where the flow turns intermittent)
+    tau2 = np.maximum(np.sum((X - x0[None]) ** 2, axis=(0, 2)) / dof, W.mean(axis=(0, 2)))
+    return Nominal(x0, np.maximum(tau2, 1e-12), W.mean(axis=0), runs, dof)
+
+
+def _variance(table: Table, nom: Nominal, floor_deg: float, K: int) -> np.ndarray:
+    """v_cs of the module doc: the variance of (measured - nominal mean) under the nominal process."""
+    meas = table.measured
+    e = np.zeros_like(table.m)
+    for i, c in enumerate(table.stats):
+        if c == "mean_daor":
+            own = (meas.daor_std_deg ** 2 / table.images) if meas.daor_std_deg is not None else np.zeros(len(table.rpm))
+            e[i] = np.maximum(own - nom.within[i], 0.0) + floor_deg ** 2
+        elif c == "spread":
+            e[i] = np.maximum(1.0 / (2.0 * max(table.images - 1, 1)) - nom.within[i], 0.0)
+    return nom.tau2[:, None] * (1.0 + 1.0 / K) + e
+
+
+def detect(table: Table, nom: Nominal, v: np.ndarray, alpha: float = ALPHA) -> tuple[bool, dict]:
+    """F tests per statistic (module doc, stage 2); returns (mismatch, located)."""
+    from scipy.stats import f as fdist
+    S = len(table.rpm)
+    z = (table.m - nom.x0) / np.sqrt(v)
+    level = alpha / len(table.stats)
+    per_stat, flagged_stats, flagged_speeds = {}, [], set()
+    for i, c in enumerate(table.stats):
+        T = float(np.sum(z[i] ** 2) / S)
+        p = float(fdist.sf(T, S, nom.dof))
+        ps = [float(fdist.sf(z[i, s] ** 2, 1, nom.dof)) for s in range(S)]
+        fl = p < level
+        per_stat[c] = {"F": T, "dof": [S, nom.dof], "p_value": p, "flagged": bool(fl),
+                       "run_to_run_std": float(math.sqrt(nom.tau2[i])),
+                       "unit": "deg" if c == "mean_daor" else "log"}
+        if fl:
+            flagged_stats.append(c)
+            flagged_speeds |= {s for s in range(S) if ps[s] < level}
+        per_stat[c]["p_value_per_speed"] = ps
+    per_speed = []
+    for s, r in enumerate(table.rpm):
+        row = {"rpm": r, "flagged": s in flagged_speeds}
+        for i, c in enumerate(table.stats):
+            row[c] = {"measured": float(table.m[i, s]), "nominal": float(nom.x0[i, s]), "z": float(z[i, s]),
+                      "p_value": per_stat[c]["p_value_per_speed"][s]}
+        per_speed.append(row)
+    mismatch = bool(flagged_stats)
+    if mismatch:
+        parts = []
+        for c in flagged_stats:
+            i = table.stats.index(c)
+            sp = [s for s in sorted(flagged_speeds) if per_stat[c]["p_value_per_speed"][s] < level] or \
+                [int(np.argmax(np.abs(z[i])))]
+            unit = " deg" if c == "mean_daor" else " (log)"
+            diffs = ", ".join(f"{table.rpm[s]:g} rpm {table.m[i, s] - nom.x0[i, s]:+.3g}{unit}" for s in sp)
+            side = "above" if np.mean(table.m[i] - nom.x0[i]) > 0 else "below"
+            parts.append(f"{_WORDS[c]} {side} the nominal powder's ({diffs})")
+        words = "; ".join(parts)
+    else:
+        words = "no statistic beyond the nominal powder's run-to-run scatter"
+    located = {"speeds_rpm": [table.rpm[s] for s in sorted(flagged_speeds)], "statistics": flagged_stats,
+               "tested": list(table.stats), "per_statistic": per_stat, "per_speed": per_speed, "alpha": alpha,
+               "replicates": int(len(nom.runs)), "words": words}
+    return mismatch, located
+
+
+# ------------------------------------------------------------------------------------ explain
+@dataclass
+class Fit:
+    effects: tuple
+    names: list
+    bounds: dict
+    best: dict
+    sigma: dict
+    chi2_before: float
+    chi2_after: float
+    holdout_before: float
+    holdout_after: float
+    predicted: np.ndarray          # (n_stats, S) surrogate at the fit
+    n_points: int
+    aic: float = 0.0
+    accepted: bool = False
+    reason: str = ""
+    extra: dict = field(default_factory=dict)
+
+
+def _surrogate(table: Table, nom: Nominal, X, R, seed: int, floor_deg: float, K: int):
+    """One GP per (statistic, speed) column over the design runs R[point][speed]."""
+    C, S = len(table.stats), len(table.rpm)
+    D = np.array([[_stat(R[p][s], c) for c in table.stats for s in range(S)] for p in range(len(R))])
+    # the GP's known noise per point: within-run sampling variance (raised to tau^2 inside _Surrogate)
+    Sd = np.array([[math.sqrt(_within_var(R[p][s], c)) for c in table.stats for s in range(S)] for p in range(len(R))])
+    N = np.ones_like(Sd)
+    tau2 = np.repeat(nom.tau2, S)
+    v = _variance(table, nom, floor_deg, K)
+    meas_var = (v - nom.tau2[:, None] * (1.0 + 1.0 / K)).ravel()    # the measurement's own part
+    m = Measured(np.tile(table.rpm, C), table.m.ravel())
+    return _Surrogate(np.asarray(X), D, Sd, N, tau2, m, 0.0, 1, seed, meas_var=meas_var)
+
+
+def _chi2_cols(sur, U, cols):
+    mu, _ = sur.predict(U)
+    return np.sum((mu[:, cols] - sur.m[cols]) ** 2 / sur.sigma2[cols], axis=1)
+
+
+def fit_effects(effects: tuple, table: Table, nom: Nominal, runs_for, scenario, radius_m: float, n_design: int,
+                seed: int, floor_deg: float, K: int) -> Fit:
+    """Fit the candidates ``effects`` together (module doc, stage 3)."""
+    from scipy.stats import chi2 as chi2dist
+    cands = [DRUM_CANDIDATES[e] for e in effects]
+    names = [c.param for c in cands]
+    bounds = {c.param: c.bounds(scenario, radius_m) for c in cands}
+    d = len(names)
+    design = _design(names, bounds, n_design * d, seed + 17 * d)
+    R = runs_for(design)                                    # [point][speed]
+    X = [_to_unit(v, names, bounds) for v in design]
+    nominal_v = {c.param: c.nominal(scenario) for c in cands}
+    if all(bounds[n][0] <= nominal_v[n] <= bounds[n][1] for n in names):
+        for rs in nom.runs:                                 # the replicates are runs at the nominal value
+            X.append(_to_unit(nominal_v, names, bounds))
+            R.append(rs)
+    ok = [i for i, r in enumerate(R) if all(x is not None for x in r)]
+    X, R = [X[i] for i in ok], [R[i] for i in ok]
+    if len(X) < 3:
+        raise UserError(f"diagnose drum: only {len(X)} design run(s) of {'+'.join(effects)} succeeded")
+    sur = _surrogate(table, nom, np.array(X), R, seed, floor_deg, K)
+    C, S = len(table.stats), len(table.rpm)
+    allc = np.arange(C * S)
+    u = _minimise(lambda U: _chi2_cols(sur, U, allc), d, seed + 7)
+    best = {n: float(bounds[n][0] + u[j] * (bounds[n][1] - bounds[n][0])) for j, n in enumerate(names)}
+    _, sigma = curvature(sur, u, names, bounds)
+    mu = sur.predict(u[None, :])[0][0]
+    x0 = nom.x0.ravel()
+    chi2_before = float(np.sum((x0 - sur.m) ** 2 / sur.sigma2))
+    chi2_after = float(np.sum((mu - sur.m) ** 2 / sur.sigma2))
+    # leave one speed out: fit on the other speeds, predict the held-out speed's statistics
+    held, before = [], []
+    for s in range(S):
+        cols_s = np.array([i * S + s for i in range(C)])
+        fit_c = np.setdiff1d(allc, cols_s)
+        us = _minimise(lambda U: _chi2_cols(sur, U, fit_c), d, seed + 31 + s, n_sobol=256, n_polish=2)
+        mus = sur.predict(us[None, :])[0][0]
+        held += list((mus[cols_s] - sur.m[cols_s]) / np.sqrt(sur.sigma2[cols_s]))
+        before += list((x0[cols_s] - sur.m[cols_s]) / np.sqrt(sur.sigma2[cols_s]))
+    hb, ha = float(np.sqrt(np.mean(np.square(before)))), float(np.sqrt(np.mean(np.square(held))))
+    f = Fit(tuple(effects), names, bounds, best, sigma, chi2_before, chi2_after, hb, ha, mu.reshape(C, S), len(X),
+            aic=chi2_after + 2 * d)
+    drop, need = chi2_before - chi2_after, float(chi2dist.ppf(1 - ALPHA, d))
+    if drop <= need:
+        f.reason = f"chi2 drop {drop:.3g} <= {need:.3g} (chi2_{d}, 95 %)"
+    elif ha > (1.0 - HOLDOUT_GAIN) * hb:
+        f.reason = f"hold-out RMS {hb:.3g} -> {ha:.3g}: less than {100 * HOLDOUT_GAIN:g} % better"
+    else:
+        f.accepted = True
+    f.extra["chi2_residual_p"] = float(chi2dist.sf(chi2_after, max(C * S - d, 1)))
+    return f
+
+
+def choose(fits: list[Fit]) -> tuple[Fit | None, list[list[str]]]:
+    """The accepted fit of lowest AIC (chi2 + 2 d) and the groups indistinguishable from it."""
+    acc = sorted((f for f in fits if f.accepted), key=lambda f: f.aic)
+    if not acc:
+        return None, []
+    best = acc[0]
+    same = [f for f in acc[1:] if len(f.effects) == len(best.effects) and f.aic - best.aic <= INDISTINGUISHABLE]
+    groups = [["+".join(best.effects)] + ["+".join(f.effects) for f in same]] if same else []
+    return best, groups
+
+
+# ------------------------------------------------------------------------------------ verdict
+@dataclass
+class DrumVerdict:
+    data: dict
+    fits: list
+    best: Fit | None
+
+    @property
+    def mismatch(self) -> bool:
+        return self.data["mismatch"]
+
+    @property
+    def top(self) -> str | None:
+        f = self.data["findings"]
+        return f[0]["effect"] if f else None
+
+
+def _finding(fit: Fit, e: str, table: Table, scenario, radius_m: float, confirm) -> dict:
+    from robomould.master.detective.explain import IDENTIFIABLE
+    c = DRUM_CANDIDATES[e]
+    v, s = fit.best[c.param], fit.sigma[c.param]
+    lo, hi = fit.bounds[c.param]
+    half = 1.96 * s
+    ci = [max(lo, v - half), min(hi, v + half)] if math.isfinite(half) else [lo, hi]
+    mould, how = c.mould_values(v, radius_m, scenario)
+    out = {"effect": e, "parameters": {c.key: v}, "ci95": {c.key: [float(x) for x in ci]},
+           "identifiable": {c.key: bool(math.isfinite(half) and v != 0 and half < IDENTIFIABLE * abs(v))},
+           "at_bound": {c.key: bool(min(v - lo, hi - v) < 1e-3 * (hi - lo))},
+           "bounds": {c.key: [lo, hi]}, "signature": dict(c.signature),
+           "criterion": float(fit.aic), "chi2_before": fit.chi2_before, "chi2_after": fit.chi2_after,
+           "holdout_rms_before": fit.holdout_before, "holdout_rms_after": fit.holdout_after,
+           "surrogate_deg": [float(x) for x in fit.predicted[0]],
+           "mould": {"keys": mould, "rule": how}}
+    if confirm is not None:
+        out["confirmed_deg"] = [float(r["daor_deg"]) if r else None for r in confirm]
+        out["confirmed_std_deg"] = [float(r["daor_std_deg"]) if r else None for r in confirm]
+        out["confirmed_residual_deg"] = [float(r["daor_deg"] - m) if r else None
+                                         for r, m in zip(confirm, table.measured.daor_deg)]
+    return out
+
+
+def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius_m: float = 1e-3, out=None,
+                  cache=None, replicates: int = 3, design: int = 5, seed: int = 1, candidates=None,
+                  measured_images: int | None = None, floor_deg: float = 0.25, client=None, scheduler=None,
+                  n_workers: int | None = None, threads: int = 1, figures: bool = True, progress=None,
+                  full_cell_run_s: float | None = None) -> DrumVerdict:
+    """Diagnose the DAOR table ``table_path`` against ``scenario``'s [powder] in the drum ``cell``
+    (module doc).  ``cache``: the simulations' folder (default OUT/../drum-cache or runs/drum-cache).
+    ``full_cell_run_s``: seconds of one single-speed run in the default cell, for the cost estimate."""
+    from robomould.dem.drum import DrumCell, DrumProtocol
+    from robomould.master.studies.drumcache import DrumRuns
+    from robomould.scenario.schema import Scenario
+    t0 = time.perf_counter()
+    meas = read_measured(table_path, strict=True)
+    sc = scenario if isinstance(scenario, Scenario) else Scenario.load(scenario)
+    cell, protocol = cell or DrumCell(), protocol or DrumProtocol()
+    if int(replicates) < 2:
+        raise UserError(f"--replicates = {replicates}: need >= 2 (the nominal run-to-run scatter)")
+    if int(design) < 3:
+        raise UserError(f"--design = {design}: need >= 3 points per candidate")
+    names = list(candidates or DRUM_CANDIDATES)
+    for n in names:
+        if n not in DRUM_CANDIDATES:
+            raise UserError(f"--candidates {n!r}: unknown; allowed {', '.join(DRUM_CANDIDATES)}")
+    images = int(measured_images or protocol.n_snapshots)
+    table = _table(meas, images)
+    say = progress or (lambda msg: None)
+    cache_dir = Path(cache) if cache is not None else (Path(out).parent / "drum-cache" if out is not None
+                                                      else Path("runs/drum-cache"))
+    sims = DrumRuns(cache_dir, sc.to_toml(), radius_m, cell, protocol, progress=say,
+                    runner_kw=dict(client=client, scheduler=scheduler, n_workers=n_workers, threads=int(threads)))
+    rpm, S, K = table.rpm, len(table.rpm), int(replicates)
+
+    def runs_for(points: list[dict], seeds=None) -> list[list]:
+        seeds = seeds or [seed] * len(points)
+        flat = sims.get([(p, r, sd) for p, sd in zip(points, seeds) for r in rpm])
+        return [flat[i * S:(i + 1) * S] for i in range(len(points))]
+    try:
+        say(f"nominal powder: {K} seeds x {S} speeds")
+        nruns = runs_for([{}] * K, [seed + k for k in range(K)])
+        if any(r is None for rs in nruns for r in rs):
+            raise UserError("diagnose drum: a nominal drum run failed: " + "; ".join(sims.failed)[:400])
+        nom = _nominal(table, nruns)
+        v = _variance(table, nom, floor_deg, K)
+        mismatch, located = detect(table, nom, v)
+        z0 = (table.m - nom.x0) / np.sqrt(v)
+        say(f"located: {located['words']}")
+        fits: list[Fit] = []
+        best, groups, unexplained, confirm = None, [], None, None
+        if mismatch:
+            for n in names:
+                say(f"explain: {n}")
+                fits.append(fit_effects((n,), table, nom, runs_for, sc, radius_m, design, seed, floor_deg, K))
+            best, groups = choose(fits)
+            if S >= 5 and (best is None or best.extra["chi2_residual_p"] < ALPHA):
+                singles = [f.effects[0] for f in fits if f.accepted] or names
+                for pair in itertools.combinations(singles, 2):
+                    say(f"explain: {' + '.join(pair)}")
+                    fits.append(fit_effects(pair, table, nom, runs_for, sc, radius_m, design, seed, floor_deg, K))
+                best, groups = choose(fits)
+            if best is None:
+                unexplained = f"unexplained by {', '.join(names)}, located at: {located['words']}"
+            else:
+                confirm = runs_for([best.best])[0]
+                if best.extra["chi2_residual_p"] < ALPHA:
+                    unexplained = (f"partly unexplained: after {' + '.join(best.effects)} the residual chi2 "
+                                   f"{best.chi2_after:.3g} is beyond noise (p = {best.extra['chi2_residual_p']:.2g})")
+        findings = [_finding(best, e, table, sc, radius_m, confirm) for e in best.effects] if best else []
+        hints = []
+        for g in groups:
+            for other in g[1:]:
+                key = tuple(sorted((g[0], other)))
+                hints.append(SEPARATE_DRUM.get(key, "more speeds, over a wider range"))
+    finally:
+        sims.close()
+    wall = time.perf_counter() - t0
+    per_run = sims.wall_s / sims.ran if sims.ran else float("nan")
+    n_needed = sims.ran + sims.reused
+    cost = {"simulations": int(n_needed), "simulations_run": int(sims.ran), "simulations_from_cache": int(sims.reused),
+            "wall_s": float(wall), "worker_s": float(sims.wall_s), "per_run_s": float(per_run),
+            "cache": str(cache_dir)}
+    if full_cell_run_s:
+        cost["full_cell_estimate_h_2_cores"] = float(n_needed * full_cell_run_s / 2 / 3600)
+    data = {"schema_version": "1.0", "kind": "drum", "mismatch": bool(mismatch), "located": located,
+            "findings": findings, "indistinguishable": groups, "separating_measurement": hints,
+            "unexplained": unexplained,
+            # whitened RMS of (nominal - measured) over every statistic and speed (z of the detection);
+            # with a finding: the leave-one-speed-out RMS before / after it
+            "holdout_rms_nominal": best.holdout_before if best else float(np.sqrt(np.mean(z0 ** 2))),
+            "holdout_rms_final": best.holdout_after if best else float(np.sqrt(np.mean(z0 ** 2))),
+            "candidates_tried": [{"effects": list(f.effects), "best": f.best, "sigma": f.sigma,
+                                  "chi2_before": f.chi2_before, "chi2_after": f.chi2_after, "aic": f.aic,
+                                  "holdout_rms_before": f.holdout_before, "holdout_rms_after": f.holdout_after,
+                                  "accepted": f.accepted, "reason": f.reason, "design_points": f.n_points}
+                                 for f in fits],
+            "table": {"source": meas.source, "rpm": rpm, "daor_deg": [float(x) for x in meas.daor_deg],
+                      "daor_std_deg": None if meas.daor_std_deg is None else [float(x) for x in meas.daor_std_deg],
+                      "cohesive_index": None if meas.cohesive_index is None else
+                      [float(x) for x in meas.cohesive_index], "images": images},
+            "nominal": {"daor_deg": [float(x) for x in nom.x0[0]],
+                        "daor_std_deg": [float(np.mean([r[s]["daor_std_deg"] for r in nom.runs])) for s in range(S)],
+                        "seeds": [seed + k for k in range(K)]},
+            "model": {"powder": {k: v for k, v in sc.powder.as_dict().items()}, "radius_m": float(radius_m),
+                      "cell": asdict(cell), "protocol": asdict(protocol)},
+            "cost": cost}
+    verdict = DrumVerdict(data, fits, best)
+    if out is not None:
+        write_drum_outputs(verdict, Path(out), sc, figures=figures)
+    return verdict
+
+
+def improved_scenario(verdict: DrumVerdict, scenario):
+    """The scenario with every finding's mould keys (drum_candidates.mould_values)."""
+    vals = {}
+    for f in verdict.data["findings"]:
+        vals.update(f["mould"]["keys"])
+    return scenario.with_values(vals) if vals else scenario
+
+
+def write_drum_outputs(verdict: DrumVerdict, out: Path, scenario, figures: bool = True) -> None:
+    from robomould.master.detective.show import _jsonable
+    out.mkdir(parents=True, exist_ok=True)
+    d = verdict.data
+    if d["findings"]:
+        (out / "improved.toml").write_text(
+            "# robomould diagnose drum: the scenario with the drum's findings carried to the mould\n"
+            "# (docs/detective.md, drum kind); the drum cell's own wall friction is never written here.\n"
+            + improved_scenario(verdict, scenario).to_toml())
+        d["improved"] = {"file": "improved.toml",
+                         "keys": {k: v for f in d["findings"] for k, v in f["mould"]["keys"].items()}}
+    figs = []
+    if figures:
+        from robomould.master.studies.drum import plot_daor_vs_rpm
+        t, n = d["table"], d["nominal"]
+        others = [(t["rpm"], n["daor_deg"], n["daor_std_deg"], "nominal powder (mean of seeds)")]
+        if d["findings"] and "confirmed_deg" in d["findings"][0]:
+            f = d["findings"][0]
+            lab = ", ".join(f"{k.split('.')[-1]} = {v:.3g}" for x in d["findings"] for k, v in x["parameters"].items())
+            others.append((t["rpm"], f["confirmed_deg"], f["confirmed_std_deg"], f"re-simulated at the fit ({lab})"))
+        plot_daor_vs_rpm(out / "daor_vs_rpm.png", t["rpm"], t["daor_deg"], t["daor_std_deg"], label="measured",
+                         other=others, title="diagnose drum: measured / nominal / fitted DAOR")
+        figs.append("daor_vs_rpm.png")
+    data = _jsonable(d)
+    verdict.data = data
+    (out / "verdict.json").write_text(json.dumps(data, indent=1))
+    (out / "report.md").write_text(report_text(data, figs))
+
+
+def report_text(d: dict, figs) -> str:
+    loc = d["located"]
+    L = [f"# Drum diagnosis of {d['table']['source']}", "",
+         f"Speeds {', '.join(f'{r:g}' for r in d['table']['rpm'])} rpm; statistics tested: "
+         f"{', '.join(_WORDS[c] for c in loc['tested'])}; nominal powder over {loc['replicates']} seeds.", "",
+         "## What differs, where", "", ("Mismatch: " if d["mismatch"] else "") + loc["words"] + ".", "",
+         "| rpm | measured DAOR | nominal DAOR | z | p |", "|---|---|---|---|---|"]
+    for row in loc["per_speed"]:
+        m = row["mean_daor"]
+        L.append(f"| {row['rpm']:g} | {m['measured']:.2f} | {m['nominal']:.2f} | {m['z']:+.2f} | {m['p_value']:.3g} |")
+    L.append("")
+    if d["findings"]:
+        L += ["## Which effect", ""]
+        for f in d["findings"]:
+            for k, v in f["parameters"].items():
+                ci = f["ci95"][k]
+                L.append(f"- **{f['effect']}**: `{k}` = {v:.4g} (95 % CI {ci[0]:.4g}..{ci[1]:.4g}); chi2 "
+                         f"{f['chi2_before']:.3g} -> {f['chi2_after']:.3g}; leave-one-speed-out whitened RMS "
+                         f"{f['holdout_rms_before']:.3g} -> {f['holdout_rms_after']:.3g}")
+            L.append(f"  - in the mould: {f['mould']['keys']} ({f['mould']['rule']})")
+            if f.get("confirmed_deg"):
+                L.append("  - re-simulated at the fit: " + ", ".join(
+                    f"{r:g} rpm {c:.2f} deg ({e:+.2f})" for r, c, e in
+                    zip(d["table"]["rpm"], f["confirmed_deg"], f["confirmed_residual_deg"]) if c is not None))
+        L.append("")
+    if d["candidates_tried"]:
+        L += ["| candidate | fit | chi2 | hold-out RMS | accepted |", "|---|---|---|---|---|"]
+        for c in d["candidates_tried"]:
+            L.append(f"| {'+'.join(c['effects'])} | {', '.join(f'{k} {v:.4g}' for k, v in c['best'].items())} | "
+                     f"{c['chi2_before']:.3g} -> {c['chi2_after']:.3g} | {c['holdout_rms_before']:.3g} -> "
+                     f"{c['holdout_rms_after']:.3g} | {'yes' if c['accepted'] else 'no: ' + c['reason']} |")
+        L.append("")
+    for g, h in zip(d["indistinguishable"], d["separating_measurement"]):
+        L.append(f"Indistinguishable on these speeds: {' / '.join(g)}; to separate them: {h}.")
+    if d["unexplained"]:
+        L += ["", d["unexplained"]]
+    c = d["cost"]
+    L += ["", f"Cost: {c['simulations']} drum runs ({c['simulations_run']} run, {c['simulations_from_cache']} from "
+              f"the cache), {c['wall_s']:.0f} s wall.", ""]
+    L += [f"![{f}]({f})" for f in figs]
+    return "\n".join(L) + "\n"

@@ -1,0 +1,130 @@
+"""The drum kind of the detective: DAOR tables made by the drum simulator with a concealed effect
+(rolling resistance, cohesion at random values, on another seed than the nominal runs) are named
+and the value recovered; a null table (the nominal powder, another seed) gives no finding; bad
+tables are one-line errors; the Bond-number rule is checked against the engine's own contact laws.
+
+A reduced cell (30 mm x 6 mm, ~290 spheres) and two speeds keep it CI-sized; every simulation
+goes through one content-addressed cache shared by the module (the nominal runs and the
+candidates' design runs are made once and re-used by every table)."""
+from __future__ import annotations
+
+import json
+import math
+import subprocess
+import sys
+
+import numpy as np
+import pytest
+
+from robomould.dem.drum import DrumCell, DrumProtocol
+from robomould.master.detective.drum import diagnose_drum
+from robomould.master.detective.drum_candidates import DRUM_CANDIDATES, bond_number, cohesion_for_radius
+from robomould.master.detective.show import validate
+from robomould.master.studies.drumcache import DrumRuns
+from robomould.scenario.schema import Scenario
+
+CELL = DrumCell(diameter_m=0.030, width_m=0.006, mu_wall=0.5, fill_level=0.5, segments=40)
+PROTO = DrumProtocol(n_snapshots=6, snapshot_interval_s=0.06, probe_interval_s=0.04, window=5, daor_tol_deg=1.0,
+                     ke_rtol=0.1, max_spinup_s=1.0, pixel_m=0.25e-3)
+SPEEDS = [8.0, 30.0]
+SC = Scenario().with_values({"powder.youngs_modulus_pa": 5e5})   # soft: a longer time step, a faster test
+KW = dict(cell=CELL, protocol=PROTO, radius_m=1e-3, replicates=3, design=3, seed=1)
+RNG = np.random.default_rng(14)
+TRUTH = {"rolling_resistance": float(RNG.uniform(0.08, 0.2)),
+         "cohesion": float(RNG.uniform(0.6, 0.9)) * DRUM_CANDIDATES["cohesion"].bounds(SC, 1e-3)[1]}
+
+
+@pytest.fixture(scope="module")
+def lab(tmp_path_factory):
+    from distributed import Client, LocalCluster
+    root = tmp_path_factory.mktemp("drum")
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      env={"NUMBA_NUM_THREADS": "1"}) as c, Client(c) as client:
+        yield root, client
+
+
+def _table(lab, name, values, seed=101):
+    """A 'measured' table: the drum simulator at ``values`` on a seed the diagnosis never uses."""
+    root, client = lab
+    gen = DrumRuns(root / "cache", SC.to_toml(), 1e-3, CELL, PROTO, runner_kw=dict(client=client))
+    rows = gen.get([(values, r, seed) for r in SPEEDS])
+    p = root / f"{name}.csv"
+    p.write_text("rpm,daor_deg,daor_std_deg\n" + "".join(f"{r:g},{x['daor_deg']!r},{x['daor_std_deg']!r}\n"
+                                                        for r, x in zip(SPEEDS, rows)))
+    return p
+
+
+def _diagnose(lab, table, name):
+    root, client = lab
+    return diagnose_drum(table, SC, out=root / name, cache=root / "cache", client=client, **KW)
+
+
+@pytest.mark.parametrize("effect", ["rolling_resistance", "cohesion"])
+def test_concealed_effect_named_and_fitted(effect, lab):
+    c = DRUM_CANDIDATES[effect]
+    v = _diagnose(lab, _table(lab, effect, {c.param: TRUTH[effect]}), effect)
+    d = v.data
+    validate(d)
+    assert d["mismatch"], d["located"]
+    names = [v.top] + [x for g in d["indistinguishable"] for x in g]
+    assert v.top == effect or (effect in names and len(d["indistinguishable"][0]) <= 2), d["candidates_tried"]
+    f = next(f for f in d["findings"] if f["effect"] == effect) if v.top == effect else None
+    if f is not None:
+        lo, hi = f["ci95"][c.key]
+        assert lo <= TRUTH[effect] <= hi, (f, TRUTH[effect])
+        assert f["holdout_rms_after"] < 0.8 * f["holdout_rms_before"]
+        assert len(f["confirmed_deg"]) == len(SPEEDS)
+    root = lab[0]
+    improved = Scenario.load(root / effect / "improved.toml")
+    assert (root / effect / "daor_vs_rpm.png").stat().st_size > 0
+    if v.top == "cohesion":   # carried by the Bond-number rule to the mould's sphere radius
+        k = f["parameters"][c.key]
+        assert improved.powder.cohesion_energy_density == pytest.approx(
+            cohesion_for_radius(k, 1e-3, SC.powder.particle_radius_m), rel=1e-6)
+    assert improved.powder.mu_pw == SC.powder.mu_pw    # the cell's wall friction never enters the mould
+
+
+def test_null_table_gives_no_finding_and_reuses_the_cache(lab):
+    v = _diagnose(lab, _table(lab, "null", {}, seed=202), "null")
+    d = v.data
+    validate(d)
+    assert not d["mismatch"] and d["findings"] == [], d["located"]
+    assert d["cost"]["simulations_run"] == 0 and d["cost"]["simulations_from_cache"] == 3 * len(SPEEDS)
+    assert not (lab[0] / "null" / "improved.toml").exists()
+
+
+def test_bond_number_rule_follows_the_engine_contact_laws():
+    """Bo = F_coh / W at the overlap where the engine's Hertz force equals one sphere's weight,
+    with the engine's own sjkr area: equal to bond_number(); the carried cohesion keeps it."""
+    from scipy.optimize import brentq
+
+    from robomould.dem.contact import sjkr_area_pp
+    from robomould.dem.params import DemParams
+    for R in (1e-3, 1e-2):
+        p = DemParams.from_material(radius=R, youngs_modulus=1e6, poisson_ratio=0.3, density=916.0)
+        e_star = p.pp_moduli()[0]
+        W = 4.0 / 3.0 * math.pi * R ** 3 * p.density * 9.81
+        delta = brentq(lambda dl: 4.0 / 3.0 * e_star * math.sqrt(R / 2) * dl ** 1.5 - W, 1e-15, R)
+        k = 3e3
+        bo = k * sjkr_area_pp(2 * R - delta, R, R) / W
+        assert bond_number(k, R, 1e6, 0.3, 916.0) == pytest.approx(bo, rel=2e-3)
+    k1 = 5e3
+    assert bond_number(cohesion_for_radius(k1, 1e-3, 1e-2), 1e-2, 1e6, 0.3, 916.0) == pytest.approx(
+        bond_number(k1, 1e-3, 1e6, 0.3, 916.0), rel=1e-12)
+
+
+@pytest.mark.parametrize("text, message", [
+    ("rpm,daor_deg\n10,35\n", "one speed"),
+    ("rpm,daor_deg\n10,35\n10,36\n", "given more than once"),
+    ("rpm,daor_deg\n10,0\n30,36\n", "daor_deg = 0: allowed (0, 90)"),
+    ("rpm,daor_deg\n10,35\n30,90\n", "daor_deg = 90: allowed (0, 90)"),
+    ("rpm,daor_deg,flowability\n10,35,1\n30,36,2\n", "unknown column(s) 'flowability'"),
+])
+def test_bad_tables_are_one_line_errors(text, message, tmp_path):
+    p = tmp_path / "t.csv"
+    p.write_text(text)
+    r = subprocess.run([sys.executable, "-m", "robomould.master.cli.main", "diagnose", "drum", str(p), "--out",
+                        str(tmp_path / "o")], capture_output=True, text=True)
+    assert r.returncode == 2, r.stderr
+    assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
+    assert message in r.stderr
