@@ -61,7 +61,8 @@ def main(argv=None):
     ap.add_argument("--rockroll", type=int, default=1, help="rock-and-roll cases per effect")
     ap.add_argument("--drum-cases", type=int, default=9, help="drum tables with a concealed effect")
     ap.add_argument("--drum-nulls", type=int, default=10, help="drum null tables")
-    ap.add_argument("--drum-rpm", type=float, nargs="+", default=[8.0, 20.0, 40.0])
+    # the paper's 4, 15, 35 rpm in the 82 mm GranuDrum at the same Froude number in the 30 mm cell
+    ap.add_argument("--drum-rpm", type=float, nargs="+", default=[6.6, 24.8, 57.9])
     ap.add_argument("--drum-cache", default=None, help="simulation cache folder (default: a temporary one)")
     a = ap.parse_args(argv)
     robot = drum = (float("nan"), float("nan"))
@@ -159,20 +160,28 @@ def liggghts_table(sc, cell, proto, rpm, values, seed, workdir):
     """DAOR rows (daor, std) of LIGGGHTS on the same cell, powder and image analysis (dem.daor)."""
     sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
     from bench.daor_vs_liggghts import daor_of, liggghts_snapshots
-    from bench.liggghts.deck import DrumCase
+    from bench.liggghts.deck import DrumCase, lattice_fill
     from robomould.dem.drum import drum_particle_count
     from robomould.master.studies.drum import drum_powder, material_overrides
     s2 = sc.with_values(material_overrides({f"powder.{k}": v for k, v in values.items()}))
     p = drum_powder(s2, 1e-3)
     rows = []
+    n = drum_particle_count(cell, 1e-3)
     for r in rpm:
         case = DrumCase(diameter_m=cell.diameter_m, width_m=cell.width_m, segments=cell.segments, radius_m=1e-3,
-                        n_particles=drum_particle_count(cell, 1e-3), density=p.density, youngs=p.youngs_modulus,
+                        n_particles=n, density=p.density, youngs=p.youngs_modulus,
                         poisson=p.poisson_ratio, restitution=p.restitution, mu_pp=p.mu_pp, mu_pw=cell.mu_wall,
                         mu_r=values.get("rolling_friction", 0.0), mu_r_wall=0.0,
                         ced=values.get("cohesion_energy_density", 0.0),
                         ced_wall=values.get("cohesion_energy_density", 0.0), rpm=r, seed=seed, z_jitter_r=0.009,
                         n_settle=12000)
+        while True:   # the deck's start lattice keeps more clearance than ours: a few spheres fewer may fit
+            try:
+                lattice_fill(case)
+                break
+            except ValueError:
+                n -= 1
+                case = case.replace(n_particles=n)
         every = max(1, int(round(proto.snapshot_interval_s / case.time_step)))
         spin = every * int(math.ceil(max(1.2, 15.0 / r) / case.time_step / every))
         case = case.replace(n_settle=every * int(math.ceil(case.n_settle / every)))
@@ -224,7 +233,7 @@ def drum_scorecard(a):
             nonlocal runs, cached
             t = time.perf_counter()
             v = diagnose_drum(p, sc, cell=cell, protocol=proto, radius_m=1e-3, out=work / name, cache=cache,
-                              client=client, replicates=3, design=5, seed=1)
+                              client=client, replicates=3, design=4, seed=1)
             walls.append(time.perf_counter() - t)
             runs += v.data["cost"]["simulations_run"]
             cached += v.data["cost"]["simulations_from_cache"]

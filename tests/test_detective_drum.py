@@ -24,11 +24,11 @@ from robomould.master.studies.drumcache import DrumRuns
 from robomould.scenario.schema import Scenario
 
 CELL = DrumCell(diameter_m=0.030, width_m=0.006, mu_wall=0.5, fill_level=0.5, segments=40)
-PROTO = DrumProtocol(n_snapshots=6, snapshot_interval_s=0.06, probe_interval_s=0.04, window=5, daor_tol_deg=1.0,
-                     ke_rtol=0.1, max_spinup_s=1.0, pixel_m=0.25e-3)
-SPEEDS = [8.0, 30.0]
-SC = Scenario().with_values({"powder.youngs_modulus_pa": 5e5})   # soft: a longer time step, a faster test
-KW = dict(cell=CELL, protocol=PROTO, radius_m=1e-3, replicates=3, design=3, seed=1)
+PROTO = DrumProtocol(n_snapshots=10, snapshot_interval_s=0.06, probe_interval_s=0.04, window=5, daor_tol_deg=1.0,
+                     ke_rtol=0.1, max_spinup_s=1.2, pixel_m=0.25e-3)
+SPEEDS = [12.0, 30.0]
+SC = Scenario().with_values({"powder.youngs_modulus_pa": 1e6})
+KW = dict(cell=CELL, protocol=PROTO, radius_m=1e-3, replicates=4, design=4, seed=1)
 RNG = np.random.default_rng(14)
 TRUTH = {"rolling_resistance": float(RNG.uniform(0.08, 0.2)),
          "cohesion": float(RNG.uniform(0.6, 0.9)) * DRUM_CANDIDATES["cohesion"].bounds(SC, 1e-3)[1]}
@@ -89,7 +89,7 @@ def test_null_table_gives_no_finding_and_reuses_the_cache(lab):
     d = v.data
     validate(d)
     assert not d["mismatch"] and d["findings"] == [], d["located"]
-    assert d["cost"]["simulations_run"] == 0 and d["cost"]["simulations_from_cache"] == 3 * len(SPEEDS)
+    assert d["cost"]["simulations_run"] == 0 and d["cost"]["simulations_from_cache"] == 4 * len(SPEEDS)
     assert not (lab[0] / "null" / "improved.toml").exists()
 
 
@@ -107,7 +107,9 @@ def test_bond_number_rule_follows_the_engine_contact_laws():
         delta = brentq(lambda dl: 4.0 / 3.0 * e_star * math.sqrt(R / 2) * dl ** 1.5 - W, 1e-15, R)
         k = 3e3
         bo = k * sjkr_area_pp(2 * R - delta, R, R) / W
-        assert bond_number(k, R, 1e6, 0.3, 916.0) == pytest.approx(bo, rel=2e-3)
+        # bond_number takes A = pi R delta: the engine's exact circle differs by a factor 1 - delta/(4R)
+        assert bond_number(k, R, 1e6, 0.3, 916.0) == pytest.approx(bo, rel=0.5 * delta / R)
+        assert abs(bond_number(k, R, 1e6, 0.3, 916.0) / bo - 1) > 0.1 * delta / R   # the neglected term, no more
     k1 = 5e3
     assert bond_number(cohesion_for_radius(k1, 1e-3, 1e-2), 1e-2, 1e6, 0.3, 916.0) == pytest.approx(
         bond_number(k1, 1e-3, 1e6, 0.3, 916.0), rel=1e-12)
