@@ -12,7 +12,7 @@ the first's effect RMS (most affected joint).  Top-1 counts when the first findi
 most two effects holding it.  Null recordings (no effect) give the false-positive rate.
 
 Drum kind (``--kind drum`` or ``both``): DAOR tables of a reduced cell at ``--drum-rpm``, made with
-rolling resistance or cohesion at random values (cohesion up to Bond number 1.6) on seeds the
+rolling resistance or cohesion at random values (cohesion at Bond number 1.2-3) on seeds the
 diagnosis never uses, in a third of the cases by LIGGGHTS (bench/liggghts: epsd2 with the wall pair
 off, as this engine's relative-spin wall term differs from LIGGGHTS' absolute one; sjkr at both
 pairs, as this engine applies it), in every second case with a small sliding-friction error
@@ -152,7 +152,7 @@ def drum_setup():
     sc = Scenario().with_values({"powder.youngs_modulus_pa": 1e6})
     cell = DrumCell(diameter_m=0.030, width_m=0.006, mu_wall=0.5, fill_level=0.5, segments=40)
     proto = DrumProtocol(n_snapshots=8, snapshot_interval_s=0.06, probe_interval_s=0.04, window=5,
-                         daor_tol_deg=1.0, ke_rtol=0.1, max_spinup_s=1.5, pixel_m=0.25e-3)
+                         daor_tol_deg=1.0, ke_rtol=0.1, max_spinup_s=3.0, pixel_m=0.25e-3)
     return sc, cell, proto
 
 
@@ -243,7 +243,8 @@ def drum_scorecard(a):
             e = effects[k % 2]
             c = DRUM_CANDIDATES[e]
             lo, hi = c.bounds(sc, 1e-3)
-            val = float(rng.uniform(0.25, 0.8) * hi) if e == "cohesion" else float(rng.uniform(0.06, 0.25))
+            # cohesion: Bond number 1.2-3 (below ~1 cohesion hardly shows in a drum); rolling 0.06-0.25
+            val = float(rng.uniform(0.4, 1.0) * hi) if e == "cohesion" else float(rng.uniform(0.06, 0.25))
             values = {c.param: val}
             if k % 2 == 1:
                 values["mu_pp"] = sc.powder.mu_pp * (1 + rng.choice([-1, 1]) * rng.uniform(0.03, 0.08))
