@@ -74,6 +74,9 @@ def _drum(args) -> int:
     from robomould.master.cli.drum_cmd import study_inputs
     from robomould.master.cli.options import check_out_dir
     from robomould.master.detective.drum import diagnose_drum
+    for flag, v in (("--urdf", args.urdf), ("--run", args.run)):
+        if v is not None:
+            raise UserError(f"{flag}: a robot option; the drum kind takes --scenario and the drum options")
     check_out_dir(args.out)
     for flag, v, lo in (("--workers", args.workers, 1), ("--measured-images", args.measured_images, 2)):
         if v is not None and v < lo:
