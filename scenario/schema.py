@@ -309,6 +309,14 @@ THERMAL = {
                        "A.1: AISI 1010 steel; aluminium 6061).", choices=("steel", "aluminium")),
     "wall_thickness_m": F(0.003, "float", "m", "Mould wall thickness (lumped through it: Biot number h e / k << 1, "
                           "checked).", lo=0.0, hi=0.05, lo_open=True),
+    "wall_region_axial_m": F([], "floats", "m", "A region of the wall with its own thickness "
+                             "(wall_region_thickness_m): axial range [z0, z1] along z_M; with wall_region_angle_deg "
+                             "empty too = no region (the mismatch detective's mould_wall finding writes it).",
+                             lo=-10.0, hi=10.0),
+    "wall_region_angle_deg": F([], "floats", "deg", "The region's angle range [a0, a1] about z_M from x_M (may "
+                               "wrap through 0); empty = all the way round.", lo=-360.0, hi=360.0),
+    "wall_region_thickness_m": F("auto", "float_or_auto", "m", "Wall thickness inside the region; 'auto' = "
+                                 "wall_thickness_m.", lo=0.0, hi=0.05, lo_open=True),
     "wall_density_kg_m3": F("auto", "float_or_auto", "kg/m^3", "Wall density; 'auto' = wall_material's.",
                             lo=100.0, hi=25000.0),
     "wall_specific_heat_J_kgK": F("auto", "float_or_auto", "J/(kg K)", "Wall specific heat; 'auto' = "
@@ -437,6 +445,12 @@ def _check_thermal(t: Mapping[str, Any], explicit: frozenset[str]) -> None:
                                         "an empty list")
                 if rng == "axial_m" and v and not v[0] < v[1]:
                     raise ScenarioError(f"thermal.{key} = {short(v)} m: expected z0 < z1")
+    for key in ("wall_region_axial_m", "wall_region_angle_deg"):
+        v = t[key]
+        if v and len(v) != 2:
+            raise ScenarioError(f"thermal.{key} = {short(v)}: expected 2 values [from, to], or an empty list")
+        if key == "wall_region_axial_m" and v and not v[0] < v[1]:
+            raise ScenarioError(f"thermal.{key} = {short(v)} m: expected z0 < z1")
     for key in schedules:
         v = t[key]
         if len(v) not in (1, len(times)):

@@ -39,7 +39,7 @@ from robomould.thermal.wall import MATERIALS, Heating, Ledger, Polymer, Shell, T
 from robomould.thermal.zones import Schedule, Zone, zone_faces
 
 __all__ = ["C_TO_K", "AIR_RHO_CP", "wall_material", "polymer", "build_shell", "scenario_zones", "CellHeating",
-           "contact_fraction", "ScaledContact", "thermal_preflight", "CycleResult", "run_cycle"]
+           "contact_fraction", "ScaledContact", "wall_thickness", "thermal_preflight", "CycleResult", "run_cycle"]
 
 C_TO_K = 273.15
 #: internal air, rho c_p [J/(m^3 K)] at 20 degC and 1 atm (1.204 kg/m^3 x 1005 J/(kg K))
@@ -74,9 +74,26 @@ def build_shell(sc: Scenario, vertices, faces) -> Shell:
     tri = v[f]
     volume = abs(float(np.einsum("ij,ij->i", tri[:, 0], np.cross(tri[:, 1], tri[:, 2])).sum()) / 6.0)
     t = sc.thermal
-    return Shell.from_mesh(v, f, t.wall_thickness_m, wall_material(sc), polymer=polymer(sc), h_air=t.h_air_W_m2K,
+    return Shell.from_mesh(v, f, wall_thickness(sc, tri.mean(axis=1)), wall_material(sc), polymer=polymer(sc), h_air=t.h_air_W_m2K,
                            h_contact=t.h_contact_W_m2K, air_capacity=max(volume, 1e-9) * AIR_RHO_CP,
                            charge_kg=float(sc.powder.mass_kg))
+
+
+def wall_thickness(sc: Scenario, centroid) -> np.ndarray:
+    """Wall thickness per face [m]: thermal.wall_thickness_m, and wall_region_thickness_m on the faces
+    whose centroid (frame M) lies in the region thermal.wall_region_axial_m x wall_region_angle_deg."""
+    t = sc.thermal
+    e = np.full(len(centroid), float(t.wall_thickness_m))
+    ax, an = t.wall_region_axial_m, t.wall_region_angle_deg
+    if (ax or an) and t.wall_region_thickness_m != "auto":
+        region = Zone("thermal.wall_region", Schedule.constant(0.0), tuple(ax) if ax else None,
+                      tuple(an) if an else None)
+        try:
+            inside = zone_faces([region], centroid)[0]
+        except ThermalInputError as err:
+            raise ScenarioError(f"{err} (keys thermal.wall_region_axial_m / _angle_deg)") from None
+        e[inside] = float(t.wall_region_thickness_m)
+    return e
 
 
 def _schedule(sc: Scenario, key: str, to_si=lambda x: x) -> Schedule:
@@ -194,9 +211,9 @@ def thermal_preflight(sc: Scenario, mesh=None) -> None:
     CellHeating(sc, shell)
     t = sc.thermal
     h = max(t.loss_h_W_m2K + t.fan_h_W_m2K, t.oven_h_W_m2K, t.h_contact_W_m2K)
-    bi = h * t.wall_thickness_m / shell.material.k
+    bi = h * float(shell.thickness.max()) / shell.material.k
     if bi > 0.1:
-        raise ScenarioError(f"thermal.wall_thickness_m = {t.wall_thickness_m!r} m: Biot number h e / k = {bi:.3g} "
+        raise ScenarioError(f"thermal.wall_thickness_m = {t.wall_thickness_m!r} m (largest face {shell.thickness.max():.4g} m): Biot number h e / k = {bi:.3g} "
                             f"(h = {h:g} W/(m^2 K), k = {shell.material.k:g} W/(m K)) exceeds 0.1; the wall is not "
                             "lumped through its thickness")
 

@@ -11,8 +11,11 @@ DESCRIPTION = (
     ">= 50 Hz, irregular sampling and an unknown time origin tolerated.  The nominal model is the scenario's FANUC "
     "with its mould, or with --urdf any serial robot of revolute joints.  Writes DIR/verdict.json "
     "(master/detective/verdict.schema.json), report.md, residual figures and improved.toml (for --urdf "
-    "improved_parameters.toml).  See docs/detective.md.")
-KINDS = ("robot",)
+    "improved_parameters.toml).  "
+    "KIND thickness: SCAN.csv with axial_m,angle_deg,thickness_mm (any points on the cylindrical part) against "
+    "--run RUN_DIR: located residual, thermal candidates re-evaluated on the run's contact map, in-model ones "
+    "re-simulated (--max-resims), verdict.json, report.md, improved.toml.  See docs/detective.md.")
+KINDS = ("robot", "thickness")
 
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
@@ -27,6 +30,18 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="joint angles of the recording: the model's, or FANUC's (J3 from the horizontal)")
     p.add_argument("--torque-side", default="link", choices=("link", "motor"),
                    help="side of the gears the recorded torques are measured on")
+    g = p.add_argument_group("thickness")
+    g.add_argument("--angle-offset", type=float, default=0.0, metavar="DEG",
+                   help="thickness: angle about z_M of the scan's mark (as robomould compare)")
+    g.add_argument("--mirror", action="store_true", help="thickness: the scan's angles run the other way round")
+    g.add_argument("--registration-window", type=float, default=10.0, metavar="DEG",
+                   help="thickness: the mark's uncertainty, fitted as a nuisance within +-DEG (default 10)")
+    g.add_argument("--max-resims", type=int, default=8, metavar="N",
+                   help="thickness: cap on re-simulations of the in-model candidates (default 8; 0 = thermal only)")
+    g.add_argument("--candidates", default=None, metavar="A,B",
+                   help="thickness: only these candidates (comma-separated)")
+    g.add_argument("--replicate", default=None, metavar="RUN_DIR",
+                   help="thickness: a run of the same scenario with another seed (the simulator's scatter)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory (created)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
 
@@ -35,6 +50,8 @@ def run(args) -> int:
     from robomould.master.detective import diagnose
     if args.kind not in KINDS:
         raise UserError(f"KIND {args.kind!r}: allowed {', '.join(KINDS)} (drum and thickness follow)")
+    if args.kind == "thickness":
+        return _thickness(args)
     if args.urdf is not None and args.scenario is not None:
         raise UserError("--urdf and --scenario: give one nominal model")
     v = diagnose(args.recording, scenario=args.scenario, urdf=args.urdf, joint_convention=args.joint_convention,
@@ -51,4 +68,33 @@ def run(args) -> int:
     if d["unexplained"]:
         print(f"  {d['unexplained']}")
     print(f"  -> {args.out}/verdict.json, report.md")
+    return 0
+
+
+def _thickness(args) -> int:
+    from robomould.master.detective.thickness import diagnose_thickness
+    if args.run is None:
+        raise UserError("diagnose thickness needs --run RUN_DIR (the run the scan is compared with)")
+    names = [c.strip() for c in args.candidates.split(",") if c.strip()] if args.candidates else None
+    v = diagnose_thickness(args.recording, args.run, out=args.out, angle_offset_deg=args.angle_offset,
+                           mirror=args.mirror, window_deg=args.registration_window, max_resims=args.max_resims,
+                           candidates=names, replicate=args.replicate, figures=not args.no_figures)
+    d, c = v.data, v.data["cost"]
+    if not d["mismatch"]:
+        print(f"robomould diagnose: no mismatch beyond noise ({d['located']['p_value']:.3g} >= 0.05) -> "
+              f"{args.out}/verdict.json")
+    else:
+        print(f"robomould diagnose: mismatch: {d['located']['words']}")
+        for f in d["findings"]:
+            (k, val), = f["parameters"].items()
+            lo, hi = f["ci95"][k]
+            print(f"  {f['effect']}: {k} = {val:.4g} (95 % CI {lo:.4g} .. {hi:.4g}); hold-out RMS "
+                  f"{f['holdout_rms_before']:.3g} -> {f['holdout_rms_after']:.3g}")
+        for g, h in zip(d["indistinguishable"], d["separating_motion"]):
+            print(f"  indistinguishable on this scan: {' / '.join(g)} (separate them with {h})")
+        if d["unexplained"]:
+            print(f"  {d['unexplained']}")
+    print(f"  cost: {c['resimulations']} re-simulations ({c['resimulation_wall_s']:.1f} s), "
+          f"{c['thermal_evaluations']} thermal cycles ({c['thermal_wall_s']:.1f} s), total {c['wall_s']:.1f} s")
+    print(f"  -> {args.out}/verdict.json, report.md" + (", improved.toml" if v.improved is not None else ""))
     return 0

@@ -1,0 +1,704 @@
+"""robomould diagnose thickness: a part's wall-thickness scan against a run -- where they differ, what
+the run has wrong, the fit improved (docs/detective.md, section Thickness).
+
+Stages (each a function below; ``diagnose_thickness`` chains them):
+
+1. **Inputs.** SCAN ``axial_m,angle_deg,thickness_mm`` (mm absolute; any points on the cylindrical part,
+   read strictly by compare.load_measured) and RUN_DIR (compare.load_run: thickness.csv; results.h5 for
+   the mesh, the wall-contact map and the thermal model's contact fractions).
+2. **Registration** as ``robomould compare``: the scan's angle a lies at offset + a (or offset - a,
+   mirror) in M.  A mark is only placed to a few degrees, so every model (the nominal one included)
+   is fitted with a registration nuisance delta in [-window, window] (default 10 deg) about the given
+   offset; compare's free best alignment over the whole circle is reported beside it and never applied:
+   a free offset would hide a swap of thick and thin sides.
+3. **Noise** from the scan itself: local roughness of the residual r = scan - run (each point against
+   a plane fitted to its k = 8 nearest neighbours on the unwrapped cylinder, scaled by the plane's
+   leverage, robust MAD), so unknown instrument noise needs no input; the simulator's own scatter from
+   a replicate run of another seed where one is given (``replicate``: the difference of the two runs'
+   maps, per smooth mode).
+4. **Detect**: the residual's energy in smooth modes (angle harmonics 0..3 x axial Legendre 0..2 over
+   the scan's extent, rank-truncated for a partial scan) against its null distribution (noise and
+   scatter per mode, the noise estimate's own spread), false-alarm rate ALPHA.
+5. **Locate**: axial stations, angle sectors, the thick side of the residual (first harmonic), ends vs
+   middle, and the region (axial band x angle arc) around its extreme.
+6. **Explain**: each candidate variant (thickness_candidates.py) evaluated at a small design of values,
+   a cubic interpolating surrogate per scan point, the value and delta that minimise the squared
+   misfit (thermal variants: the fitted value is evaluated exactly, added to the design and the fit
+   repeated, up to REFINE_ROUNDS times); a 95 % CI from the surrogate's Jacobian (value and delta) with the larger of the noise and
+   the misfit variance; hold-out: alternate axial stations (alternate 30 deg sectors for a one-station
+   scan) fitted on one half, RMS on the other before/after.  Candidates whose misfits differ by less
+   than the chi^2_1 95 % quantile (in noise units) are indistinguishable, with the measurement that
+   separates them.
+7. **Show**: verdict.json (verdict.schema.json, kind thickness), report.md, improved.toml (the run's
+   scenario with the fitted keys), residual maps.
+"""
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from robomould.master.analysis.compare import SimulatedRun, best_alignment, load_measured, load_run, to_mould_angle
+from robomould.master.detective.thickness_candidates import THICKNESS_CANDIDATES, Forward, Param1
+from robomould.scenario.errors import UserError
+from robomould.scenario.schema import Scenario
+from robomould.scenario.thickness import KernelMap, Points
+
+__all__ = ["ThicknessRun", "load_thickness_run", "read_scan", "Sampler", "roughness_sigma", "smooth_basis",
+           "detect", "locate", "fit_variant", "diagnose_thickness", "ALPHA", "SEPARATE_THICKNESS"]
+
+ALPHA = 0.05               # false-alarm rate of the detection
+CHI2_1_95 = 3.841          # chi^2 with 1 dof, 95 %: two candidates closer than this are indistinguishable
+MIN_POINTS = 12
+REFINE_ROUNDS = 2          # thermal variants: fitted values added to the design and refitted
+
+#: the measurement that separates two candidates that fit a scan equally (the pair, sorted)
+SEPARATE_THICKNESS = {
+    ("heater_zone", "tack_temperature"): "a PIAT (internal air temperature) trace of the cycle: a zone's power "
+                                         "moves the air curve, the tack temperature only where deposition starts",
+    ("heater_zone", "mould_wall"): "wall temperatures of the zone (thermocouple or IR) during heating: a thinner "
+                                   "wall heats faster with the same power, a zone error changes the power",
+    ("mould_wall", "tack_temperature"): "an ultrasonic wall-thickness check of the bare mould over the region",
+    ("rocking_angle", "roll_speed"): "a second part made with another motion (the rocking angle moves the "
+                                     "thick band axially, the roll speed the circumference)",
+    ("motion_timing", "roll_speed"): "a part made with another roll speed at the same turns per half-rock",
+}
+
+
+def _sep(a: str, b: str) -> str:
+    key = tuple(sorted((a, b)))
+    return SEPARATE_THICKNESS.get(key, "a scan of the other side of the part, or a second part made with "
+                                       "another motion")
+
+
+# ------------------------------------------------------------------------------ inputs
+@dataclass(frozen=True, eq=False)
+class ThicknessRun:
+    """A run folder's wall: scenario, mesh (frame M), per-face impulse, contact fraction (thermal),
+    and whether the basis is absolute (the run has the thermal model's thickness_mm)."""
+
+    path: Path
+    sc: Scenario
+    sim: SimulatedRun
+    vertices: np.ndarray
+    faces: np.ndarray
+    area: np.ndarray
+    impulse: np.ndarray
+    phi: np.ndarray | None
+
+    @property
+    def absolute(self) -> bool:
+        return self.sim.grid_mm is not None and self.phi is not None
+
+
+def load_thickness_run(run_dir) -> ThicknessRun:
+    """RUN_DIR's thickness tables (compare.load_run: a folder without thickness.csv is refused) and
+    its results.h5 wall-contact map and thermal contact fractions."""
+    import h5py
+    sim = load_run(run_dir)
+    d = Path(run_dir)
+    h5 = d / "results.h5"
+    if not h5.is_file():
+        raise UserError(f"run folder {str(d)!r} has no results.h5 (the mesh and wall-contact map the candidates "
+                        "re-evaluate)")
+    try:
+        with h5py.File(h5, "r") as f:
+            if "wall_contact/faces" not in f:
+                raise UserError(f"{h5}: no wall_contact group (is the run finished?)")
+            v = f["wall_contact/vertices"][()]
+            fa = f["wall_contact/faces"][()]
+            area = f["wall_contact/face_area"][()]
+            imp = f["wall_contact/face_impulse"][()]
+            phi = f["thermal/contact_fraction"][()] if "thermal/contact_fraction" in f else None
+    except OSError as e:
+        raise UserError(f"{h5}: cannot be read as HDF5 ({e})") from None
+    from robomould.master.analysis.compare import _scenario_of
+    sc = _scenario_of(d)[0]
+    return ThicknessRun(d, sc, sim, v, fa, area, imp, phi)
+
+
+def read_scan(path, run: ThicknessRun) -> tuple[Points, np.ndarray]:
+    """The scan's points (part frame: angle from the mark) and thicknesses [mm]; at least MIN_POINTS
+    points on >= 3 distinct angles, all on the cylindrical part."""
+    pts, mm = load_measured(path, run.sim.length_m)
+    if len(pts) < MIN_POINTS:
+        raise UserError(f"{path}: {len(pts)} points; a diagnosis needs at least {MIN_POINTS}")
+    if np.unique(np.round(np.mod(pts.angle_deg, 360.0), 3)).size < 3:
+        raise UserError(f"{path}: the points cover fewer than 3 distinct angles")
+    return pts, np.asarray(mm, float)
+
+
+# ------------------------------------------------------------------------------ sampling
+class Sampler:
+    """Face maps -> values at the scan points for each registration offset of a grid delta_k in
+    [-window, window] (step ``step_deg``): kernel averages (scenario/thickness.KernelMap, the run's
+    own operator) in mm (absolute), or normalised by their mean over the points (relative)."""
+
+    def __init__(self, run: ThicknessRun, pts: Points, offset_deg: float, mirror: bool, window_deg: float,
+                 step_deg: float = 1.0):
+        n = max(1, int(round(window_deg / step_deg)))
+        self.deltas = np.linspace(-window_deg, window_deg, 2 * n + 1) if window_deg > 0 else np.zeros(1)
+        self.pts = pts
+        self.absolute = run.absolute
+        self.ops = []
+        for d in self.deltas:
+            ang = to_mould_angle(pts.angle_deg, offset_deg + (-d if mirror else d), mirror)
+            self.ops.append(KernelMap((run.vertices, run.faces), Points(pts.axial_m, ang).wall_positions(
+                run.sim.radius_m)))
+        self.area = run.area
+
+    def __call__(self, per_area: np.ndarray) -> np.ndarray:
+        """(K offsets, n points)."""
+        out = np.array([op.apply(np.asarray(per_area, float) * op.area) for op in self.ops])
+        if self.absolute:
+            return 1e3 * out
+        return out / out.mean(axis=1, keepdims=True)
+
+
+# ------------------------------------------------------------------------------ noise
+def _surface_xy(pts: Points, radius_m: float) -> np.ndarray:
+    return np.column_stack([pts.axial_m, np.radians(pts.angle_deg) * radius_m])
+
+
+def roughness_sigma(pts: Points, values, radius_m: float, k: int = 8) -> float:
+    """Point noise sigma from local roughness: each value against the plane fitted to its ``k``
+    nearest neighbours (chordal distance on the cylinder), e / sqrt(1 + leverage) has variance
+    sigma^2 for independent noise; sigma^2 = their mean square (a noise that grows with the
+    thickness counts at its mean level, as the smooth modes see it).  A smooth field leaves only its
+    curvature over a neighbourhood (conservative: it raises sigma)."""
+    from scipy.spatial import cKDTree
+    y = np.asarray(values, float)
+    n = y.size
+    k = min(k, n - 1)
+    xyz = pts.wall_positions(radius_m)
+    _, idx = cKDTree(xyz).query(xyz, k + 1)
+    th = np.radians(pts.angle_deg)
+    e = np.empty(n)
+    for i in range(n):       # once per scan point (hundreds), not per step
+        nb = idx[i, 1:]
+        dz = pts.axial_m[nb] - pts.axial_m[i]
+        ds = radius_m * ((th[nb] - th[i] + np.pi) % (2 * np.pi) - np.pi)
+        X = np.column_stack([np.ones(k), dz, ds])
+        G = X.T @ X
+        if np.linalg.cond(G) > 1e10:   # neighbours on a line: fit along it only
+            X = np.column_stack([np.ones(k), dz + ds])
+            G = X.T @ X
+        beta = np.linalg.solve(G, X.T @ y[nb])
+        lev = np.linalg.solve(G, np.eye(G.shape[0])[0])[0]
+        e[i] = (y[i] - beta[0]) / np.sqrt(1.0 + lev)
+    return float(np.sqrt(np.mean(e ** 2)))
+
+
+def smooth_basis(pts_m: Points) -> np.ndarray:
+    """(n, K) orthonormal columns spanning angle harmonics 0..3 x axial Legendre 0..2 (degrees below
+    the number of distinct stations) over the scan's extent, rank-truncated (a partial scan)."""
+    th = np.radians(pts_m.angle_deg)
+    z = pts_m.axial_m
+    zs = np.unique(np.round(z, 4))
+    span = np.ptp(z)
+    u = (z - z.mean()) / (0.5 * span) if span > 0 else np.zeros_like(z)
+    leg = [np.ones_like(u), u, 0.5 * (3 * u ** 2 - 1)][:max(1, min(3, zs.size))]
+    ang = [np.ones_like(th)] + [f(m * th) for m in (1, 2, 3) for f in (np.cos, np.sin)]
+    B = np.column_stack([a * p for a in ang for p in leg])
+    U, s, _ = np.linalg.svd(B, full_matrices=False)
+    return U[:, s > 1e-6 * s[0]]
+
+
+def detect(r: np.ndarray, B: np.ndarray, sigma: float, n_eff_sigma: float, scatter: np.ndarray | None = None,
+           alpha: float = ALPHA, seed: int = 0) -> tuple[bool, float, float]:
+    """Smooth-mode energy T = |B^T r|^2 / sigma^2 against its null: sum_k (1 + s_k^2/sigma^2) chi^2_1
+    (s_k: the simulator scatter's projection on mode k, from a replicate; 0 unknown) divided by the
+    noise estimate's own chi^2_nu / nu (nu = n_eff_sigma).  Returns (mismatch, p-value, T)."""
+    c = B.T @ r
+    T = float(c @ c / sigma ** 2)
+    w = np.ones(B.shape[1]) if scatter is None else 1.0 + (B.T @ scatter) ** 2 / sigma ** 2
+    rng = np.random.default_rng(seed)
+    draws = (rng.chisquare(1, (20000, w.size)) @ w) / (rng.chisquare(n_eff_sigma, 20000) / n_eff_sigma)
+    p = float((np.sum(draws >= T) + 1) / (draws.size + 1))
+    return bool(p < alpha), p, T
+
+
+# ------------------------------------------------------------------------------ locate
+def _stations(z: np.ndarray, max_bins: int = 10) -> np.ndarray:
+    """Station index per point: distinct axial positions (to 1 mm), binned into at most ``max_bins``
+    equal bands when a scan has more (scattered points)."""
+    zr = np.round(z, 3)
+    u = np.unique(zr)
+    if u.size <= max_bins:
+        return np.searchsorted(u, zr)
+    edges = np.linspace(z.min(), z.max(), max_bins + 1)
+    return np.clip(np.searchsorted(edges, z, side="right") - 1, 0, max_bins - 1)
+
+
+def locate(pts_m: Points, r: np.ndarray, smooth: np.ndarray, length_m: float, unit: str) -> dict:
+    """Where the residual r (scan - run, at the scan points in M) lives: per station, per 30 deg sector,
+    its first-harmonic thick side, ends vs middle, and the region around its extreme."""
+    z, a = pts_m.axial_m, np.mod(pts_m.angle_deg, 360.0)
+    st = _stations(z)
+    zs = np.array([z[st == i].mean() for i in range(st.max() + 1)])
+    st_mean = np.array([r[st == i].mean() for i in range(zs.size)])
+    st_rms = np.array([np.sqrt(np.mean(r[st == i] ** 2)) for i in range(zs.size)])
+    sec = (a // 30).astype(int)
+    sectors = [{"from_deg": 30 * s, "to_deg": 30 * s + 30, "mean": float(r[sec == s].mean()), "points": int((sec == s).sum())}
+               for s in range(12) if np.any(sec == s)]
+    th = np.radians(a)
+    A = np.column_stack([np.ones_like(th), np.cos(th), np.sin(th)])
+    c0, c1, s1 = np.linalg.lstsq(A, r, rcond=None)[0]
+    side = float(np.mod(np.degrees(np.arctan2(s1, c1)), 360.0))
+    amp = float(np.hypot(c1, s1))
+    half = 0.5 * length_m
+    ends = np.abs(z) > 0.5 * half
+    ends_mean = float(r[ends].mean()) if ends.any() else None
+    mid_mean = float(r[~ends].mean()) if (~ends).any() else None
+    # the region: the box around the smooth residual's extreme that keeps >= half of it
+    i0 = int(np.argmax(np.abs(smooth)))
+    sgn = np.sign(smooth[i0]) or 1.0
+    sm_st = np.array([(sgn * smooth[st == i]).mean() for i in range(zs.size)])
+    k0 = int(st[i0])
+    lo = hi = k0
+    while lo > 0 and sm_st[lo - 1] >= 0.5 * sm_st[k0]:
+        lo -= 1
+    while hi < zs.size - 1 and sm_st[hi + 1] >= 0.5 * sm_st[k0]:
+        hi += 1
+    z0 = -half - 1.0 if lo == 0 else 0.5 * (zs[lo - 1] + zs[lo])      # an end station: its dome too
+    z1 = half + 1.0 if hi == zs.size - 1 else 0.5 * (zs[hi] + zs[hi + 1])
+    band = (st >= lo) & (st <= hi)
+    arc = _arc(a[band], sgn * smooth[band], a[i0])
+    peak = float(smooth[i0])
+    side_words = (f"thicker than the run around {side:.0f} deg and thinner around {(side + 180) % 360:.0f} deg "
+                  f"(first harmonic {amp:.3g} {unit})")
+    ax_words = f"strongest at axial {z[i0]:+.3f} m, angle {a[i0]:.0f} deg (smooth residual {peak:+.3g} {unit})"
+    em = ("" if ends_mean is None or mid_mean is None else
+          f"; outer half of the cylinder {ends_mean:+.3g} {unit}, middle {mid_mean:+.3g} {unit}")
+    words = (f"scan - run {c0:+.3g} {unit} on average, {side_words}; {ax_words}{em}; region axial "
+             f"[{max(z0, -half):+.3f}, {min(z1, half):+.3f}] m{' (with its dome)' if lo == 0 or hi == zs.size - 1 else ''}, "
+             + ("all the way round" if arc is None else f"angles {arc[0]:.0f}..{arc[1]:.0f} deg"))
+    return {"words": words, "unit": unit, "mean_residual": float(c0), "thick_side_deg": side,
+            "first_harmonic_amplitude": amp,
+            "stations": [{"axial_m": float(zz), "mean": float(m), "rms": float(s)}
+                         for zz, m, s in zip(zs, st_mean, st_rms)],
+            "sectors_M": sectors, "ends_mean": ends_mean, "middle_mean": mid_mean,
+            "peak": {"axial_m": float(z[i0]), "angle_deg": float(a[i0]), "smooth_residual": peak},
+            "region": {"axial_m": [float(z0), float(z1)], "angle_deg": None if arc is None else [float(x) for x in arc]}}
+
+
+def _arc(a: np.ndarray, s: np.ndarray, a_peak: float):
+    """The contiguous arc (30 deg sectors) around ``a_peak`` whose sector means of s keep >= half of the
+    peak sector's; None when it covers (nearly) all the way round or the sectors are too few."""
+    sec = (a // 30).astype(int) % 12
+    have = np.array([np.any(sec == k) for k in range(12)])
+    if have.sum() < 3:
+        return None
+    m = np.array([s[sec == k].mean() if have[k] else -np.inf for k in range(12)])
+    k0 = int(a_peak // 30) % 12
+    lo = hi = 0
+    while lo < 11 and m[(k0 - lo - 1) % 12] >= 0.5 * m[k0]:
+        lo += 1
+    while hi < 11 - lo and m[(k0 + hi + 1) % 12] >= 0.5 * m[k0]:
+        hi += 1
+    if lo + hi + 1 >= 10:
+        return None
+    return (30.0 * (k0 - lo)) % 360.0, (30.0 * (k0 + hi + 1)) % 360.0 or 360.0
+
+
+# ------------------------------------------------------------------------------ fit
+@dataclass
+class VariantFit:
+    """One candidate variant fitted to the scan: value, delta [deg], CI, misfits, hold-out RMS."""
+
+    param: Param1
+    design: np.ndarray
+    value: float
+    delta_deg: float
+    half95: float
+    ssr: float
+    rms: float
+    at_bound: bool
+    holdout_before: float = float("nan")
+    holdout_after: float = float("nan")
+    fit_before: float = float("nan")
+    fit_after: float = float("nan")
+    confirmed_rms: float | None = None
+    extra: dict = field(default_factory=dict)
+
+
+class Surrogate:
+    """Cubic interpolation in the value of the sampled maps Y (m design values, K offsets, n points)."""
+
+    def __init__(self, design: np.ndarray, Y: np.ndarray):
+        from scipy.interpolate import CubicSpline, PchipInterpolator
+        self.design, self.Y = design, Y
+        self.f = (CubicSpline(design, Y, axis=0, bc_type="natural") if design.size >= 3
+                  else PchipInterpolator(design, Y, axis=0))
+
+    def __call__(self, v):
+        return self.f(v)
+
+    def deriv(self, v):
+        return self.f.derivative()(v)
+
+
+def _best(s: Surrogate, y: np.ndarray, mask: np.ndarray, lo: float, hi: float, n_grid: int = 241):
+    """Minimise sum over ``mask`` of (y - s(v, delta))^2 over v in [lo, hi] x the delta grid
+    (grid, then a parabola in v and in delta); returns (v, k_float, ssr)."""
+    vg = np.linspace(lo, hi, n_grid)
+    pred = s(vg)[:, :, mask]                          # (G, K, n)
+    ssr = ((pred - y[mask]) ** 2).sum(axis=2)           # (G, K)
+    g, k = np.unravel_index(int(np.argmin(ssr)), ssr.shape)
+    v = vg[g]
+    if 0 < g < n_grid - 1:
+        a, b, c = ssr[g - 1, k], ssr[g, k], ssr[g + 1, k]
+        den = a - 2 * b + c
+        if den > 0:
+            v = vg[g] + 0.5 * (a - c) / den * (vg[1] - vg[0])
+    kf = _refine(ssr[g], k)
+    pred = _at(s, v, kf)[mask]
+    return float(v), kf, float(((pred - y[mask]) ** 2).sum()), g in (0, n_grid - 1)
+
+
+def _at(s: Surrogate, v: float, kf: float) -> np.ndarray:
+    """Surrogate prediction (n,) at value v and fractional offset index kf (linear between offsets)."""
+    return _interp_k(s(v), kf)
+
+
+def _refine(ssr: np.ndarray, k: int) -> float:
+    """Fractional index of a minimum: the parabola through the grid minimum and its neighbours."""
+    if 0 < k < ssr.size - 1:
+        a, b, c = ssr[k - 1], ssr[k], ssr[k + 1]
+        den = a - 2 * b + c
+        if den > 0:
+            return k + 0.5 * (a - c) / den
+    return float(k)
+
+
+def _interp_k(Yk: np.ndarray, kf: float) -> np.ndarray:
+    """Maps (K, n) at a fractional offset index (linear between neighbouring offsets)."""
+    k0 = int(np.clip(np.floor(kf), 0, Yk.shape[0] - 1))
+    k1 = min(k0 + 1, Yk.shape[0] - 1)
+    w = kf - k0
+    return (1 - w) * Yk[k0] + w * Yk[k1]
+
+
+def _nominal_fit(Y0: np.ndarray, y: np.ndarray, mask: np.ndarray):
+    """The nominal map (K, n) with only the registration nuisance: (fractional k, ssr, prediction)."""
+    ssr = ((Y0[:, mask] - y[mask]) ** 2).sum(axis=1)
+    kf = _refine(ssr, int(np.argmin(ssr)))
+    pred = _interp_k(Y0, kf)
+    return kf, float(((pred[mask] - y[mask]) ** 2).sum()), pred
+
+
+def fit_variant(param: Param1, design: np.ndarray, Y: np.ndarray, y: np.ndarray, s2: float, deltas: np.ndarray,
+                fit_mask: np.ndarray, hold_mask: np.ndarray, Y0: np.ndarray) -> VariantFit:
+    """Fit ``param`` on all points (value, CI) and on the fit half (hold-out RMS before/after)."""
+    s = Surrogate(design, Y)
+    allm = np.ones(y.size, bool)
+    v, kf, ssr, at_bound = _best(s, y, allm, param.lo, param.hi)
+    step = deltas[1] - deltas[0] if deltas.size > 1 else 1.0
+    jv = np.asarray(s.deriv(v))
+    k0 = int(np.clip(round(kf), 0, deltas.size - 1))
+    Jv = jv[k0]
+    if deltas.size > 1:
+        Yv = s(v)
+        kk = np.clip([k0 - 1, k0 + 1], 0, deltas.size - 1)
+        Jd = (Yv[kk[1]] - Yv[kk[0]]) / ((kk[1] - kk[0]) * step)
+        A = np.column_stack([Jv, Jd])
+    else:
+        A = Jv[:, None]
+    n = y.size
+    var = max(s2, ssr / max(n - A.shape[1] - 1, 1))
+    try:
+        cov = var * np.linalg.inv(A.T @ A)
+        half = float(1.96 * np.sqrt(max(cov[0, 0], 0.0)))
+    except np.linalg.LinAlgError:
+        half = float("inf")
+    delta = float(np.interp(kf, np.arange(deltas.size), deltas))
+    out = VariantFit(param, design, v, delta, half, ssr, float(np.sqrt(ssr / n)), bool(at_bound))
+    # hold-out: fitted on one half of the stations, judged on the other
+    vf, kff, _, _ = _best(s, y, fit_mask, param.lo, param.hi)
+    _, _, before = _nominal_fit(Y0, y, fit_mask)
+    after = _at(s, vf, kff)
+    rms = lambda e, m: float(np.sqrt(np.mean(e[m] ** 2)))  # noqa: E731
+    out.holdout_before = rms(y - before, hold_mask)
+    out.holdout_after = rms(y - after, hold_mask)
+    out.fit_before = rms(y - before, fit_mask)
+    out.fit_after = rms(y - after, fit_mask)
+    return out
+
+
+def holdout_split(pts: Points) -> tuple[np.ndarray, np.ndarray]:
+    """Fit / hold-out masks: alternate axial stations, or alternate 30 deg sectors for one station."""
+    st = _stations(pts.axial_m)
+    if st.max() >= 1:
+        fit = st % 2 == 0
+    else:
+        fit = (np.mod(pts.angle_deg, 360.0) // 30).astype(int) % 2 == 0
+    return fit, ~fit
+
+
+# ------------------------------------------------------------------------------ the diagnosis
+@dataclass
+class ThicknessVerdict:
+    data: dict
+    table: dict
+    improved: Scenario | None
+
+
+def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, mirror: bool = False,
+                       window_deg: float = 10.0, max_resims: int = 8, candidates=None, replicate=None,
+                       figures: bool = True, resim_fn=None, design_thermal: int = 4, design_dem: int = 3,
+                       quiet: bool = True) -> ThicknessVerdict:
+    """Diagnose SCAN (a path) against RUN_DIR; with ``out`` write verdict.json, report.md, improved.toml,
+    figures, and keep re-simulations there (resumable).  ``candidates``: names to consider (default
+    all); ``max_resims``: cap on new co-simulations (0: thermal candidates only); ``replicate``: a run
+    folder of the same scenario with another seed (the simulator's scatter)."""
+    w0 = time.perf_counter()
+    if not np.isfinite(angle_offset_deg):
+        raise UserError(f"--angle-offset = {angle_offset_deg!r} deg: must be finite")
+    if not (np.isfinite(window_deg) and 0.0 <= window_deg <= 45.0):
+        raise UserError(f"--registration-window = {window_deg!r} deg: allowed [0, 45]")
+    if max_resims < 0:
+        raise UserError(f"--max-resims = {max_resims}: must be >= 0")
+    names = list(THICKNESS_CANDIDATES) if candidates is None else list(candidates)
+    for nm in names:
+        if nm not in THICKNESS_CANDIDATES:
+            raise UserError(f"candidate {nm!r}: allowed {', '.join(THICKNESS_CANDIDATES)}")
+    run = load_thickness_run(run_dir)
+    pts, y = read_scan(scan, run)
+    unit = "mm" if run.absolute else "(relative)"
+    if not run.absolute:
+        y = y / y.mean()
+    outp = Path(out) if out is not None else None
+    if outp is not None:
+        outp.mkdir(parents=True, exist_ok=True)
+    fwd = Forward(run, (outp / "resim") if outp is not None else None, resim_fn)
+    sampler = Sampler(run, pts, angle_offset_deg, mirror, window_deg)
+    Y0 = sampler(fwd.faces(run.sc))                    # nominal, every offset (K, n)
+    k_nom, ssr0, pred0 = _nominal_fit(Y0, y, np.ones(y.size, bool))
+    delta0 = float(np.interp(k_nom, np.arange(sampler.deltas.size), sampler.deltas))
+    ang_m = to_mould_angle(pts.angle_deg, angle_offset_deg + (-delta0 if mirror else delta0), mirror)
+    pts_m = Points(pts.axial_m, ang_m, "scan (frame M)")
+    r0 = y - pred0
+    sigma_e = roughness_sigma(pts, r0, run.sim.radius_m)
+    sigma_e = max(sigma_e, 1e-9 * max(1.0, float(np.abs(y).mean())))
+    scatter = None
+    scatter_note = "unknown (no replicate run given)"
+    if replicate is not None:
+        rep = load_thickness_run(replicate)
+        if rep.faces.shape != run.faces.shape:
+            raise UserError(f"--replicate {replicate}: its mesh has {len(rep.faces)} faces, the run's {len(run.faces)}")
+        frep = Forward(rep)
+        D = _interp_k(sampler(frep.faces(rep.sc)), k_nom) - pred0
+        scatter = D
+        scatter_note = f"from the replicate {rep.path}: RMS difference of the two runs {np.sqrt(np.mean(D ** 2)):.3g} {unit}"
+    B = smooth_basis(pts_m)
+    n_eff = max(5.0, 0.5 * y.size)        # neighbouring roughness residuals share points: about n/2 independent
+    mismatch, p, T = detect(r0, B, sigma_e, n_eff, scatter)
+    smooth = B @ (B.T @ r0)
+    located = locate(pts_m, r0, smooth, run.sim.length_m, unit)
+    s2 = sigma_e ** 2 + (0.0 if scatter is None else float(np.mean(scatter ** 2)))
+    located.update(alpha=ALPHA, p_value=p, smooth_mode_statistic=T, modes=int(B.shape[1]),
+                   noise_sigma=sigma_e, simulator_scatter=scatter_note,
+                   registration={"given_offset_deg": float(angle_offset_deg), "mirror": bool(mirror),
+                                 "window_deg": float(window_deg), "fitted_delta_deg": delta0})
+    meas_rel = y / y.mean()
+    try:
+        ba = best_alignment(run.sim, pts, meas_rel)
+    except Exception:  # noqa: BLE001 -- a diagnostic only (a flat scan has no correlation)
+        ba = {}
+    located["registration"].update({k: v for k, v in ba.items()})
+    fit_mask, hold_mask = holdout_split(pts)
+    fits, skipped = [], {}
+    resim_budget = max_resims
+    if mismatch:
+        for nm in names:
+            cand = THICKNESS_CANDIDATES[nm]
+            why = cand.applicable(run)
+            if why is not None:
+                skipped[nm] = why
+                continue
+            for prm in cand.variants(run, located):
+                design = prm.design(design_dem if prm.dem else design_thermal)
+                if prm.dem:
+                    need = sum(1 for v in design if v != prm.nominal)
+                    if need > resim_budget:
+                        skipped[nm] = (f"re-simulation cap reached ({max_resims}; --max-resims): {need} needed"
+                                       if max_resims else "in-model candidates off (--max-resims 0)")
+                        continue
+                    resim_budget -= need
+                    maps = [fwd.faces(run.sc) if v == prm.nominal else
+                            fwd.resim(run.sc.with_values(prm.overrides(v)), f"{prm.label}={v:.6g}") for v in design]
+                    Y = np.array([sampler(m) for m in maps])
+                    fits.append(fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0))
+                    continue
+                Y = np.array([sampler(fwd.faces(run.sc.with_values(prm.overrides(v)))) for v in design])
+                f = fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0)
+                for _ in range(REFINE_ROUNDS):   # a thermal value costs one cycle: add the fitted one, refit
+                    if np.min(np.abs(design - f.value)) < 0.01 * (prm.hi - prm.lo):
+                        break
+                    yv = sampler(fwd.faces(run.sc.with_values(prm.overrides(f.value))))
+                    order = np.argsort(np.append(design, f.value))
+                    design, Y = np.append(design, f.value)[order], np.concatenate([Y, yv[None]])[order]
+                    f = fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0)
+                fits.append(f)
+    # best variant per candidate, ranked by misfit
+    crit = lambda f: f.ssr / s2 + 2.0 * f.param.extra_dof  # noqa: E731  (AIC: data-chosen numbers cost 2 each)
+    best: dict[str, VariantFit] = {}
+    for f in fits:
+        if f.param.effect not in best or crit(f) < crit(best[f.param.effect]):
+            best[f.param.effect] = f
+    ranked = sorted(best.values(), key=crit)
+    findings, groups, hints, unexplained = [], [], [], None
+    improved = None
+    top = None
+    if mismatch:
+        ok = [f for f in ranked if ssr0 / s2 - crit(f) > CHI2_1_95 and f.holdout_after < f.holdout_before]
+        if ok:
+            top = ok[0]
+            if not top.param.dem:   # re-evaluate the fitted value exactly (no surrogate)
+                top.confirmed_rms = float(np.sqrt(np.mean((y - _predict(top, sampler, fwd, run)) ** 2)))
+            findings.append(_finding(top, ssr0, s2, y.size))
+            same = [f.param.effect for f in ok[1:] if crit(f) - crit(top) < CHI2_1_95]
+            if same:
+                groups.append([top.param.effect] + same)
+                hints += [_sep(top.param.effect, o) for o in same]
+            improved = run.sc.with_values(top.param.overrides(top.value))
+            still, p_after, _ = detect(y - _predict(top, sampler, fwd, run), B, sigma_e, n_eff, scatter)
+            located["p_value_after"] = p_after
+            if still:
+                unexplained = (f"partly unexplained: after {top.param.effect} the residual still exceeds the noise "
+                               f"(p = {p_after:.3g})")
+        else:
+            unexplained = f"unexplained, located at {located['words']}"
+    cost = {"resimulations": fwd.resims, "resimulations_reused": fwd.resims_cached,
+            "resimulation_wall_s": fwd.resim_s, "thermal_evaluations": fwd.thermal_evals,
+            "thermal_wall_s": fwd.thermal_s, "wall_s": time.perf_counter() - w0, "max_resimulations": max_resims}
+    rms_nom = float(np.sqrt(ssr0 / y.size))
+    data = {"schema_version": "1.0", "kind": "thickness", "mismatch": bool(mismatch), "located": located,
+            "findings": findings, "indistinguishable": groups, "separating_motion": hints,
+            "unexplained": unexplained, "not_applicable": skipped,
+            "holdout_rms_nominal": findings[0]["holdout_rms_before"] if findings else rms_nom,
+            "holdout_rms_final": findings[0]["holdout_rms_after"] if findings else rms_nom,
+            "candidates_tried": [_summary(f, ssr0, s2) for f in ranked],
+            "recording": {"source": str(scan), "points": int(y.size), "basis": "absolute" if run.absolute else "relative",
+                          "unit": unit, "rms_nominal": rms_nom},
+            "model": {"run": str(run.path), "scenario": run.sc.source}, "cost": cost}
+    table = {"axial_m": pts.axial_m, "angle_deg": pts.angle_deg, "angle_m_deg": ang_m, "measured": y,
+             "nominal": pred0, "residual": r0}
+    if top is not None:
+        table["fitted"] = _predict(top, sampler, fwd, run)
+    v = ThicknessVerdict(data, table, improved)
+    if outp is not None:
+        write_thickness_outputs(v, outp, figures=figures)
+    cost["wall_s"] = time.perf_counter() - w0
+    return v
+
+
+def _predict(f: VariantFit, sampler: Sampler, fwd: Forward, run: ThicknessRun) -> np.ndarray:
+    """The fitted variant's map at the scan points (thermal: re-evaluated exactly; in-model: the
+    surrogate) at its fitted registration offset."""
+    kf = float(np.interp(f.delta_deg, sampler.deltas, np.arange(sampler.deltas.size)))
+    if not f.param.dem:
+        return _interp_k(sampler(fwd.faces(run.sc.with_values(f.param.overrides(f.value)))), kf)
+    maps = [fwd.faces(run.sc) if v == f.param.nominal else
+            fwd.resim(run.sc.with_values(f.param.overrides(v)), f"{f.param.label}={v:.6g}") for v in f.design]
+    return _at(Surrogate(f.design, np.array([sampler(m) for m in maps])), f.value, kf)
+
+
+def _summary(f: VariantFit, ssr0: float, s2: float) -> dict:
+    return {"effect": f.param.effect, "variant": f.param.variant, "parameter": f.param.label, "value": f.value,
+            "ci95": [f.value - f.half95, f.value + f.half95], "misfit_gain_noise_units": (ssr0 - f.ssr) / s2,
+            "rms": f.rms, "holdout_rms_before": f.holdout_before, "holdout_rms_after": f.holdout_after,
+            "at_bound": f.at_bound, "registration_delta_deg": f.delta_deg, "design": [float(x) for x in f.design]}
+
+
+def _finding(f: VariantFit, ssr0: float, s2: float, n: int) -> dict:
+    p = f.param
+    keys = p.overrides(f.value)
+    ident = bool(np.isfinite(f.half95) and not f.at_bound and
+                 f.half95 < 0.15 * max(abs(f.value - p.nominal), abs(p.hi - p.lo) / 2))
+    out = {"effect": p.effect, "parameters": {p.label: float(f.value)},
+           "ci95": {p.label: [float(f.value - f.half95), float(f.value + f.half95)]},
+           "identifiable": {p.label: ident}, "nominal": {p.label: float(p.nominal)},
+           "scenario_keys": keys, "where": dict(p.where), "variant": p.variant,
+           "criterion": float(f.ssr / s2), "criterion_gain": float((ssr0 - f.ssr) / s2),
+           "fit_rms_before": float(np.sqrt(ssr0 / n)), "fit_rms_after": f.rms,
+           "holdout_rms_before": f.holdout_before, "holdout_rms_after": f.holdout_after,
+           "registration_delta_deg": f.delta_deg, "at_bound": f.at_bound, "re_simulated": p.dem}
+    if f.confirmed_rms is not None:
+        out["confirmed_rms"] = f.confirmed_rms
+    return out
+
+
+# ------------------------------------------------------------------------------ show
+def write_thickness_outputs(v: ThicknessVerdict, out: Path, figures: bool = True) -> None:
+    """verdict.json, report.md, improved.toml (when a finding was made), thickness_residual.csv and
+    residual_maps.png."""
+    d = v.data
+    (out / "verdict.json").write_text(json.dumps(d, indent=2, default=float) + "\n")
+    cols = [c for c in ("axial_m", "angle_deg", "angle_m_deg", "measured", "nominal", "fitted", "residual")
+            if c in v.table]
+    np.savetxt(out / "thickness_residual.csv", np.column_stack([v.table[c] for c in cols]), delimiter=",",
+               header=",".join(cols), comments="", fmt="%.9g")
+    if v.improved is not None:
+        (out / "improved.toml").write_text(v.improved.to_toml())
+    (out / "report.md").write_text(report_text(d))
+    if figures:
+        import matplotlib
+        matplotlib.use("Agg")
+        import matplotlib.pyplot as plt
+
+        from robomould.master.analysis import plots
+        pm = Points(v.table["axial_m"], v.table["angle_m_deg"], "M")
+        panels = [("scan - run", v.table["residual"])]
+        if "fitted" in v.table:
+            panels.append((f"scan - fitted ({d['findings'][0]['effect']})", v.table["measured"] - v.table["fitted"]))
+        lim = float(np.max(np.abs(v.table["residual"]))) or 1.0
+        fig, axs = plt.subplots(1, len(panels), figsize=(6.5 * len(panels), 3.8), constrained_layout=True,
+                                squeeze=False)
+        for ax, (title, val) in zip(axs[0], panels):
+            plots.heatmap(ax, pm, val, -lim, lim, cmap="RdBu_r", title=title,
+                          label=f"difference [{d['recording']['unit'].strip('()')}]")
+        plots.save(fig, out / "residual_maps.png")
+
+
+def report_text(d: dict) -> str:
+    loc, cost = d["located"], d["cost"]
+    lines = ["# robomould diagnose thickness", "",
+             f"scan {d['recording']['source']} ({d['recording']['points']} points, basis {d['recording']['basis']}) "
+             f"against run {d['model']['run']}", "",
+             f"- noise sigma (scan roughness) {loc['noise_sigma']:.3g} {loc['unit']}; simulator scatter "
+             f"{loc['simulator_scatter']}",
+             f"- registration: given offset {loc['registration']['given_offset_deg']:g} deg, fitted nuisance "
+             f"{loc['registration']['fitted_delta_deg']:+.1f} deg (window +-{loc['registration']['window_deg']:g}); "
+             f"diagnostic best alignment (not applied) {loc['registration'].get('best_offset_deg')}",
+             f"- detection: smooth-mode statistic {loc['smooth_mode_statistic']:.1f} over {loc['modes']} modes, "
+             f"p = {loc['p_value']:.3g} -> {'MISMATCH' if d['mismatch'] else 'no mismatch beyond the noise'}",
+             f"- where: {loc['words']}", ""]
+    for f in d["findings"]:
+        (k, val), = f["parameters"].items()
+        ci = f["ci95"][k]
+        lines += [f"## finding: {f['effect']} {f['variant']}".rstrip(), "",
+                  f"{k} = {val:.4g} (95 % CI {ci[0]:.4g} .. {ci[1]:.4g}; nominal {f['nominal'][k]:.4g}); "
+                  f"keys {f['scenario_keys']}",
+                  f"RMS {f['fit_rms_before']:.4g} -> {f['fit_rms_after']:.4g}; hold-out {f['holdout_rms_before']:.4g} -> "
+                  f"{f['holdout_rms_after']:.4g}" + (f"; re-evaluated exactly {f['confirmed_rms']:.4g}"
+                                                     if "confirmed_rms" in f else ""), ""]
+    for g, h in zip(d["indistinguishable"], d["separating_motion"]):
+        lines.append(f"- indistinguishable on this scan: {' / '.join(g)}; separate them with {h}")
+    if d["unexplained"]:
+        lines.append(f"- {d['unexplained']}")
+    lines += ["", "| candidate | parameter | value | 95 % CI | gain [noise units] | hold-out before -> after |",
+              "|---|---|---|---|---|---|"]
+    for c in d["candidates_tried"]:
+        lines.append(f"| {c['effect']} {c['variant']} | {c['parameter']} | {c['value']:.4g} | {c['ci95'][0]:.4g} .. "
+                     f"{c['ci95'][1]:.4g} | {c['misfit_gain_noise_units']:.1f} | {c['holdout_rms_before']:.4g} -> "
+                     f"{c['holdout_rms_after']:.4g} |")
+    for nm, why in d["not_applicable"].items():
+        lines.append(f"- {nm}: not tried ({why})")
+    lines += ["", f"cost: {cost['resimulations']} re-simulations ({cost['resimulation_wall_s']:.1f} s, "
+                  f"{cost['resimulations_reused']} reused), {cost['thermal_evaluations']} thermal cycles "
+                  f"({cost['thermal_wall_s']:.1f} s), total {cost['wall_s']:.1f} s", ""]
+    return "\n".join(lines)
