@@ -1,0 +1,250 @@
+"""robomould diagnose thickness: concealed effects in scans of a tiny run are named and fitted.
+
+One tiny co-simulation (10 spheres of 30 mm, a 0.3 m liner of 16 segments, one full turn of the mould
+in 2.4 s, three axial heater zones under power control) is the nominal run.  Scans are made from its
+contact fractions by the project's thermal model (scenario/thermal.run_cycle, master/job/thermal's
+kernel map: not the diagnosis's own sampler) with a concealed change, at scattered points off the
+run's grid, with scan noise (proportional and additive) and a registration error of the mark (a few
+degrees); the diagnosis must name the change and bracket its value.
+"""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+
+from robomould.scenario.schema import Scenario
+
+TINY = {"powder.particle_radius_m": 0.03, "powder.mass_kg": 1.0, "powder.restitution": 0.3,
+        "powder.rolling_model": "epsd2", "powder.rolling_friction": 0.1, "cosim.settle_time_s": 0.1,
+        "mould.liner_length_m": 0.3, "mould.mesh_segments": 16, "powder.time_step_s": 2.5e-4,
+        "motion.roll_speed_rpm": 25.0, "motion.rotations_per_half_rock": 1.0, "cosim.end_time_s": 2.4,
+        "motion.rocking_angle_deg": 10.0, "motion.blend_time_s": 0.3, "cosim.output_interval_s": 0.02,
+        "thermal.time_step_s": 60.0, "thermal.zone_control": "power",
+        "thermal.zone1_power_W": [400.0], "thermal.zone1_axial_m": [-1.0, -0.05],
+        "thermal.zone2_power_W": [400.0], "thermal.zone2_axial_m": [-0.0499, 0.0499],
+        "thermal.zone3_power_W": [400.0], "thermal.zone3_axial_m": [0.05, 1.0]}
+
+
+@pytest.fixture(scope="module")
+def nominal(tmp_path_factory):
+    from robomould.master.job.run import run_scenario
+    base = tmp_path_factory.mktemp("thickness_nominal")
+    run_scenario(Scenario.load(overrides=TINY), base / "run", progress=False, fmu_dir=base / "fmus")
+    return base / "run"
+
+
+def make_scan(run_dir, path, overrides=None, seed=0, offset_deg=3.0, rel_noise=0.04, abs_noise_mm=0.05,
+              n=180, min_mm=0.5):
+    """A scan of the part the scenario + ``overrides`` makes on the run's contact map: scattered points,
+    measured from a mark ``offset_deg`` off (the part's angle a lies at a + offset in M)."""
+    import h5py
+
+    from robomould.master.job.thermal import thickness_mm
+    from robomould.scenario.thermal import ScaledContact, build_shell, run_cycle
+    from robomould.scenario.thickness import Points
+    sc = Scenario.load(run_dir / "scenario.toml")
+    sc = sc.with_values(overrides) if overrides else sc
+    with h5py.File(run_dir / "results.h5", "r") as f:
+        v, fa, phi = f["wall_contact/vertices"][()], f["wall_contact/faces"][()], f["thermal/contact_fraction"][()]
+    cycle = run_cycle(sc, build_shell(sc, v, fa), ScaledContact(phi, sc.thermal.pool_contact_exponent))
+    rng = np.random.default_rng(seed)
+    half = 0.5 * sc.mould.liner_length_m
+    z = rng.uniform(-0.95 * half, 0.95 * half, 3 * n)
+    a = rng.uniform(0.0, 360.0, 3 * n)
+    mm = thickness_mm(cycle, (v, fa), Points(z, a + offset_deg), sc.mould.liner_radius_m)
+    keep = np.flatnonzero(mm > min_mm)[:n]     # the scanned part of the wall: where there is a layer
+    z, a, mm = z[keep], a[keep], mm[keep]
+    mm = mm * (1 + rel_noise * rng.standard_normal(mm.size)) + abs_noise_mm * rng.standard_normal(mm.size)
+    path.write_text("axial_m,angle_deg,thickness_mm\n" + "".join(f"{p:.5f},{q:.3f},{x:.5f}\n"
+                                                                  for p, q, x in zip(z, a, np.abs(mm))))
+    return path
+
+
+def _named(d, effect):
+    """Named right: the top finding, or (by the issue's rule) in an indistinguishable group with it."""
+    if not d["findings"]:
+        return False
+    return d["findings"][0]["effect"] == effect or any(effect in g for g in d["indistinguishable"])
+
+
+def _check_value(d, effect, label, truth):
+    f = next(x for x in d["candidates_tried"] if x["effect"] == effect)
+    assert f["parameter"] == label
+    lo, hi = f["ci95"]
+    assert lo <= truth <= hi, (f["value"], f["ci95"], truth)
+    assert f["holdout_rms_after"] < f["holdout_rms_before"]
+    return f
+
+
+def test_hotter_zone_is_named_with_its_power_and_written_to_improved_toml(nominal, tmp_path, capsys):
+    from robomould.master.cli.main import main
+    from robomould.master.detective.show import validate
+    scan = make_scan(nominal, tmp_path / "scan.csv", {"thermal.zone2_power_W": [520.0]}, seed=1)
+    rc = main(["diagnose", "thickness", str(scan), "--run", str(nominal), "--out", str(tmp_path / "d"),
+               "--max-resims", "0", "--no-figures"])
+    out = capsys.readouterr().out
+    assert rc == 0 and "mismatch" in out and "cost:" in out and "thermal cycles" in out
+    d = json.loads((tmp_path / "d" / "verdict.json").read_text())
+    validate(d)
+    assert d["kind"] == "thickness" and d["mismatch"]
+    assert d["findings"][0]["effect"] == "heater_zone" and d["findings"][0]["where"]["zone"] == "thermal.zone2"
+    _check_value(d, "heater_zone", "zone2.power_factor", 1.3)
+    # the registration nuisance found the mark's 3 deg
+    assert abs(d["located"]["registration"]["fitted_delta_deg"] - 3.0) < 1.5
+    improved = Scenario.load(tmp_path / "d" / "improved.toml")
+    fac = d["findings"][0]["parameters"]["zone2.power_factor"]
+    assert improved.thermal.zone2_power_W == pytest.approx([400.0 * fac])
+    assert improved.thermal.zone1_power_W == [400.0]
+
+
+def test_cooler_zone_and_wrong_tack_temperature_are_named(nominal, tmp_path):
+    from robomould.master.detective.thickness import diagnose_thickness
+    cases = [({"thermal.zone1_power_W": [300.0]}, "heater_zone", "zone1.power_factor", 0.75),
+             ({"thermal.tack_degC": 95.0}, "tack_temperature", "thermal.tack_degC", 95.0)]
+    for k, (over, effect, label, truth) in enumerate(cases):
+        scan = make_scan(nominal, tmp_path / f"scan{k}.csv", over, seed=10 + k, offset_deg=-4.0)
+        d = diagnose_thickness(scan, nominal, max_resims=0, figures=False).data
+        assert d["mismatch"] and _named(d, effect), (effect, d["findings"], d["indistinguishable"])
+        _check_value(d, effect, label, truth)
+
+
+def test_thinner_wall_over_a_band_is_named(nominal, tmp_path):
+    from robomould.master.detective.thickness import diagnose_thickness
+    over = {"thermal.wall_region_axial_m": [0.05, 1.0], "thermal.wall_region_thickness_m": 0.002}
+    scan = make_scan(nominal, tmp_path / "scan.csv", over, seed=21, offset_deg=2.0)
+    v = diagnose_thickness(scan, nominal, out=tmp_path / "d", max_resims=0, figures=False,
+                           candidates=["mould_wall", "tack_temperature"])
+    d = v.data
+    assert d["mismatch"] and _named(d, "mould_wall")
+    f = _check_value(d, "mould_wall", "thermal.wall_region_thickness_m", 0.002)
+    assert f["variant"] == "region zone3"      # the panel of zone 3: [0.05, 1] m
+    improved = Scenario.load(tmp_path / "d" / "improved.toml")
+    assert improved.thermal.wall_region_axial_m == [0.05, 1.0]
+    assert improved.thermal.wall_region_thickness_m == pytest.approx(f["value"])
+
+
+def test_null_scans_give_no_finding(nominal, tmp_path):
+    """The nominal physics, other noise and another mark offset: no mismatch in >= 9 of 10."""
+    from robomould.master.detective.thickness import diagnose_thickness
+    flagged = []
+    for seed in range(10):
+        scan = make_scan(nominal, tmp_path / f"null{seed}.csv", None, seed=100 + seed,
+                         offset_deg=float(np.random.default_rng(seed).uniform(-6, 6)))
+        d = diagnose_thickness(scan, nominal, max_resims=0, figures=False, candidates=[]).data
+        flagged.append(d["mismatch"])
+        if not d["mismatch"]:
+            assert d["findings"] == [] and d["unexplained"] is None
+    assert sum(flagged) <= 1, flagged
+
+
+def test_bad_input_is_one_line_errors(nominal, tmp_path, capsys):
+    import shutil
+
+    from robomould.master.cli.main import main
+    good = make_scan(nominal, tmp_path / "good.csv", None, seed=3)
+    lines = good.read_text().splitlines()
+    bad = {"outside": "axial_m,angle_deg,thickness_mm\n0.9,10,2.0\n" + "\n".join(lines[2:]) + "\n",
+           "missing": "axial_m,angle_deg\n" + "".join(f"{ln.rsplit(',', 1)[0]}\n" for ln in lines[1:]),
+           "nan": "\n".join(lines[:3]) + "\n0.01,12.5,nan\n" + "\n".join(lines[3:]) + "\n"}
+    expect = {"outside": "outside the mould's cylindrical part", "missing": "lacks column(s) thickness_mm",
+              "nan": "thickness_mm"}
+    for name, text in bad.items():
+        p = tmp_path / f"{name}.csv"
+        p.write_text(text)
+        rc = main(["diagnose", "thickness", str(p), "--run", str(nominal), "--out", str(tmp_path / name)])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and len(err.splitlines()) == 1 and expect[name] in err, (name, err)
+    # a run folder without thickness tables
+    empty = tmp_path / "run_without_tables"
+    empty.mkdir()
+    shutil.copy(nominal / "scenario.toml", empty / "scenario.toml")
+    rc = main(["diagnose", "thickness", str(good), "--run", str(empty), "--out", str(tmp_path / "e")])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "has no thickness.csv" in err
+    rc = main(["diagnose", "thickness", str(good), "--out", str(tmp_path / "f")])
+    assert rc == 2 and "needs --run" in capsys.readouterr().err
+    rc = main(["diagnose", "thickness", str(good), "--run", str(nominal), "--out", str(tmp_path / "g"),
+               "--candidates", "heater_zone,cohesion"])
+    assert rc == 2 and "candidate 'cohesion'" in capsys.readouterr().err
+
+
+def _fake_resim(scale_per_deg):
+    """An in-model 're-simulation' whose wall shifts thickness from one end to the other as the rocking
+    angle grows (a known family of maps: the fitting and the resumable cache, not the DEM, are tested)."""
+    import h5py
+
+    def fn(sc, out, nominal_dir):
+        import shutil
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "scenario.toml").write_text(sc.to_toml())
+        shutil.copy(nominal_dir / "results.h5", out / "results.h5")
+        with h5py.File(out / "results.h5", "r+") as f:
+            th = f["thermal/thickness"][()]
+            zc = f["wall_contact/vertices"][()][f["wall_contact/faces"][()]].mean(axis=1)[:, 2]
+            d = sc.motion.rocking_angle_deg - 10.0
+            f["thermal/thickness"][...] = th * (1.0 + scale_per_deg * d * zc / 0.15)
+        fn.calls += 1
+    fn.calls = 0
+    return fn
+
+
+def test_in_model_candidate_fitted_on_precomputed_maps_and_resumed(nominal, tmp_path):
+    """rocking_angle through the re-simulation path (a 3-value design, 2 new runs, cached): the
+    concealed +1.5 deg is named and bracketed; a second diagnosis in the same folder re-simulates
+    nothing."""
+    import h5py
+
+    from robomould.master.detective.thickness import diagnose_thickness
+    from robomould.master.detective.thickness_candidates import Forward
+    fake = _fake_resim(0.03)
+    resim = lambda sc, out: fake(sc, out, nominal)  # noqa: E731
+    # the scan: the fake family at 11.5 deg, sampled by the project's kernel map
+    truth = tmp_path / "truth"
+    fake(Scenario.load(nominal / "scenario.toml").with_values({"motion.rocking_angle_deg": 11.5}), truth, nominal)
+    with h5py.File(truth / "results.h5", "r") as f:
+        th = f["thermal/thickness"][()]
+    fake.calls = 0
+    from robomould.master.job.thermal import face_map_at
+    from robomould.scenario.thickness import Points
+    rng = np.random.default_rng(5)
+    z, a = rng.uniform(-0.14, 0.14, 400), rng.uniform(0, 360, 400)
+    with h5py.File(nominal / "results.h5", "r") as f:
+        mesh = (f["wall_contact/vertices"][()], f["wall_contact/faces"][()])
+    mm = 1e3 * face_map_at(mesh, Points(z, a), 0.16)(th)
+    keep = np.flatnonzero(mm > 0.5)[:180]
+    mm = mm[keep] * (1 + 0.03 * rng.standard_normal(keep.size))
+    scan = tmp_path / "scan.csv"
+    scan.write_text("axial_m,angle_deg,thickness_mm\n" + "".join(f"{p:.5f},{q:.3f},{x:.5f}\n"
+                                                                  for p, q, x in zip(z[keep], a[keep], mm)))
+    kw = dict(out=tmp_path / "d", figures=False, candidates=["rocking_angle", "tack_temperature"], resim_fn=resim)
+    d = diagnose_thickness(scan, nominal, **kw).data
+    assert fake.calls == 2 and d["cost"]["resimulations"] == 2
+    assert d["findings"][0]["effect"] == "rocking_angle" and d["findings"][0]["re_simulated"]
+    _check_value(d, "rocking_angle", "motion.rocking_angle_deg", 11.5)
+    d2 = diagnose_thickness(scan, nominal, **kw).data
+    assert fake.calls == 2 and d2["cost"]["resimulations"] == 0 and d2["cost"]["resimulations_reused"] >= 2
+    assert d2["findings"][0]["parameters"] == d["findings"][0]["parameters"]
+    # the cap: one re-simulation allowed is too few for a 3-value design; the candidate is skipped, said so
+    d3 = diagnose_thickness(scan, nominal, out=tmp_path / "d3", figures=False, candidates=["rocking_angle"],
+                            resim_fn=resim, max_resims=1).data
+    assert "re-simulation cap" in d3["not_applicable"]["rocking_angle"]
+    assert Forward  # the forward model's module is part of the public surface
+
+
+@pytest.mark.slow
+def test_rocking_angle_concealed_in_a_real_resimulation(nominal, tmp_path):
+    """The in-model path with the DEM: a part made at 11.5 deg rocking (the run: 10 deg), diagnosed with
+    rocking_angle's 3-value design (8, 10, 12 deg; two co-simulations)."""
+    from robomould.master.detective.thickness import diagnose_thickness
+    from robomould.master.job.run import run_scenario
+    truth = tmp_path / "truth"
+    run_scenario(Scenario.load(nominal / "scenario.toml").with_values({"motion.rocking_angle_deg": 11.5}), truth,
+                 progress=False, fmu_dir=nominal.parent / "fmus")
+    scan = make_scan(truth, tmp_path / "scan.csv", None, seed=7, offset_deg=0.0)
+    d = diagnose_thickness(scan, nominal, out=tmp_path / "d", figures=False,
+                           candidates=["rocking_angle", "tack_temperature"]).data
+    print(json.dumps(d["candidates_tried"], indent=1), d["cost"])
+    assert d["cost"]["resimulations"] == 2
+    assert d["mismatch"] and _named(d, "rocking_angle")
