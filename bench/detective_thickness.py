@@ -1,0 +1,125 @@
+"""The thickness detective's scorecard: concealed thermal effects at random values, and nulls.
+
+Cases on a small scenario (tests/thickness_gen.TINY: one tiny co-simulation is the nominal run): a
+heater zone (random zone, power factor 0.7..0.85 or 1.15..1.4), the tack temperature (nominal +-8..25
+degC) or a zone panel's wall thickness (0.5..0.75 or 1.3..1.6 x nominal), each in a scan of scattered
+points with proportional and additive noise and a mark misplaced by up to 6 deg (tests/thickness_gen.
+make_scan: the project's thermal model, not the diagnosis's sampler); nulls: the nominal physics with
+other noise and offsets.  Scores: top-1 (the first finding is the truth, or an indistinguishable set
+holding it), value within 15 % of the change from nominal, the truth inside the 95 % CI, hold-out RMS
+down, null false alarms (a mismatch flagged at all), cost.
+
+``thickness_scorecard(cases, nulls, seed, work)`` returns the numbers (bench/detective.py may call it);
+``python bench/detective_thickness.py [--cases N] [--nulls N]`` prints them, the last line
+``detective_thickness_top1: X fpr: Y``.
+"""
+from __future__ import annotations
+
+import argparse
+import sys
+import tempfile
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+import thickness_gen as G  # noqa: E402
+
+from robomould.master.detective.thickness import diagnose_thickness  # noqa: E402
+from robomould.scenario.schema import Scenario  # noqa: E402
+
+
+def _case(rng, sc: Scenario, kind: str):
+    """(overrides, effect, parameter label, true value, nominal value)."""
+    if kind == "heater_zone":
+        k = int(rng.integers(1, 4))
+        f = float(rng.choice([rng.uniform(0.7, 0.85), rng.uniform(1.15, 1.4)]))
+        key = f"thermal.zone{k}_power_W"
+        return {key: [f * x for x in sc[key]]}, kind, f"zone{k}.power_factor", f, 1.0
+    if kind == "tack_temperature":
+        t0 = sc.thermal.tack_degC
+        d = float(rng.uniform(8, 25)) * float(rng.choice([-1, 1]))
+        t = min(t0 + d, sc.thermal.melt_degC - 1.0)
+        return {"thermal.tack_degC": t}, kind, "thermal.tack_degC", t, t0
+    k = int(rng.integers(1, 4))
+    e0 = sc.thermal.wall_thickness_m
+    e = e0 * float(rng.choice([rng.uniform(0.5, 0.75), rng.uniform(1.3, 1.6)]))
+    return ({"thermal.wall_region_axial_m": list(sc[f"thermal.zone{k}_axial_m"]),
+             "thermal.wall_region_thickness_m": e}, "mould_wall", "thermal.wall_region_thickness_m", e, e0)
+
+
+def thickness_scorecard(cases: int = 9, nulls: int = 10, seed: int = 0, work: str | Path | None = None,
+                        run_dir: str | Path | None = None, verbose: bool = True) -> dict:
+    """Diagnose ``cases`` concealed thermal effects (the three kinds in turn) and ``nulls`` null scans
+    against the tiny nominal run (made in ``work`` unless ``run_dir`` is given); returns the scores."""
+    from robomould.master.job.run import run_scenario
+    warnings.simplefilter("ignore")
+    work = Path(work or tempfile.mkdtemp(prefix="thickness_bench_"))
+    t0 = time.perf_counter()
+    if run_dir is None:
+        run_dir = work / "run"
+        run_scenario(Scenario.load(overrides=G.TINY), run_dir, progress=False, fmu_dir=work / "fmus")
+    run_dir = Path(run_dir)
+    t_run = time.perf_counter() - t0
+    sc = Scenario.load(run_dir / "scenario.toml")
+    rng = np.random.default_rng(seed)
+    kinds = ["heater_zone", "tack_temperature", "mould_wall"]
+    top1 = within = inside = down = 0
+    walls = []
+    for i in range(cases):
+        over, effect, label, truth, nom = _case(rng, sc, kinds[i % 3])
+        scan = G.make_scan(run_dir, work / f"case{i}.csv", over, seed=1000 + i,
+                           offset_deg=float(rng.uniform(-6, 6)))
+        w = time.perf_counter()
+        d = diagnose_thickness(scan, run_dir, max_resims=0, figures=False).data
+        walls.append(time.perf_counter() - w)
+        ok = bool(d["findings"]) and (d["findings"][0]["effect"] == effect
+                                      or any(effect in g for g in d["indistinguishable"]))
+        c = next((x for x in d["candidates_tried"] if x["effect"] == effect), None)
+        good = c is not None and c["parameter"] == label
+        w15 = good and abs(c["value"] - truth) <= 0.15 * abs(truth - nom)
+        ci = good and c["ci95"][0] <= truth <= c["ci95"][1]
+        dn = good and c["holdout_rms_after"] < c["holdout_rms_before"]
+        top1 += ok
+        within += w15
+        inside += ci
+        down += dn
+        if verbose:
+            print(f"case {i}: {effect} {label} = {truth:.4g} -> top {d['findings'][0]['effect'] if d['findings'] else None}"
+                  f", fitted {c['value'] if good else float('nan'):.4g} CI "
+                  f"{[round(x, 4) for x in c['ci95']] if good else None}, hold-out "
+                  f"{c['holdout_rms_before'] if good else float('nan'):.3g} -> "
+                  f"{c['holdout_rms_after'] if good else float('nan'):.3g} mm [{walls[-1]:.1f} s]", flush=True)
+    alarms = 0
+    for j in range(nulls):
+        scan = G.make_scan(run_dir, work / f"null{j}.csv", None, seed=5000 + j, offset_deg=float(rng.uniform(-6, 6)))
+        w = time.perf_counter()
+        d = diagnose_thickness(scan, run_dir, max_resims=0, figures=False).data
+        walls.append(time.perf_counter() - w)
+        alarms += bool(d["mismatch"])   # any alarm counts, a finding or not
+    res = {"cases": cases, "nulls": nulls, "top1": top1 / max(cases, 1), "within_15pct": within / max(cases, 1),
+           "ci_covers": inside / max(cases, 1), "holdout_down": down / max(cases, 1),
+           "null_false_alarms": alarms, "fpr": alarms / max(nulls, 1), "nominal_run_s": t_run,
+           "diagnosis_s_mean": float(np.mean(walls)) if walls else 0.0, "total_s": time.perf_counter() - t0}
+    if verbose:
+        print(f"top-1 {top1}/{cases}, value within 15 % of the change {within}/{cases}, CI covers {inside}/{cases}, "
+              f"hold-out RMS down {down}/{cases}; nulls with a finding {alarms}/{nulls}; nominal run "
+              f"{t_run:.1f} s, a diagnosis {res['diagnosis_s_mean']:.1f} s on average, total {res['total_s']:.0f} s")
+    return res
+
+
+def main(argv=None):
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--cases", type=int, default=9)
+    ap.add_argument("--nulls", type=int, default=10)
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--run", default=None, help="an existing nominal run of tests/thickness_gen.TINY")
+    a = ap.parse_args(argv)
+    r = thickness_scorecard(a.cases, a.nulls, a.seed, run_dir=a.run)
+    print(f"detective_thickness_top1: {r['top1']:.3f} fpr: {r['fpr']:.3f}")
+
+
+if __name__ == "__main__":
+    main()
