@@ -6,7 +6,8 @@ degC) or a zone panel's wall thickness (0.5..0.75 or 1.3..1.6 x nominal), each i
 points with proportional and additive noise and a mark misplaced by up to 6 deg (tests/thickness_gen.
 make_scan: the project's thermal model, not the diagnosis's sampler); nulls: the nominal physics with
 other noise and offsets.  Scores: top-1 (the first finding is the truth, or an indistinguishable set
-holding it), value within 15 % of the change from nominal, the truth inside the 95 % CI, hold-out RMS
+holding it), identifiable values (CI half-width < 15 % of the change from nominal) within 15 % of
+the change, the truth inside the 95 % CI, hold-out RMS
 down, null false alarms (a mismatch flagged at all), cost.
 
 ``thickness_scorecard(cases, nulls, seed, work)`` returns the numbers (bench/detective.py may call it);
@@ -66,7 +67,7 @@ def thickness_scorecard(cases: int = 9, nulls: int = 10, seed: int = 0, work: st
     sc = Scenario.load(run_dir / "scenario.toml")
     rng = np.random.default_rng(seed)
     kinds = ["heater_zone", "tack_temperature", "mould_wall"]
-    top1 = within = inside = down = 0
+    top1 = within = inside = down = n_ident = 0
     walls = []
     for i in range(cases):
         over, effect, label, truth, nom = _case(rng, sc, kinds[i % 3])
@@ -79,7 +80,10 @@ def thickness_scorecard(cases: int = 9, nulls: int = 10, seed: int = 0, work: st
                                       or any(effect in g for g in d["indistinguishable"]))
         c = next((x for x in d["candidates_tried"] if x["effect"] == effect), None)
         good = c is not None and c["parameter"] == label
-        w15 = good and abs(c["value"] - truth) <= 0.15 * abs(truth - nom)
+        change = abs(truth - nom)
+        ident = good and 0.5 * (c["ci95"][1] - c["ci95"][0]) < 0.15 * change   # the identifiable
+        w15 = ident and abs(c["value"] - truth) <= 0.15 * change
+        n_ident += ident
         ci = good and c["ci95"][0] <= truth <= c["ci95"][1]
         dn = good and c["holdout_rms_after"] < c["holdout_rms_before"]
         top1 += ok
@@ -99,12 +103,13 @@ def thickness_scorecard(cases: int = 9, nulls: int = 10, seed: int = 0, work: st
         d = diagnose_thickness(scan, run_dir, max_resims=0, figures=False).data
         walls.append(time.perf_counter() - w)
         alarms += bool(d["mismatch"])   # any alarm counts, a finding or not
-    res = {"cases": cases, "nulls": nulls, "top1": top1 / max(cases, 1), "within_15pct": within / max(cases, 1),
+    res = {"cases": cases, "nulls": nulls, "top1": top1 / max(cases, 1), "identifiable": n_ident, "within_15pct_of_identifiable": within / max(n_ident, 1),
            "ci_covers": inside / max(cases, 1), "holdout_down": down / max(cases, 1),
            "null_false_alarms": alarms, "fpr": alarms / max(nulls, 1), "nominal_run_s": t_run,
            "diagnosis_s_mean": float(np.mean(walls)) if walls else 0.0, "total_s": time.perf_counter() - t0}
     if verbose:
-        print(f"top-1 {top1}/{cases}, value within 15 % of the change {within}/{cases}, CI covers {inside}/{cases}, "
+        print(f"top-1 {top1}/{cases}, identifiable (CI half-width < 15 % of the change) {n_ident}, of them within "
+              f"15 % {within}/{n_ident}, CI covers {inside}/{cases}, "
               f"hold-out RMS down {down}/{cases}; nulls with a finding {alarms}/{nulls}; nominal run "
               f"{t_run:.1f} s, a diagnosis {res['diagnosis_s_mean']:.1f} s on average, total {res['total_s']:.0f} s")
     return res
