@@ -189,11 +189,11 @@ def test_in_model_candidate_fitted_on_precomputed_maps_and_resumed(nominal, tmp_
                                                                   for p, q, x in zip(z[keep], a[keep], mm)))
     kw = dict(out=tmp_path / "d", figures=False, candidates=["rocking_angle", "tack_temperature"], resim_fn=resim)
     d = diagnose_thickness(scan, nominal, **kw).data
-    assert fake.calls == 2 and d["cost"]["resimulations"] == 2
+    assert fake.calls == 2 and d["cost"]["resimulations"] == 2 and d["cost"]["resimulations_reused"] == 0
     assert d["findings"][0]["effect"] == "rocking_angle" and d["findings"][0]["re_simulated"]
     _check_value(d, "rocking_angle", "motion.rocking_angle_deg", 11.5)
     d2 = diagnose_thickness(scan, nominal, **kw).data
-    assert fake.calls == 2 and d2["cost"]["resimulations"] == 0 and d2["cost"]["resimulations_reused"] >= 2
+    assert fake.calls == 2 and d2["cost"]["resimulations"] == 0 and d2["cost"]["resimulations_reused"] == 2
     assert d2["findings"][0]["parameters"] == d["findings"][0]["parameters"]
     # the cap: one re-simulation allowed is too few for a 3-value design; the candidate is skipped, said so
     d3 = diagnose_thickness(scan, nominal, out=tmp_path / "d3", figures=False, candidates=["rocking_angle"],

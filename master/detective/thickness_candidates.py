@@ -68,9 +68,9 @@ class Forward:
         self.thermal_evals = 0
         self.thermal_s = 0.0
         self.resims = 0
-        self.resims_cached = 0
+        self.resims_cached = 0   # finished re-simulations found in the folder (a resumed diagnosis)
         self.resim_s = 0.0
-        self._memo: dict[str, np.ndarray] = {}
+        self._memo: dict = {}
 
     def faces(self, sc: Scenario) -> np.ndarray:
         key = sc.digest()
@@ -96,6 +96,8 @@ class Forward:
         if self.cache_dir is None:
             raise UserError("in-model candidates re-simulate: give the diagnosis an output folder")
         d = self.cache_dir / tag
+        if ("resim", tag) in self._memo:      # asked again within this diagnosis
+            return self._memo[("resim", tag)]
         done = d / "resim_done.json"
         if not (done.is_file() and (d / "scenario.toml").is_file()
                 and (d / "scenario.toml").read_text() == sc.to_toml()):
@@ -120,6 +122,7 @@ class Forward:
                 out = f["wall_contact/face_impulse"][()] / f["wall_contact/face_area"][()]
         if out.shape != self.run.area.shape:
             raise UserError(f"{d}: the re-simulation's mesh has {out.size} faces, the run's {self.run.area.size}")
+        self._memo[("resim", tag)] = out
         return out
 
 
