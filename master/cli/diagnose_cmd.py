@@ -20,7 +20,7 @@ KINDS = ("robot", "thickness")
 
 def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("kind", metavar="KIND", help=f"what was recorded: {', '.join(KINDS)}")
-    p.add_argument("recording", metavar="RECORDING.csv", help="the recording")
+    p.add_argument("recording", metavar="RECORDING.csv", help="the recording (robot) or the scan (thickness)")
     p.add_argument("--scenario", default=None, help="scenario TOML of the nominal model (default: built-in defaults)")
     p.add_argument("--run", default=None, metavar="RUN_DIR",
                    help="a run whose powder wrench acts on the mould (aligned to the recording by its motion; "
@@ -35,9 +35,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="thickness: angle about z_M of the scan's mark (as robomould compare)")
     g.add_argument("--mirror", action="store_true", help="thickness: the scan's angles run the other way round")
     g.add_argument("--registration-window", type=float, default=10.0, metavar="DEG",
-                   help="thickness: the mark's uncertainty, fitted as a nuisance within +-DEG (default 10)")
+                   help="thickness: the mark's uncertainty, fitted as a nuisance within +-DEG")
     g.add_argument("--max-resims", type=int, default=8, metavar="N",
-                   help="thickness: cap on re-simulations of the in-model candidates (default 8; 0 = thermal only)")
+                   help="thickness: cap on re-simulations of the in-model candidates (0 = thermal candidates only)")
     g.add_argument("--candidates", default=None, metavar="A,B",
                    help="thickness: only these candidates (comma-separated)")
     g.add_argument("--replicate", default=None, metavar="RUN_DIR",
@@ -49,7 +49,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
 def run(args) -> int:
     from robomould.master.detective import diagnose
     if args.kind not in KINDS:
-        raise UserError(f"KIND {args.kind!r}: allowed {', '.join(KINDS)} (drum and thickness follow)")
+        raise UserError(f"KIND {args.kind!r}: allowed {', '.join(KINDS)} (drum follows)")
     if args.kind == "thickness":
         return _thickness(args)
     if args.urdf is not None and args.scenario is not None:
