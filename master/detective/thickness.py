@@ -506,7 +506,7 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
     meas_rel = y / y.mean()
     try:
         ba = best_alignment(run.sim, pts, meas_rel)
-    except Exception:  # noqa: BLE001 -- a diagnostic only (a flat scan has no correlation)
+    except (UserError, ValueError, FloatingPointError):  # a diagnostic only (a flat scan has no correlation)
         ba = {}
     located["registration"].update({k: v for k, v in ba.items()})
     fit_mask, hold_mask = holdout_split(pts)
@@ -576,11 +576,13 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
             "resimulation_wall_s": fwd.resim_s, "thermal_evaluations": fwd.thermal_evals,
             "thermal_wall_s": fwd.thermal_s, "wall_s": time.perf_counter() - w0, "max_resimulations": max_resims}
     rms_nom = float(np.sqrt(ssr0 / y.size))
+    _, _, pred_fit = _nominal_fit(Y0, y, fit_mask)      # the nominal on the hold-out half, delta from the fit half
+    hold_nom = float(np.sqrt(np.mean((y - pred_fit)[hold_mask] ** 2)))
     data = {"schema_version": "1.0", "kind": "thickness", "mismatch": bool(mismatch), "located": located,
             "findings": findings, "indistinguishable": groups, "separating_motion": hints,
             "unexplained": unexplained, "not_applicable": skipped,
-            "holdout_rms_nominal": findings[0]["holdout_rms_before"] if findings else rms_nom,
-            "holdout_rms_final": findings[0]["holdout_rms_after"] if findings else rms_nom,
+            "holdout_rms_nominal": hold_nom,
+            "holdout_rms_final": findings[0]["holdout_rms_after"] if findings else hold_nom,
             "candidates_tried": [_summary(f, ssr0, s2) for f in ranked],
             "recording": {"source": str(scan), "points": int(y.size), "basis": "absolute" if run.absolute else "relative",
                           "unit": unit, "rms_nominal": rms_nom},
