@@ -232,8 +232,9 @@ class MouldWall(ThicknessCandidate):
             regions.append(("located", reg["axial_m"], []))
         for zone, _ in _zones(run.sc):   # a zone's own panel is a natural unit of a mould's wall
             if zone.axial_m is not None or zone.angle_deg is not None:
-                regions.append((zone.name.removeprefix("thermal."), list(zone.axial_m or [-10.0, 10.0]),
-                                list(zone.angle_deg or [])))
+                # a zone over the whole length holds (-inf, inf): the keys' range, +-10 m, is the same wall
+                ax = [float(np.clip(x, -10.0, 10.0)) for x in (zone.axial_m or (-10.0, 10.0))]
+                regions.append((zone.name.removeprefix("thermal."), ax, list(zone.angle_deg or [])))
         e = float(run.sc.thermal.wall_thickness_m)
         out, seen = [], set()
         for name, ax, an in regions:
