@@ -244,11 +244,42 @@ class MouldWall(ThicknessCandidate):
             ov = (lambda v, ax=ax, an=an: {"thermal.wall_region_axial_m": [float(x) for x in ax],
                                            "thermal.wall_region_angle_deg": [float(x) for x in an],
                                            "thermal.wall_region_thickness_m": float(v)})
-            p = Param1(self.name, f"region {name}", "thermal.wall_region_thickness_m", 0.4 * e, 1.6 * e, e, ov,
+            lo = _feasible_lo(run, ov, 0.4 * e, e)
+            if lo is None:
+                continue
+            p = Param1(self.name, f"region {name}", "thermal.wall_region_thickness_m", lo, 1.6 * e, e, ov,
                        extra_dof=2 if name == "located" else 0)
             p.where.update(region=name, axial_m=[float(x) for x in ax], angle_deg=[float(x) for x in an] or None)
             out.append(p)
         return out
+
+
+def _feasible_lo(run, overrides, lo: float, nominal: float) -> float | None:
+    """The smallest value in [lo, nominal] the scenario accepts for a thermal key: a thinner wall holds
+    less heat, and a set-point zone's proportional loop is refused once gain x step / capacity > 1
+    (scenario/thermal.CellHeating); bisection on that check (no cycle is run).  None: the region
+    covers no face."""
+    from robomould.scenario.schema import ScenarioError
+    from robomould.scenario.thermal import CellHeating, build_shell
+
+    def ok(v):
+        sc = run.sc.with_values(overrides(v))
+        CellHeating(sc, build_shell(sc, run.vertices, run.faces))
+    try:
+        ok(lo)
+        return lo
+    except ScenarioError as err:
+        if "covers no face" in str(err):
+            return None
+    a, b = lo, nominal
+    for _ in range(12):
+        m = 0.5 * (a + b)
+        try:
+            ok(m)
+            b = m
+        except ScenarioError:
+            a = m
+    return b
 
 
 class _InModel(ThicknessCandidate):
