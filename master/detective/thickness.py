@@ -448,8 +448,8 @@ class ThicknessVerdict:
 
 def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, mirror: bool = False,
                        window_deg: float = 10.0, max_resims: int = 8, candidates=None, replicate=None,
-                       figures: bool = True, resim_fn=None, design_thermal: int = 4, design_dem: int = 3,
-                       quiet: bool = True) -> ThicknessVerdict:
+                       figures: bool = True, resim_fn=None, design_thermal: int = 4,
+                       design_dem: int = 3) -> ThicknessVerdict:
     """Diagnose SCAN (a path) against RUN_DIR; with ``out`` write verdict.json, report.md, improved.toml,
     figures, and keep re-simulations there (resumable).  ``candidates``: names to consider (default
     all); ``max_resims``: cap on new co-simulations (0: thermal candidates only); ``replicate``: a run
