@@ -217,3 +217,23 @@ def test_rocking_angle_concealed_in_a_real_resimulation(nominal, tmp_path):
     print(json.dumps(d["candidates_tried"], indent=1), d["cost"])
     assert d["cost"]["resimulations"] == 2
     assert d["mismatch"] and _named(d, "rocking_angle")
+
+
+def test_wall_region_keys_set_the_wall_and_refuse_bad_ranges():
+    """thermal.wall_region_*: the faces inside get the region's thickness, the others keep
+    wall_thickness_m; a reversed range or one covering no face is a named error."""
+    from robomould.scenario.build import mould_mesh
+    from robomould.scenario.schema import ScenarioError
+    from robomould.scenario.thermal import build_shell
+    sc = Scenario.load(overrides={"mould.mesh_segments": 16, "thermal.wall_region_axial_m": [0.1, 10.0],
+                                  "thermal.wall_region_thickness_m": 0.002})
+    m = mould_mesh(sc)
+    shell = build_shell(sc, m.vertices, m.faces)
+    inside = shell.centroid[:, 2] >= 0.1
+    assert inside.any() and (~inside).any()
+    assert np.all(shell.thickness[inside] == 0.002) and np.all(shell.thickness[~inside] == 0.003)
+    with pytest.raises(ScenarioError, match="wall_region_axial_m.*z0 < z1"):
+        Scenario.load(overrides={"thermal.wall_region_axial_m": [0.2, 0.1]})
+    far = sc.with_values({"thermal.wall_region_axial_m": [5.0, 6.0]})
+    with pytest.raises(ScenarioError, match="covers no face.*wall_region"):
+        build_shell(far, m.vertices, m.faces)
