@@ -21,10 +21,15 @@ seeds).  Every diagnosis shares one simulation cache (the nominal and design run
 Top-1 counts as for the robot.  Scored: top-1, identifiable fits within 15 %, hold-out RMS down
 >= 20 %, null false alarms, cost (runs, wall time).
 
-Usage: python bench/detective.py [--kind robot|drum|both] [--cases-per-effect N] [--nulls N] [--duration S]
-                                 [--rate HZ] [--drum-cases N] [--drum-nulls N] [--drum-rpm R ...]
-Last line: ``detective_top1: X fpr: Y drum_top1: A drum_fpr: B`` (robot: top-1 over the excitation
-cases at SNR >= 2; a kind not run prints nan).
+Thickness kind (``--kind thickness`` or ``all``): bench/detective_thickness.py's scorecard (concealed
+heater-zone, tack-temperature and mould-wall errors in noisy, misregistered scans of a tiny run; null
+scans).
+
+Usage: python bench/detective.py [--kind robot|drum|thickness|both|all] [--cases-per-effect N] [--nulls N]
+                                 [--duration S] [--rate HZ] [--drum-cases N] [--drum-nulls N] [--drum-rpm R ...]
+                                 [--thickness-cases N] [--thickness-nulls N]
+Last line: ``detective_top1: X fpr: Y drum_top1: A drum_fpr: B thickness_top1: C thickness_fpr: D``
+(robot: top-1 over the excitation cases at SNR >= 2; a kind not run prints nan).
 """
 from __future__ import annotations
 
@@ -53,7 +58,8 @@ def counted(v, truth):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--kind", choices=("robot", "drum", "both"), default="both")
+    ap.add_argument("--kind", choices=("robot", "drum", "thickness", "both", "all"), default="all",
+                    help="both = robot and drum; all = robot, drum and thickness")
     ap.add_argument("--cases-per-effect", type=int, default=6)
     ap.add_argument("--nulls", type=int, default=200)
     ap.add_argument("--duration", type=float, default=30.0)
@@ -64,13 +70,21 @@ def main(argv=None):
     # the paper's 4, 15, 35 rpm in the 82 mm GranuDrum at the same Froude number in the 30 mm cell
     ap.add_argument("--drum-rpm", type=float, nargs="+", default=[6.6, 24.8, 57.9])
     ap.add_argument("--drum-cache", default=None, help="simulation cache folder (default: a temporary one)")
+    ap.add_argument("--thickness-cases", type=int, default=9, help="thickness scans with a concealed thermal effect")
+    ap.add_argument("--thickness-nulls", type=int, default=10, help="thickness null scans")
     a = ap.parse_args(argv)
-    robot = drum = (float("nan"), float("nan"))
-    if a.kind in ("robot", "both"):
+    robot = drum = thick = (float("nan"), float("nan"))
+    if a.kind in ("robot", "both", "all"):
         robot = robot_scorecard(a)
-    if a.kind in ("drum", "both"):
+    if a.kind in ("drum", "both", "all"):
         drum = drum_scorecard(a)
-    print(f"detective_top1: {robot[0]:.3f} fpr: {robot[1]:.3f} drum_top1: {drum[0]:.3f} drum_fpr: {drum[1]:.3f}")
+    if a.kind in ("thickness", "all"):
+        sys.path.insert(0, str(Path(__file__).resolve().parent))
+        from detective_thickness import thickness_scorecard
+        r = thickness_scorecard(a.thickness_cases, a.thickness_nulls)
+        thick = (r["top1"] if r["cases"] else float("nan"), r["fpr"] if r["nulls"] else float("nan"))
+    print(f"detective_top1: {robot[0]:.3f} fpr: {robot[1]:.3f} drum_top1: {drum[0]:.3f} drum_fpr: {drum[1]:.3f} "
+          f"thickness_top1: {thick[0]:.3f} thickness_fpr: {thick[1]:.3f}")
 
 
 def robot_scorecard(a):
