@@ -59,10 +59,10 @@ def _diagnose(lab, table, name):
     return diagnose_drum(table, SC, out=root / name, cache=root / "cache", client=client, **KW)
 
 
-@pytest.mark.parametrize("effect", ["rolling_resistance", pytest.param("cohesion", marks=pytest.mark.xfail(
+@pytest.mark.parametrize("effect", ["rolling_resistance", pytest.param("cohesion", marks=[pytest.mark.slow, pytest.mark.xfail(
     strict=True, reason="known limit: in this 30 mm cell at 12 and 30 rpm cohesion at Bond number ~2.5 raises DAOR "
                         "by the same ~5 deg at both speeds (no low-speed excess, no larger spread), so rolling "
-                        "resistance fits it better (chi2 1.5 vs 10.8) and is named; docs/detective.md, Limits"))])
+                        "resistance fits it better (chi2 1.5 vs 10.8) and is named; docs/detective.md, Limits")])])
 def test_concealed_effect_named_and_fitted(effect, lab):
     c = DRUM_CANDIDATES[effect]
     v = _diagnose(lab, _table(lab, effect, {c.param: TRUTH[effect]}), effect)
@@ -88,10 +88,12 @@ def test_concealed_effect_named_and_fitted(effect, lab):
 
 
 def test_null_table_gives_no_finding_and_reuses_the_cache(lab):
-    v = _diagnose(lab, _table(lab, "null", {}, seed=202), "null")
-    d = v.data
-    validate(d)
-    assert not d["mismatch"] and d["findings"] == [], d["located"]
+    table = _table(lab, "null", {}, seed=202)
+    first = _diagnose(lab, table, "null")
+    for v in (first, _diagnose(lab, table, "null-again")):   # the second diagnosis runs nothing: all cached
+        d = v.data
+        validate(d)
+        assert not d["mismatch"] and d["findings"] == [], d["located"]
     assert d["cost"]["simulations_run"] == 0 and d["cost"]["simulations_from_cache"] == 4 * len(SPEEDS)
     assert not (lab[0] / "null" / "improved.toml").exists()
 
