@@ -78,10 +78,9 @@ def run(args) -> int:
     print(f"robomould diagnose: mismatch at J{', J'.join(str(j) for j in d['located']['joints'])}")
     for f in d["findings"]:
         print(f"  {f['effect']}: hold-out whitened RMS {f['holdout_rms_before']:.3g} -> {f['holdout_rms_after']:.3g}")
-    for g in d["indistinguishable"]:
-        print(f"  indistinguishable on this recording: {' / '.join(g)}")
-    if d["unexplained"]:
-        print(f"  {d['unexplained']}")
+    for k, x in d.get("recording_channel", {}).items():
+        print(f"  the recording channel: {k} = {x:.4g} (not robot physics; not in improved.toml)")
+    _print_findings(dict(d, findings=[]), "this recording")
     print(f"  -> {args.out}/verdict.json, report.md")
     return 0
 
@@ -110,15 +109,7 @@ def _drum(args) -> int:
         print(f"robomould diagnose drum: no mismatch beyond the nominal powder's scatter; {cost} -> {args.out}/verdict.json")
         return 0
     print(f"robomould diagnose drum: {d['located']['words']}")
-    for f in d["findings"]:
-        for k, x in f["parameters"].items():
-            lo, hi = f["ci95"][k]
-            print(f"  {f['effect']}: {k} = {x:.4g} (95 % CI {lo:.4g}..{hi:.4g}), hold-out whitened RMS "
-                  f"{f['holdout_rms_before']:.3g} -> {f['holdout_rms_after']:.3g}; mould: {f['mould']['keys']}")
-    for g, h in zip(d["indistinguishable"], d["separating_measurement"]):
-        print(f"  indistinguishable on these speeds: {' / '.join(g)}; to separate them: {h}")
-    if d["unexplained"]:
-        print(f"  {d['unexplained']}")
+    _print_findings(d, "these speeds", "separating_measurement")
     print(f"  {cost} -> {args.out}/verdict.json, report.md")
     return 0
 
@@ -137,16 +128,27 @@ def _thickness(args) -> int:
               f"{args.out}/verdict.json")
     else:
         print(f"robomould diagnose: mismatch: {d['located']['words']}")
-        for f in d["findings"]:
-            (k, val), = f["parameters"].items()
-            lo, hi = f["ci95"][k]
-            print(f"  {f['effect']}: {k} = {val:.4g} (95 % CI {lo:.4g} .. {hi:.4g}); hold-out RMS "
-                  f"{f['holdout_rms_before']:.3g} -> {f['holdout_rms_after']:.3g}")
-        for g, h in zip(d["indistinguishable"], d["separating_motion"]):
-            print(f"  indistinguishable on this scan: {' / '.join(g)} (separate them with {h})")
-        if d["unexplained"]:
-            print(f"  {d['unexplained']}")
+        _print_findings(d, "this scan", "separating_motion")
     print(f"  cost: {c['resimulations']} re-simulations ({c['resimulation_wall_s']:.1f} s), "
           f"{c['thermal_evaluations']} thermal cycles ({c['thermal_wall_s']:.1f} s), total {c['wall_s']:.1f} s")
     print(f"  -> {args.out}/verdict.json, report.md" + (", improved.toml" if v.improved is not None else ""))
     return 0
+
+
+def _print_findings(d: dict, on: str, separate_key: str | None = None) -> None:
+    """The findings with their parameters, CIs and hold-out RMS, the indistinguishable groups (with
+    what separates them) and what is left unexplained: the lines every kind prints."""
+    for f in d["findings"]:
+        for k, x in f["parameters"].items():
+            ci = f["ci95"][k]
+            span = (f" (95 % CI {ci[0]:.4g}..{ci[1]:.4g})" if isinstance(x, float) and ci and not isinstance(ci[0], list)
+                    else "")
+            shown = f"{x:.4g}" if isinstance(x, float) else str(x)
+            print(f"  {f['effect']}: {k} = {shown}{span}, hold-out RMS {f['holdout_rms_before']:.3g} -> "
+                  f"{f['holdout_rms_after']:.3g}" + (f"; mould: {f['mould']['keys']}" if "mould" in f else ""))
+    seps = d.get(separate_key, []) if separate_key else []
+    for i, g in enumerate(d["indistinguishable"]):
+        print(f"  indistinguishable on {on}: {' / '.join(g)}" + (f"; to separate them: {seps[i]}" if i < len(seps)
+                                                                  else ""))
+    if d["unexplained"]:
+        print(f"  {d['unexplained']}")

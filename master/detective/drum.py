@@ -42,6 +42,7 @@ from pathlib import Path
 import numpy as np
 
 from robomould.master.detective.drum_candidates import DRUM_CANDIDATES, SEPARATE_DRUM
+from robomould.master.detective.verdict import VerdictView
 from robomould.master.studies.calibrate import (Measured, _design, _minimise, _Surrogate, _to_unit, curvature,
                                                 read_measured)
 from robomould.scenario.errors import UserError
@@ -284,19 +285,10 @@ def choose(fits: list[Fit]) -> tuple[Fit | None, list[list[str]]]:
 
 # ------------------------------------------------------------------------------------ verdict
 @dataclass
-class DrumVerdict:
+class DrumVerdict(VerdictView):
     data: dict
     fits: list
     best: Fit | None
-
-    @property
-    def mismatch(self) -> bool:
-        return self.data["mismatch"]
-
-    @property
-    def top(self) -> str | None:
-        f = self.data["findings"]
-        return f[0]["effect"] if f else None
 
 
 def _finding(fit: Fit, e: str, table: Table, scenario, radius_m: float, confirm) -> dict:

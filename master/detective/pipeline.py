@@ -15,6 +15,7 @@ from robomould.master.detective.candidates import CANDIDATES, EXTENSIONS, Contex
 from robomould.master.detective.explain import IDENTIFIABLE, Fit, fit_set, greedy
 from robomould.master.detective.plant import Plant, plant_from_scenario, plant_from_urdf, to_model_convention
 from robomould.master.detective.recording import Recording, read_recording
+from robomould.master.detective.verdict import VerdictView
 from robomould.scenario.errors import UserError
 
 __all__ = ["diagnose", "Verdict", "SCHEMA_VERSION"]
@@ -45,7 +46,7 @@ SEPARATE = {
 
 
 @dataclass
-class Verdict:
+class Verdict(VerdictView):
     """The detective's answer (``data`` is the verdict.json object) and what show() needs."""
 
     data: dict
@@ -53,15 +54,6 @@ class Verdict:
     ctx: Context
     nominal: Fit
     final: Fit
-
-    @property
-    def mismatch(self) -> bool:
-        return self.data["mismatch"]
-
-    @property
-    def top(self) -> str | None:
-        f = self.data["findings"]
-        return f[0]["effect"] if f else None
 
 
 def _rms(r, mask):

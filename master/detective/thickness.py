@@ -43,6 +43,7 @@ import numpy as np
 
 from robomould.master.analysis.compare import SimulatedRun, best_alignment, load_measured, load_run, to_mould_angle
 from robomould.master.detective.thickness_candidates import THICKNESS_CANDIDATES, Forward, Param1
+from robomould.master.detective.verdict import VerdictView
 from robomould.scenario.errors import UserError
 from robomould.scenario.schema import Scenario
 from robomould.scenario.thickness import KernelMap, Points
@@ -440,7 +441,7 @@ def holdout_split(pts: Points) -> tuple[np.ndarray, np.ndarray]:
 
 # ------------------------------------------------------------------------------ the diagnosis
 @dataclass
-class ThicknessVerdict:
+class ThicknessVerdict(VerdictView):
     data: dict
     table: dict
     improved: Scenario | None
