@@ -334,6 +334,9 @@ for _k in range(1, MAX_ZONES + 1):
         f"zone{_k}_angle_deg": F([], "floats", "deg", f"Heater zone {_k}: angle range [a0, a1] about z_M from x_M "
                                  "(right-handed, may wrap through 0); empty = all the way round.",
                                  lo=-360.0, hi=360.0),
+        f"zone{_k}_mesh_group": F("", "str", "-", f"Heater zone {_k}: a face group of the user mesh (the name of "
+                                  "a 'g' or 'o' group of the OBJ file mould.mesh_path) in place of the axial and "
+                                  "angle ranges; '' = none."),
         f"zone{_k}_power_W": F([], "floats", "W", f"Heater zone {_k}: power schedule "
                                "spread evenly over the zone's area (zone_control = 'power'); empty = no zone "
                                f"{_k}.", lo=0.0, hi=1e6),
@@ -399,7 +402,8 @@ THERMAL_NEEDS: tuple[tuple[str, str, tuple], ...] = tuple(
     + [(f"thermal.{k}", "thermal.zone_control", ("setpoint",)) for k in
        [f"zone{i}_setpoint_degC" for i in range(1, MAX_ZONES + 1)] + ["zone_max_power_W", "zone_gain_W_K",
                                                                        "controller_fmu"]]
-    + [("thermal.max_cycle_s", "thermal.cycle_end_s", ("auto",))])
+    + [("thermal.max_cycle_s", "thermal.cycle_end_s", ("auto",))]
+    + [(f"thermal.zone{i}_mesh_group", "mould.geometry", ("mesh",)) for i in range(1, MAX_ZONES + 1)])
 
 
 def _check_thermal(t: Mapping[str, Any], explicit: frozenset[str]) -> None:
@@ -426,6 +430,13 @@ def _check_thermal(t: Mapping[str, Any], explicit: frozenset[str]) -> None:
             raise ScenarioError(f"thermal.heating = 'zones' with thermal.zone_control = {t['zone_control']!r} needs "
                                 f"at least one heater zone: give thermal.{zone_keys[0]} (a schedule)")
         for k in range(1, MAX_ZONES + 1):
+            group = t[f"zone{k}_mesh_group"]
+            if group and not t[zone_keys[k - 1]]:
+                raise ScenarioError(f"thermal.zone{k}_mesh_group = {group!r} has no effect: heater zone {k} has no "
+                                    f"schedule; give thermal.{zone_keys[k - 1]} or remove thermal.zone{k}_mesh_group")
+            if group and (t[f"zone{k}_axial_m"] or t[f"zone{k}_angle_deg"]):
+                raise ScenarioError(f"thermal.zone{k}_mesh_group = {group!r} together with thermal.zone{k}_axial_m / "
+                                    f"_angle_deg: a zone is either a face group or ranges; give one of them")
             for rng, unit in (("axial_m", "m"), ("angle_deg", "deg")):
                 key = f"zone{k}_{rng}"
                 v = t[key]

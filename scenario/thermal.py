@@ -38,8 +38,9 @@ from robomould.thermal.errors import ThermalInputError
 from robomould.thermal.wall import MATERIALS, Heating, Ledger, Polymer, Shell, ThermalState, WallMaterial, step
 from robomould.thermal.zones import Schedule, Zone, zone_faces
 
-__all__ = ["C_TO_K", "AIR_RHO_CP", "wall_material", "polymer", "build_shell", "scenario_zones", "CellHeating",
-           "contact_fraction", "ScaledContact", "thermal_preflight", "CycleResult", "run_cycle"]
+__all__ = ["C_TO_K", "AIR_RHO_CP", "wall_material", "polymer", "build_shell", "obj_groups", "group_faces", "scenario_zones", "CellHeating",
+           "contact_fraction", "COVERAGE_KAPPA", "face_coverage", "coverage_corrected", "ScaledContact",
+           "DemContact", "thermal_preflight", "CycleResult", "run_cycle"]
 
 C_TO_K = 273.15
 #: internal air, rho c_p [J/(m^3 K)] at 20 degC and 1 atm (1.204 kg/m^3 x 1005 J/(kg K))
@@ -85,9 +86,60 @@ def _schedule(sc: Scenario, key: str, to_si=lambda x: x) -> Schedule:
     return Schedule(np.array(times, float), np.array(vals, float), f"thermal.{key}")
 
 
-def scenario_zones(sc: Scenario) -> list[tuple[Zone, Schedule]]:
+def obj_groups(path) -> dict[str, np.ndarray]:
+    """Centroids (k, 3) [m, frame M] of the triangles of each named group ('g' or 'o' line) of an
+    OBJ file, polygons split into fans from their first vertex (as the mesh loader splits them)."""
+    verts: list[list[float]] = []
+    polys: dict[str, list[list[int]]] = {}
+    cur = ""
+    with open(path, errors="replace") as fh:
+        for line in fh:
+            parts = line.split()
+            if not parts:
+                continue
+            if parts[0] == "v" and len(parts) >= 4:
+                verts.append([float(x) for x in parts[1:4]])
+            elif parts[0] in ("g", "o"):
+                cur = " ".join(parts[1:])
+            elif parts[0] == "f" and len(parts) >= 4:
+                idx = [int(tok.split("/")[0]) for tok in parts[1:]]
+                polys.setdefault(cur, []).append([i - 1 if i > 0 else len(verts) + i for i in idx])
+    v = np.asarray(verts, float).reshape(-1, 3)
+    out = {}
+    for name, ps in polys.items():
+        tris = [(p[0], p[j], p[j + 1]) for p in ps for j in range(1, len(p) - 1)]
+        out[name] = v[np.asarray(tris, np.int64)].mean(axis=1) if tris else np.zeros((0, 3))
+    return out
+
+
+def group_faces(sc: Scenario, key: str, centroid) -> tuple[int, ...]:
+    """The faces (indices into ``centroid``, the loaded mould mesh's face centroids) of the OBJ face
+    group that scenario key ``key`` names: each mesh face whose centroid is a triangle centroid of
+    the group (to 1e-9 of the mesh's size; the loader may reorder faces but keeps the triangles)."""
+    from scipy.spatial import cKDTree
+    name, path = sc[key], sc.mould.mesh_path
+    if not str(path).lower().endswith(".obj"):
+        raise ScenarioError(f"{key} = {name!r}: face groups are read from an OBJ mesh, mould.mesh_path = "
+                            f"{str(path)[:200]!r} is not one")
+    groups = obj_groups(path)
+    if name not in groups:
+        known = ", ".join(repr(g) for g in groups if g) or "none"
+        raise ScenarioError(f"{key} = {name!r}: no such face group in mould.mesh_path {str(path)[:200]!r} (its "
+                            f"groups: {known[:300]})")
+    c = np.asarray(centroid, float)
+    g = groups[name]
+    if not len(g):
+        return ()
+    size = float(np.ptp(c, axis=0).max()) or 1.0
+    d, _ = cKDTree(g).query(c)
+    return tuple(int(i) for i in np.nonzero(d <= 1e-9 * size)[0])
+
+
+def scenario_zones(sc: Scenario, centroid=None) -> list[tuple[Zone, Schedule]]:
     """The heater zones present (those with a schedule): (zone, schedule) with the schedule in W
-    (power control) or K (set-point control); zone k is named ``thermal.zone<k>``."""
+    (power control) or K (set-point control); zone k is named ``thermal.zone<k>``.  A zone given as
+    a face group of the user mesh (``thermal.zone<k>_mesh_group``) needs the mesh's face
+    centroids ``centroid`` (default: the scenario's mould mesh, loaded)."""
     t = sc.thermal
     power = t.zone_control == "power"
     out = []
@@ -97,10 +149,16 @@ def scenario_zones(sc: Scenario) -> list[tuple[Zone, Schedule]]:
             continue
         sched = _schedule(sc, key, (lambda x: x) if power else _k)
         ax, an = sc[f"thermal.zone{k}_axial_m"], sc[f"thermal.zone{k}_angle_deg"]
-        if not ax and not an:
+        faces = None
+        if sc[f"thermal.zone{k}_mesh_group"]:
+            if centroid is None:
+                from robomould.scenario.build import mould_mesh
+                centroid = mould_mesh(sc).triangles_center
+            faces = group_faces(sc, f"thermal.zone{k}_mesh_group", centroid)
+        elif not ax and not an:
             ax = (-math.inf, math.inf)  # the whole mould
         zone = Zone(f"thermal.zone{k}", sched if power else Schedule.constant(0.0),
-                    tuple(ax) if ax else None, tuple(an) if an else None)
+                    tuple(ax) if ax else None, tuple(an) if an else None, faces)
         out.append((zone, sched))
     return out
 
@@ -115,13 +173,13 @@ class CellHeating:
         t = sc.thermal
         self.mode = t.heating
         self.control_mode = t.zone_control
-        self.zones = scenario_zones(sc) if t.heating == "zones" else []
+        self.zones = scenario_zones(sc, shell.centroid) if t.heating == "zones" else []
         self.names = [z.name for z, _ in self.zones]
         try:
             self.masks = (zone_faces([z for z, _ in self.zones], shell.centroid) if self.zones
                           else np.zeros((0, shell.n), bool))
         except ThermalInputError as e:
-            raise ScenarioError(f"{e} (keys thermal.zone<k>_axial_m / _angle_deg)") from None
+            raise ScenarioError(f"{e} (keys thermal.zone<k>_axial_m / _angle_deg / _mesh_group)") from None
         self.zone_area = self.masks @ shell.area
         self._area = shell.area
         self.powers = np.zeros(len(self.zones))
@@ -165,6 +223,30 @@ def contact_fraction(face_contact_time, duration_s: float) -> np.ndarray:
     return np.minimum(c / duration_s, 1.0)
 
 
+#: contacts per sphere footprint of a sphere-wall contact map (fit of the coarse-graining study,
+#: docs/thermal.md: 10 and 7 mm spheres on the default liner, checked on 5 mm)
+COVERAGE_KAPPA = 0.58
+
+
+def face_coverage(area_m2, radius_m: float, kappa: float = COVERAGE_KAPPA) -> np.ndarray:
+    """Probability that a face lying under the powder bed carries at least one sphere contact at a
+    given instant: 1 - exp(-kappa A_f / (pi r^2)), the Poisson chance of a contact on a face that
+    holds A_f / (pi r^2) sphere footprints (kappa: contacts per footprint).  -> 1 on faces much
+    larger than a footprint, ~ kappa A_f / (pi r^2) on faces much smaller."""
+    a = np.asarray(area_m2, float)
+    if not (radius_m > 0 and kappa > 0):
+        raise UserError(f"sphere radius = {radius_m!r} m, kappa = {kappa!r}: both must be > 0")
+    return -np.expm1(-kappa * a / (math.pi * radius_m ** 2))
+
+
+def coverage_corrected(phi, area_m2, radius_m: float, kappa: float = COVERAGE_KAPPA) -> np.ndarray:
+    """The coarse-graining rule: the share of time the bed covers a face, phi_f / coverage_f
+    (``face_coverage``), at most 1.  phi counts a face as touched while any sphere presses on it,
+    so on faces comparable to a sphere's footprint it undercounts the bed by the coverage; the
+    quotient no longer depends on the sphere size (docs/thermal.md, coarse-graining)."""
+    return np.minimum(np.asarray(phi, float) / face_coverage(area_m2, radius_m, kappa), 1.0)
+
+
 @dataclass(frozen=True, eq=False)
 class ScaledContact:
     """The pool-depletion approximation: phi(f) = phi_sim f^beta (module doc); phi_sim measured with
@@ -177,6 +259,75 @@ class ScaledContact:
         if fraction <= 0:
             return np.zeros_like(self.phi_sim)
         return self.phi_sim * min(fraction, 1.0) ** self.beta
+
+
+class DemContact:
+    """The directly coupled contact source (``run_cycle``'s live ``contact``): a running DEM of the
+    pool stepped with the thermal model instead of one period's statistics.
+
+    ``sim`` is a DemSim whose first wall is the mould (its mesh = the shell's faces, frame M =
+    the wall's body frame), filled and settled; ``trajectory`` moves that wall on DEM time
+    ``sim.state.t`` (cycle time 0 = the DEM time at construction).  Before each thermal step
+    (t0, t1] ``advance`` takes out of the DEM the particles whose mass deposited since the last
+    step -- drawn among the spheres touching the wall, weighted by the new deposit of the face each
+    touches, never the last sphere -- then runs the DEM over the step; ``at`` returns that step's
+    own contact fraction phi_f = face_contact_time_f / (t1 - t0).  The DEM's powder follows the
+    thermal pool to within half a particle's mass (``removed_kg`` against the deposit)."""
+
+    def __init__(self, sim, trajectory, shell: Shell, seed: int = 0):
+        from scipy.spatial import cKDTree
+        self.sim, self.trajectory, self.shell = sim, trajectory, shell
+        self.rng = np.random.default_rng(seed)
+        self.normals = np.asarray(sim.walls[0].normals, float)
+        if self.normals.shape != (shell.n, 3):
+            raise UserError(f"DemContact: the DEM's mould has {len(self.normals)} faces, the shell {shell.n}")
+        self._tree = cKDTree(shell.centroid)
+        self.owed = np.zeros(shell.n)        # kg deposited on each face not yet taken out of the DEM
+        self._last = np.zeros(shell.n)       # deposit [kg/m^2] at the previous call
+        self.phi = np.zeros(shell.n)
+        self.charge_kg = float(sim.state.mass.sum())
+        self.removed_kg = 0.0
+
+    def at(self, fraction: float) -> np.ndarray:
+        return self.phi if fraction > 0 else np.zeros_like(self.phi)
+
+    def advance(self, t0_s: float, t1_s: float, state: ThermalState) -> None:
+        self.owed += (state.deposit - self._last) * self.shell.area
+        self._last = state.deposit.copy()
+        self._take_out()
+        sim = self.sim
+        sim.reset_face_maps()
+        sim.advance(t1_s - t0_s, self.trajectory)
+        self.phi = np.minimum(sim.walls[0].face_contact_time / (t1_s - t0_s), 1.0)
+
+    def _take_out(self) -> None:
+        from robomould.dem.state import DemState
+        st = self.sim.state
+        total = float(self.owed.sum())
+        if st.n < 2 or total < 0.5 * float(st.mass.min()):
+            return
+        R, p = st.wall_pose[0, 3:12].reshape(3, 3), st.wall_pose[0, :3]
+        xm = (st.x - p) @ R  # world -> M: R^T (x - p)
+        _, f = self._tree.query(xm)
+        gap = np.abs(np.einsum("ij,ij->i", xm - self.shell.centroid[f], self.normals[f])) - st.radius
+        touching = gap < 0.1 * st.radius
+        keep = np.ones(st.n, bool)
+        while keep.sum() > 1 and total >= 0.5 * float(st.mass[keep].mean()):
+            w = np.where(touching & keep, np.maximum(self.owed[f], 0.0), 0.0)
+            if w.sum() <= 0:  # no touching sphere on a face that deposited: any touching one, else any
+                w = (touching & keep).astype(float) if (touching & keep).any() else keep.astype(float)
+            i = int(self.rng.choice(st.n, p=w / w.sum()))
+            keep[i] = False
+            self.owed[f[i]] -= st.mass[i]
+            total -= float(st.mass[i])
+            self.removed_kg += float(st.mass[i])
+        if keep.all():
+            return
+        density = float(st.mass[0] / (4.0 / 3.0 * math.pi * st.radius[0] ** 3))
+        new = DemState.from_particles(st.x[keep], st.radius[keep], density, v=st.v[keep], omega=st.omega[keep],
+                                      wall_pose=st.wall_pose, n_faces=st.face_contact_time.size, seed=st.seed)
+        new.t, new.step, new.rng_state = st.t, st.step, st.rng_state
+        self.sim.set_state(new)
 
 
 def thermal_preflight(sc: Scenario, mesh=None) -> None:
@@ -240,7 +391,10 @@ def run_cycle(sc: Scenario, shell: Shell, contact, control: Callable | None = No
     -> phi (nf,)).  ``control(t0, t1, zone_T) -> powers [W]`` replaces the scenario's zone control
     (an external controller); it is called once per step, before the step, with the zones' mean
     wall temperatures [K] at t0.  Ends at thermal.cycle_end_s, or ('auto') at the first step end
-    with an empty pool, not before the last map time, at most thermal.max_cycle_s."""
+    with an empty pool, not before the last map time, at most thermal.max_cycle_s.  A ``contact``
+    with an ``advance(t0_s, t1_s, state)`` method is a live source (the directly coupled run,
+    ``DemContact``): it is called before each step with the state at t0 and measures the step's
+    contact from the pool that state leaves."""
     t = sc.thermal
     w0 = _time.perf_counter()
     heat = heating or CellHeating(sc, shell)
@@ -268,12 +422,15 @@ def run_cycle(sc: Scenario, shell: Shell, contact, control: Callable | None = No
     record(0, s, np.zeros(nz))
     exhausted = None
     tick = 0
+    live = getattr(contact, "advance", None)
     for nxt in must:
         p = np.asarray(ctrl(to_seconds(tick), to_seconds(nxt), heat.zone_T(s)), float).reshape(-1)
         if p.shape != (nz,) or np.any(~np.isfinite(p)) or np.any(p < 0):
             raise UserError(f"zone powers from the controller: {p.tolist()} W; expected {nz} finite values >= 0 "
                             f"(zones {', '.join(heat.names) or 'none'})")
         heat.powers[:] = p
+        if live is not None:
+            live(to_seconds(tick), to_seconds(nxt), s)
         s = step(shell, s, heat.heating, contact, to_seconds(nxt - tick), ledger)
         tick = nxt
         record(tick, s, p.copy())

@@ -1,0 +1,112 @@
+"""Directly coupled DEM + thermal run against the cheap approximation on a shortened cycle (issue 15).
+
+    python bench/thermal_direct_coupling.py [--seeds 1,2] [--rpm 16] [--power-W 6000]
+
+The case: the small liner of tests/test_thermal_coupling.py (R 0.08 m, L 0.10 m, 0.16 kg of
+6 mm HDPE spheres, turning about its axis), shortened so that the DEM can run the whole cycle:
+wall, air and powder start at 100 degC (below the tack temperature), the default zone holds the
+wall at its 250 degC set-point with up to --power-W, the contact coefficient is 1000 W/(m^2 K),
+thermal steps of 0.5 s; the pool then runs out within about two minutes of process time.
+
+- direct: robomould.scenario.thermal.DemContact — the DEM runs through the cycle with the thermal
+  model; each thermal step sees its own measured contact, and the particles whose mass deposited
+  are taken out of the DEM (pool and deposit fed back);
+- approximation: the main job's treatment — one revolution of the full charge measured first
+  (its mean contact fraction), rescaled by (pool fraction)^beta through the cycle.
+
+Printed per seed: cycle time to exhaustion of each, their difference, and the thickness maps'
+difference on the 240-point grid (level: mean; shape: RMS of each map over its mean).
+"""
+from __future__ import annotations
+
+import argparse
+import math
+import sys
+import time
+import warnings
+from pathlib import Path
+
+import numpy as np
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
+
+R, L, SEG, MASS, RADIUS = 0.08, 0.10, 24, 0.16, 0.006
+
+
+def scenario(power_W: float = 6000.0, **over):
+    from robomould.scenario.schema import Scenario
+    return Scenario.load(overrides={"powder.mass_kg": MASS, "thermal.zone_max_power_W": power_W,
+                                    "thermal.initial_degC": 100.0, "thermal.time_step_s": 0.5,
+                                    "thermal.h_contact_W_m2K": 1000.0, "thermal.max_cycle_s": 300.0,
+                                    "mould.liner_radius_m": R, "mould.liner_length_m": L,
+                                    "mould.mesh_segments": SEG, **over})
+
+
+def settled_dem(mesh, seed: int):
+    from robomould.dem.params import DemParams
+    from robomould.dem.simulate import DemSim
+    from robomould.dem.walls import MeshWall
+    p = DemParams.from_material(radius=RADIUS).replace(gravity=(0.0, -9.81, 0.0))
+    sim = DemSim(p, [MeshWall(mesh, name="mould")])
+    sim.fill_and_settle(MASS, seed, min_time=0.2)
+    return sim
+
+
+def spin(t0: float, rpm: float, span_s: float = 1e4):
+    """The mould turning about z_M at ``rpm`` from DEM time t0 (valid for ``span_s``)."""
+    from robomould.dem.motion import WallTrajectory
+    om = 2 * math.pi * rpm / 60
+    return WallTrajectory.constant_acceleration(t0, span_s, (0, 0, 0), (1, 0, 0, 0), (0, 0, 0), (0, 0, om))
+
+
+def compare(seed: int = 1, rpm: float = 16.0, power_W: float = 6000.0) -> dict:
+    """Both treatments of one seed; returns the figures printed by main()."""
+    from robomould.scenario.build import mould_mesh
+    from robomould.scenario.thermal import DemContact, ScaledContact, build_shell, contact_fraction, run_cycle
+    from robomould.scenario.thickness import KernelMap, grid_points
+    sc = scenario(power_W)
+    m = mould_mesh(sc)
+    shell = build_shell(sc, m.vertices, m.faces)
+    w0 = time.perf_counter()
+    sim = settled_dem(m, seed)
+    state0 = sim.get_state()
+    # the approximation's input: one revolution of the full charge, as the main job measures it
+    rev = 60.0 / rpm
+    sim.reset_face_maps()
+    sim.advance(rev, spin(sim.state.t, rpm))
+    phi = contact_fraction(sim.walls[0].face_contact_time, rev)
+    approx = run_cycle(sc, shell, ScaledContact(phi, sc.thermal.pool_contact_exponent))
+    # the directly coupled run from the same settled bed
+    sim.set_state(state0)
+    live = DemContact(sim, spin(sim.state.t, rpm), shell, seed=seed)
+    direct = run_cycle(sc, shell, live)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore")
+        op = KernelMap(m, grid_points(L).wall_positions(R), 0.03)
+    mm = lambda c: 1e3 * op.apply(c.thickness_m() * op.area)  # noqa: E731
+    X, D = mm(approx), mm(direct)
+    dep = float(direct.final.deposit @ shell.area)
+    return {"seed": seed, "direct_s": direct.exhausted_s, "approx_s": approx.exhausted_s,
+            "cycle_diff": approx.exhausted_s / direct.exhausted_s - 1.0,
+            "level_diff": X.mean() / D.mean() - 1.0,
+            "shape_rms": float(np.sqrt(np.mean((X / X.mean() - D / D.mean()) ** 2))),
+            "mm_direct": float(D.mean()), "mm_approx": float(X.mean()),
+            "phi_mean": float(phi @ shell.area / shell.area.sum()),
+            "removed_minus_deposit_kg": live.removed_kg - dep, "particle_kg": float(sim.state.mass[0]),
+            "wall_s": time.perf_counter() - w0}
+
+
+def main(argv=None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--seeds", default="1")
+    ap.add_argument("--rpm", type=float, default=16.0)
+    ap.add_argument("--power-W", type=float, default=6000.0)
+    a = ap.parse_args(argv)
+    for s in a.seeds.split(","):
+        r = compare(int(s), a.rpm, a.power_W)
+        print("  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()), flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    raise SystemExit(main())
