@@ -149,6 +149,8 @@ def main(argv=None) -> int:
 
 
 def figure(path: Path, radii, runs, res, grid_of) -> None:
+    """Two rows on separate colour scales: PATH (contact fraction, raw and by the rule) and
+    PATH with _mm (thickness by the rule, mm)."""
     import matplotlib
     matplotlib.use("Agg")
 
@@ -156,9 +158,12 @@ def figure(path: Path, radii, runs, res, grid_of) -> None:
     g = runs[radii[0]]["grid"]
     panels = [(f"phi per face, r = {r * 1e3:g} mm", g, grid_of(runs[r]["phi"])) for r in radii]
     panels += [(f"phi by the rule, r = {r * 1e3:g} mm", g, grid_of(res[r]["rule"][0])) for r in radii]
-    panels += [(f"thickness [mm] (rule), r = {r * 1e3:g} mm", g, 1e3 * grid_of(res[r]["rule"][1].thickness_m()))
-               for r in radii]
-    plots.heatmap_grid_figure(panels, path, suptitle="coarse-graining: contact fraction and wall thickness")
+    plots.heatmap_grid_figure(panels, path, ncols=len(radii), suptitle="coarse-graining: contact fraction",
+                              label="contact fraction [-]")
+    panels = [(f"r = {r * 1e3:g} mm, {k}", g, 1e3 * grid_of(res[r][k][1].thickness_m()))
+              for k in ("raw", "rule") for r in radii]
+    plots.heatmap_grid_figure(panels, path.with_name(path.stem + "_mm" + path.suffix), ncols=len(radii),
+                              suptitle="coarse-graining: wall thickness", label="thickness [mm]")
 
 
 if __name__ == "__main__":

@@ -386,6 +386,11 @@ THERMAL.update({
     "time_step_s": F(10.0, "float", "s", "Thermal time step (backward Euler, first order).", lo=0.01, hi=600.0),
     "map_times_s": F([], "floats", "s", "Times of the stored wall-temperature maps (increasing); empty = six "
                      "evenly spaced over the cycle, its end included.", lo=0.0, hi=1e6),
+    "contact_coverage_kappa": F(0.0, "float", "-", "Coarse-graining rule: each face's contact fraction is divided "
+                                "by the chance that a face under the bed carries a sphere contact, 1 - exp(-kappa "
+                                "A_f / (pi r^2)), r = powder.particle_radius_m, so the cycle no longer depends on the "
+                                "sphere size (docs/thermal.md, coarse-graining: 0.58 measured on the default liner); "
+                                "0 = off, the contact fraction as the DEM counts it.", lo=0.0, hi=100.0),
     "pool_contact_exponent": F(0.33, "float", "-", "Pool depletion: each face's contact fraction is the simulated "
                                "period's times (pool mass / charge)^exponent; 0.33: the wetted arc of a bed segment "
                                "in a horizontal cylinder grows as its fill^(1/3) (docs/thermal.md). Below 1, so a "

@@ -18,7 +18,7 @@ import numpy as np
 
 from robomould.scenario.schema import Scenario
 from robomould.scenario.thermal import (C_TO_K, CycleResult, ScaledContact, build_shell, contact_fraction,
-                                        run_cycle)
+                                        coverage_corrected, run_cycle)
 from robomould.scenario.thickness import DEFAULT_KERNEL_RADIUS_M, KernelMap, Points
 
 __all__ = ["DATASETS", "thermal_outputs", "thickness_mm", "mm_columns", "face_map_at", "thermal_pictures",
@@ -40,7 +40,8 @@ DATASETS = {
     "deposit_map": ("kg/m^2", "(m, nf)", "M (mesh faces)", "deposited polymer per area at map_time"),
     "thickness": ("m", "(nf,)", "M (mesh faces)", "final layer thickness = deposit / powder.density_kg_m3"),
     "contact_fraction": ("-", "(nf,)", "M (mesh faces)", "share of the DEM period each face was pressed by powder "
-                         "(full pool; scaled by (pool fraction)^thermal.pool_contact_exponent during the cycle)"),
+                         "(divided by the face's sphere coverage when thermal.contact_coverage_kappa > 0; full pool; "
+                         "scaled by (pool fraction)^thermal.pool_contact_exponent during the cycle)"),
 }
 
 
@@ -66,6 +67,8 @@ def thermal_outputs(sc: Scenario, out: Path, mesh, face_contact_time, duration_s
         return None
     shell = build_shell(sc, *mesh)
     phi = contact_fraction(face_contact_time, duration_s)
+    if sc.thermal.contact_coverage_kappa > 0:  # the coarse-graining rule (docs/thermal.md)
+        phi = coverage_corrected(phi, shell.area, sc.powder.particle_radius_m, sc.thermal.contact_coverage_kappa)
     control = FmuController(sc.thermal.controller_fmu, sc) if sc.thermal.controller_fmu else None
     try:
         cycle = run_cycle(sc, shell, ScaledContact(phi, sc.thermal.pool_contact_exponent), control=control)
