@@ -79,6 +79,7 @@ def main(argv=None) -> int:
     ap.add_argument("--jobs", type=int, default=2)
     ap.add_argument("--figure", type=Path, default=None)
     ap.add_argument("--max-cycle-s", type=float, default=14400.0, help="cap of the reruns' heating cycles")
+    ap.add_argument("--time-step-s", type=float, default=None, help="the reruns' thermal step (default: the runs')")
     a = ap.parse_args(argv)
     radii = sorted((float(x) for x in a.radii.split(",")), reverse=True)
     a.out.mkdir(parents=True, exist_ok=True)
@@ -108,15 +109,17 @@ def main(argv=None) -> int:
     grid_of = lambda per_area: op.apply(np.asarray(per_area) * op.area)  # noqa: E731
     area = ref["face_area"]
     mean = lambda p: float(p @ area / area.sum())  # noqa: E731
-    # the kappa that makes the corrected mean contact equal across all radii (least squares in log)
-    ks = np.exp(np.linspace(np.log(0.05), np.log(5.0), 200))
+    # the kappa that makes the corrected mean contact equal across all radii (least squares in log);
+    # from 0.2 up: below, phi / coverage clips at 1 on every touched face and the "equal" means
+    # only count the faces ever touched (a degenerate branch)
+    ks = np.exp(np.linspace(np.log(0.2), np.log(5.0), 200))
     spread = [np.std(np.log([mean(coverage_corrected(runs[r]["phi"], area, r, k)) for r in radii])) for k in ks]
     k_fit = float(ks[int(np.argmin(spread))])
     res = {}
     for r in radii:
         d = runs[r]
         sc = (d["sc"] or Scenario.load(overrides={"powder.particle_radius_m": r})).with_values(
-            {"thermal.max_cycle_s": a.max_cycle_s})
+            {"thermal.max_cycle_s": a.max_cycle_s, **({"thermal.time_step_s": a.time_step_s} if a.time_step_s else {})})
         shell = build_shell(sc, d["vertices"], d["faces"])
         beta = sc.thermal.pool_contact_exponent
         phis = {"raw": d["phi"], "rule": coverage_corrected(d["phi"], area, r)}
@@ -125,7 +128,8 @@ def main(argv=None) -> int:
     mm_of = lambda c: 1e3 * grid_of(c.thickness_m())  # noqa: E731
     rows = []
     for r in radii:
-        d, row = runs[r], {"r_mm": r * 1e3, "spheres": res[r]["spheres"],
+        d = runs[r]
+        row = {"r_mm": r * 1e3, "spheres": res[r]["spheres"],
                            "footprints": float(np.median(area) / (math.pi * r * r)),
                            "touched": float(np.mean(d["phi"] > 0)), "imp_Pa_s": float(d["face_impulse"].sum() / area.sum())}
         for k in ("raw", "rule"):

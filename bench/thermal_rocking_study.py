@@ -3,6 +3,7 @@
 
     python bench/thermal_rocking_study.py SWEEP_DIR [--figures DIR]
 
+Every run folder of SWEEP_DIR/runs/ with a thickness.csv counts (the angle from its scenario.toml).
 Per angle (runs of equal angle averaged when seeded): the cycle time to pool exhaustion, the wall
 thickness in mm on the 240-point grid (mean, min, max, cv) and on the mid-section ring, and how
 the thermal model's shape (thickness_mm over its mean) differs from the contact-impulse proxy
@@ -13,7 +14,6 @@ and rocking_thermal_heatmaps.png (unwrapped mm maps on one colour scale).
 from __future__ import annotations
 
 import argparse
-import csv
 import math
 import sys
 from pathlib import Path
@@ -44,12 +44,13 @@ def main(argv=None) -> int:
     ap.add_argument("sweep", type=Path)
     ap.add_argument("--figures", type=Path, default=None)
     a = ap.parse_args(argv)
+    from robomould.scenario.schema import Scenario
     by_angle: dict[float, list[dict]] = {}
-    with open(a.sweep / "sweep.csv", newline="") as fh:
-        for row in csv.DictReader(fh):
-            if row["status"] not in ("done", "skipped"):
-                continue
-            by_angle.setdefault(float(row["motion.rocking_angle_deg"]), []).append(read_run(Path(row["run_dir"])))
+    for d in sorted((a.sweep / "runs").iterdir()):
+        if not (d / "thickness.csv").is_file():
+            continue  # an unfinished run
+        sc = Scenario.from_toml_text((d / "scenario.toml").read_text(), str(d))
+        by_angle.setdefault(float(sc.motion.rocking_angle_deg), []).append(read_run(d))
     rows, cols = [], None
     for ang in sorted(by_angle):
         rs = by_angle[ang]
