@@ -15,6 +15,11 @@ Coupling (what keeps a 10-30 min cycle cheap; docs/thermal.md):
   (theta - sin theta cos theta) / pi ~ theta^3, so the footprint grows as fill^(1/3); a beta below 1
   also lets the pool empty in finite time, where beta = 1 would only decay exponentially).  ``ContactMap`` rows measured by the DEM at several
   pool masses are the fuller treatment it is checked against (tests/test_thermal_coupling.py).
+- **Coarse-graining.** A face counts as pressed while any sphere touches it, which undercounts the
+  bed on faces comparable to a sphere's footprint; ``coverage_corrected`` (thermal.contact_coverage_kappa)
+  divides the Poisson coverage out (docs/thermal.md, coarse-graining study).
+- **Directly coupled.** A live source (``DemContact``: the DEM stepped with the cycle, deposited
+  particles taken out) is what the approximation is checked against on a shortened cycle.
 - **Heaters.** Zone powers are set once per thermal step, from the scenario's power schedule at
   the step's end, from a proportional set-point controller on the zone's mean wall temperature at
   the step's start, or from any ``control`` callable (an external controller FMU: fmus/thermal.py).

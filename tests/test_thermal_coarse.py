@@ -25,12 +25,14 @@ def test_face_coverage_is_one_on_large_faces_and_the_footprint_count_on_small_on
     assert np.all(np.diff([float(face_coverage(a[10], x)) for x in np.linspace(1e-3, 2e-2, 9)]) < 0)
 
 
-def synthetic_phi(area, under, r, kappa, n_slices=1000, seed=0):
-    """A bed that covers the faces ``under`` at every instant, with Poisson(kappa A_f / (pi r^2))
-    sphere contacts on each of them per instant: the share of instants a face has one or more."""
+def synthetic_phi(area, under, r, kappa, share=0.4, n_slices=1000, seed=0):
+    """A bed that covers the faces ``under`` for ``share`` of the instants (at random), with
+    Poisson(kappa A_f / (pi r^2)) sphere contacts on a covered face per instant: the share of
+    instants a face has one or more."""
     rng = np.random.default_rng(seed)
     lam = kappa * area / (math.pi * r * r)
-    hits = rng.poisson(lam[None, :], size=(n_slices, area.size)) > 0
+    covered = rng.random((n_slices, area.size)) < share
+    hits = covered & (rng.poisson(lam[None, :], size=(n_slices, area.size)) > 0)
     return np.where(under, hits.mean(axis=0), 0.0)
 
 
@@ -39,14 +41,14 @@ def test_the_rule_takes_the_sphere_size_out_of_a_poisson_contact_map():
     sc = Scenario.load()  # the default liner: faces of ~215 mm^2, 0.7 to 2.7 footprints of 10 to 5 mm spheres
     m = mould_mesh(sc)
     area = build_shell(sc, m.vertices, m.faces).area
-    under = m.triangles_center[:, 1] < -0.05          # the bed's footprint: covered all the time
+    under = m.triangles_center[:, 1] < -0.05          # the bed's footprint, covered 40 % of the time
     raw, ruled = [], []
     for r in (0.010, 0.007, 0.005):
         phi = synthetic_phi(area, under, r, COVERAGE_KAPPA)
         raw.append(float(phi[under] @ area[under] / area[under].sum()))
         ruled.append(float(coverage_corrected(phi, area, r)[under] @ area[under] / area[under].sum()))
     assert raw[2] > 1.3 * raw[0], raw                  # the counted contact grows as the spheres shrink
-    assert max(abs(x - 1.0) for x in ruled) < 0.03, ruled  # the rule recovers the bed's cover
+    assert max(abs(x / 0.4 - 1.0) for x in ruled) < 0.03, ruled  # the rule recovers the bed's cover
 
 
 def test_the_main_job_applies_the_rule_when_kappa_is_given(tmp_path):
