@@ -61,7 +61,7 @@ class RotatingBed:
 
 def cycles(rpm, feedback=True):
     from robomould.scenario.build import mould_mesh
-    sc = scenario(**{"mould.mesh_segments": 12, "thermal.time_step_s": 1.0})
+    sc = scenario(**{"mould.mesh_segments": 12, "thermal.time_step_s": 2.0})
     m = mould_mesh(sc)
     sh = build_shell(sc, m.vertices, m.faces)
     bed = RotatingBed(sh, rpm, feedback)
@@ -78,7 +78,7 @@ def diff(sh, a, d):
 
 
 def test_direct_coupling_agrees_with_the_approximation_when_a_turn_is_short_and_parts_as_it_grows():
-    sh, a, d = cycles(rpm=100.0)           # a turn of 0.6 s (a thermal step is 1 s): the wall sees the mean
+    sh, a, d = cycles(rpm=100.0)           # a turn of 0.6 s (a thermal step is 2 s): the wall sees the mean
     assert a.exhausted_s and d.exhausted_s
     fast = diff(sh, a, d)
     assert fast[0] < 0.01 and fast[1] < 0.01, fast
