@@ -86,8 +86,11 @@ def compare(seed: int = 1, rpm: float = 16.0, power_W: float = 6000.0) -> dict:
     mm = lambda c: 1e3 * op.apply(c.thickness_m() * op.area)  # noqa: E731
     X, D = mm(approx), mm(direct)
     dep = float(direct.final.deposit @ shell.area)
+    both = bool(direct.exhausted_s and approx.exhausted_s)
     return {"seed": seed, "direct_s": direct.exhausted_s, "approx_s": approx.exhausted_s,
-            "cycle_diff": approx.exhausted_s / direct.exhausted_s - 1.0,
+            "direct_deposited": float(direct.deposited_fraction[-1]),
+            "approx_deposited": float(approx.deposited_fraction[-1]),
+            "cycle_diff": approx.exhausted_s / direct.exhausted_s - 1.0 if both else math.nan,
             "level_diff": X.mean() / D.mean() - 1.0,
             "shape_rms": float(np.sqrt(np.mean((X / X.mean() - D / D.mean()) ** 2))),
             "mm_direct": float(D.mean()), "mm_approx": float(X.mean()),
@@ -105,6 +108,8 @@ def main(argv=None) -> int:
     for s in a.seeds.split(","):
         r = compare(int(s), a.rpm, a.power_W)
         print("  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in r.items()), flush=True)
+        if r["direct_s"] is None:
+            print(f"seed {s}: the directly coupled pool did not run out by thermal.max_cycle_s", flush=True)
     return 0
 
 
