@@ -6,7 +6,8 @@ The case: the small liner of tests/test_thermal_coupling.py (R 0.08 m, L 0.10 m,
 6 mm HDPE spheres, turning about its axis), shortened so that the DEM can run the whole cycle:
 wall, air and powder start at 100 degC (below the tack temperature), the default zone holds the
 wall at its 250 degC set-point with up to --power-W, the contact coefficient is 1000 W/(m^2 K),
-thermal steps of 0.5 s; the pool then runs out within about two minutes of process time.
+thermal steps of 0.5 s, a 300 s cap: meant to empty the pool within minutes of process time (the
+2026-12-16 run's directly coupled pool outlasted the cap: docs/validation/thermal_studies.md).
 
 - direct: robomould.scenario.thermal.DemContact — the DEM runs through the cycle with the thermal
   model; each thermal step sees its own measured contact, and the particles whose mass deposited
