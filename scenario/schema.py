@@ -345,6 +345,9 @@ for _k in range(1, MAX_ZONES + 1):
         f"zone{_k}_angle_deg": F([], "floats", "deg", f"Heater zone {_k}: angle range [a0, a1] about z_M from x_M "
                                  "(right-handed, may wrap through 0); empty = all the way round.",
                                  lo=-360.0, hi=360.0),
+        f"zone{_k}_mesh_group": F("", "str", "-", f"Heater zone {_k}: a face group of the user mesh (the name of "
+                                  "a 'g' or 'o' group of the OBJ file mould.mesh_path) in place of the axial and "
+                                  "angle ranges; '' = none."),
         f"zone{_k}_power_W": F([], "floats", "W", f"Heater zone {_k}: power schedule "
                                "spread evenly over the zone's area (zone_control = 'power'); empty = no zone "
                                f"{_k}.", lo=0.0, hi=1e6),
@@ -394,6 +397,11 @@ THERMAL.update({
     "time_step_s": F(10.0, "float", "s", "Thermal time step (backward Euler, first order).", lo=0.01, hi=600.0),
     "map_times_s": F([], "floats", "s", "Times of the stored wall-temperature maps (increasing); empty = six "
                      "evenly spaced over the cycle, its end included.", lo=0.0, hi=1e6),
+    "contact_coverage_kappa": F(0.0, "float", "-", "Coarse-graining rule: each face's contact fraction is divided "
+                                "by the chance that a face under the bed carries a sphere contact, 1 - exp(-kappa "
+                                "A_f / (pi r^2)), r = powder.particle_radius_m, so the cycle no longer depends on the "
+                                "sphere size (docs/thermal.md, coarse-graining: 0.58 measured on the default liner); "
+                                "0 = off, the contact fraction as the DEM counts it.", lo=0.0, hi=100.0),
     "pool_contact_exponent": F(0.33, "float", "-", "Pool depletion: each face's contact fraction is the simulated "
                                "period's times (pool mass / charge)^exponent; 0.33: the wetted arc of a bed segment "
                                "in a horizontal cylinder grows as its fill^(1/3) (docs/thermal.md). Below 1, so a "
@@ -410,7 +418,8 @@ THERMAL_NEEDS: tuple[tuple[str, str, tuple], ...] = tuple(
     + [(f"thermal.{k}", "thermal.zone_control", ("setpoint",)) for k in
        [f"zone{i}_setpoint_degC" for i in range(1, MAX_ZONES + 1)] + ["zone_max_power_W", "zone_gain_W_K",
                                                                        "controller_fmu"]]
-    + [("thermal.max_cycle_s", "thermal.cycle_end_s", ("auto",))])
+    + [("thermal.max_cycle_s", "thermal.cycle_end_s", ("auto",))]
+    + [(f"thermal.zone{i}_mesh_group", "mould.geometry", ("mesh",)) for i in range(1, MAX_ZONES + 1)])
 
 
 def _check_thermal(t: Mapping[str, Any], explicit: frozenset[str]) -> None:
@@ -437,6 +446,13 @@ def _check_thermal(t: Mapping[str, Any], explicit: frozenset[str]) -> None:
             raise ScenarioError(f"thermal.heating = 'zones' with thermal.zone_control = {t['zone_control']!r} needs "
                                 f"at least one heater zone: give thermal.{zone_keys[0]} (a schedule)")
         for k in range(1, MAX_ZONES + 1):
+            group = t[f"zone{k}_mesh_group"]
+            if group and not t[zone_keys[k - 1]]:
+                raise ScenarioError(f"thermal.zone{k}_mesh_group = {group!r} has no effect: heater zone {k} has no "
+                                    f"schedule; give thermal.{zone_keys[k - 1]} or remove thermal.zone{k}_mesh_group")
+            if group and (t[f"zone{k}_axial_m"] or t[f"zone{k}_angle_deg"]):
+                raise ScenarioError(f"thermal.zone{k}_mesh_group = {group!r} together with thermal.zone{k}_axial_m / "
+                                    f"_angle_deg: a zone is either a face group or ranges; give one of them")
             for rng, unit in (("axial_m", "m"), ("angle_deg", "deg")):
                 key = f"zone{k}_{rng}"
                 v = t[key]
