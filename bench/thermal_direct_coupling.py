@@ -15,7 +15,9 @@ thermal steps of 0.5 s, a 300 s cap: meant to empty the pool within minutes of p
 - approximation: the main job's treatment — one revolution of the full charge measured first
   (its mean contact fraction), rescaled by (pool fraction)^beta through the cycle.
 
-Printed per seed: cycle time to exhaustion of each, their difference, and the thickness maps'
+Printed per seed: cycle time to exhaustion of each, their difference, the times at which each has
+deposited 50, 90, 95 and 99 % of the charge (``t50_direct_s`` ...: the comparison that still holds
+when the directly coupled pool has a slow tail of its last few spheres), and the thickness maps'
 difference on the 240-point grid (level: mean; shape: RMS of each map over its mean).
 """
 from __future__ import annotations
@@ -60,6 +62,22 @@ def spin(t0: float, rpm: float, span_s: float = 1e4):
     return WallTrajectory.constant_acceleration(t0, span_s, (0, 0, 0), (1, 0, 0, 0), (0, 0, 0), (0, 0, om))
 
 
+FRACTIONS = (0.5, 0.9, 0.95, 0.99)
+
+
+def time_to(c, f: float) -> float:
+    """Cycle time [s] at which the deposited fraction first reaches ``f`` (linear between steps;
+    nan when it never does)."""
+    d = np.asarray(c.deposited_fraction, float)
+    k = int(np.argmax(d >= f)) if np.any(d >= f) else -1
+    if k < 0:
+        return math.nan
+    if k == 0:
+        return float(c.time[0])
+    t0, t1, d0, d1 = c.time[k - 1], c.time[k], d[k - 1], d[k]
+    return float(t0 + (f - d0) / max(1e-300, d1 - d0) * (t1 - t0))
+
+
 def compare(seed: int = 1, rpm: float = 16.0, power_W: float = 6000.0) -> dict:
     """Both treatments of one seed; returns the figures printed by main()."""
     from robomould.scenario.build import mould_mesh
@@ -95,6 +113,8 @@ def compare(seed: int = 1, rpm: float = 16.0, power_W: float = 6000.0) -> dict:
             "level_diff": X.mean() / D.mean() - 1.0,
             "shape_rms": float(np.sqrt(np.mean((X / X.mean() - D / D.mean()) ** 2))),
             "mm_direct": float(D.mean()), "mm_approx": float(X.mean()),
+            **{f"t{round(100 * f)}_direct_s": time_to(direct, f) for f in FRACTIONS},
+            **{f"t{round(100 * f)}_approx_s": time_to(approx, f) for f in FRACTIONS},
             "phi_mean": float(phi @ shell.area / shell.area.sum()),
             "removed_minus_deposit_kg": live.removed_kg - dep, "particle_kg": float(sim.state.mass[0]),
             "wall_s": time.perf_counter() - w0}
