@@ -96,7 +96,14 @@ def test_without_the_pool_fed_back_the_directly_coupled_cycle_is_off():
 
 @pytest.mark.slow
 def test_the_dem_run_through_the_cycle_against_the_approximation():
-    """Measured 2026-12-16 (docs/thermal.md): see the bench script's output there."""
+    """The DEM stepped with the cycle against the rescaled full-charge map (measured 2026-12-16,
+    docs/validation/thermal_studies.md section 2, two seeds within 0.5 %): mass taken out of the
+    DEM equals the deposit to half a sphere; the first half of the charge deposits at the same time
+    (t50 within 2 % measured), the maps' shapes agree (5 % RMS measured); late in the cycle the
+    rescaling f^(1/3) over-estimates the contact of a nearly empty DEM bed, so the approximation
+    reaches 90 % deposited earlier (30 % measured) -- the bias the record states."""
     r = compare(seed=1)
     assert abs(r["removed_minus_deposit_kg"]) <= 0.5 * r["particle_kg"] + 1e-12
-    assert abs(r["cycle_diff"]) < 0.15 and r["shape_rms"] < 0.15 and abs(r["level_diff"]) < 0.15, r
+    assert abs(r["t50_approx_s"] / r["t50_direct_s"] - 1) < 0.05, r
+    assert r["shape_rms"] < 0.10, r
+    assert r["t90_approx_s"] < r["t90_direct_s"], r
