@@ -28,15 +28,14 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
 
 def wall_contact(run: Path):
-    """(vertices (nv, 3) m, faces (nf, 3), phi (nf,)) of a finished run folder (frame M)."""
+    """(vertices (nv, 3) m, faces (nf, 3), phi (nf,)) of a finished run folder (frame M): the mesh and
+    the contact fraction the main job itself stored (thermal/contact_fraction, the coverage rule
+    applied when the scenario sets it), so the approximation below is the main job's own."""
     import h5py
-
-    from robomould.scenario.thermal import contact_fraction
-    with h5py.File(run / "powder.h5", "r") as p:
-        verts, faces = p["mesh/vertices"][()], p["mesh/faces"][()]
-        ctime = p["wall_contact/face_contact_time"][-1]
-        duration = float(p["wall_contact/time"][-1])
-    return verts, faces, contact_fraction(ctime, duration)
+    with h5py.File(run / "results.h5", "r") as f:
+        if "thermal/contact_fraction" not in f:
+            raise SystemExit(f"{run}: no thermal/contact_fraction in results.h5 (thermal.enabled = false?)")
+        return f["wall_contact/vertices"][()], f["wall_contact/faces"][()], f["thermal/contact_fraction"][()]
 
 
 def main(argv=None) -> int:
