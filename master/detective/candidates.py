@@ -261,6 +261,15 @@ class DriveGain(Candidate):
         return Phi, phi0
 
 
+def _linear_start(cand, ctx, target) -> np.ndarray:
+    """Start of a one-parameter time-shift candidate: the whitened least-squares value of its
+    contribution linearised at 1 ms (Jacobian column J), x = <J, y> / <J, J>, inside its bounds."""
+    (p,) = cand.params(ctx)
+    J = cand.jacobian(ctx, np.array([1e-3]))[:, :, 0]
+    s = ctx.sigma[None, :]
+    x = float(np.sum(J / s * target / s) / max(1e-300, np.sum((J / s) ** 2)))
+    return np.array([min(p.hi, max(p.lo, x))])
+
 class SensorDelay(Candidate):
     name = "sensor_delay"
     doc = ("the recorded positions lag the recorded torques by d: tau(t) = ID(q_rec(t + d)); fitted by "
@@ -284,11 +293,8 @@ class SensorDelay(Candidate):
         return ctx.data.smooth(ctx.cache["rigid_spline"](ctx.data.t[ctx.data.ev] + d)) - ctx.tau_rigid
 
     def initial(self, ctx, target):
-        # linearised: contribution ~ d * d/dt tau_rigid; a bounded least-squares start
-        J = self.jacobian(ctx, np.array([1e-3]))[:, :, 0]
-        s = ctx.sigma[None, :]
-        d = float(np.sum(J / s * target / s) / max(1e-300, np.sum((J / s) ** 2)))
-        return np.array([min(0.1, max(0.0, d))])
+        # linearised: contribution ~ d * d/dt tau_rigid
+        return _linear_start(self, ctx, target)
 
 
 class TorqueFilter(Candidate):
@@ -353,10 +359,7 @@ class TorqueFilter(Candidate):
 
     def initial(self, ctx, target):
         # linearised: contribution ~ -T d/dt tau_rigid (a lag)
-        J = self.jacobian(ctx, np.array([1e-3]))[:, :, 0]
-        s = ctx.sigma[None, :]
-        T = float(np.sum(J / s * target / s) / max(1e-300, np.sum((J / s) ** 2)))
-        return np.array([min(0.1, max(0.0, T))])
+        return _linear_start(self, ctx, target)
 
 
 class Payload(Candidate):
