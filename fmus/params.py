@@ -8,8 +8,8 @@ section appears in the FMU without touching this file; description and allowed r
 come from the schema too.
 
 Kinds: float -> Real (value x factor), int -> Integer, bool -> Boolean, str -> String,
-float_or_auto -> Real with 0 = "auto", strs -> String of comma-separated names, floats ->
-one Real per component (``robot.home_pose.j1`` .. ``j6``; ``mould.inertia.xx/yy/zz`` with
+float_or_auto -> Real with 0 = "auto", int_or_auto -> Integer with 0 = "auto", strs -> String of
+comma-separated names, floats -> one Real per component (``robot.home_pose.j1`` .. ``j6``; ``mould.inertia.xx/yy/zz`` with
 all zeros = the empty list, i.e. "thin shell").
 
 ``start_values(scenario, fmu)`` gives the FMU values of a scenario (what a master sets);
@@ -83,6 +83,8 @@ class FmuParam:
             if self.index is not None:
                 value = value[self.index] if len(value) > self.index else 0.0
             return _scale(float(value), self.factor)
+        if self.kind == "Integer" and self.auto:
+            return 0 if value == "auto" else int(value)
         if self.kind == "String" and isinstance(value, (list, tuple)):
             return ",".join(value)
         return value
@@ -137,6 +139,10 @@ def fmu_params(fmu: str) -> tuple[FmuParam, ...]:
                                     min(lo, 0.0), hi, auto=True))
             elif f.kind == "int":
                 out.append(FmuParam(base, key, "Integer", "1", 1.0, None, doc, int(f.default), lo, hi))
+            elif f.kind == "int_or_auto":
+                start = 0 if f.default == "auto" else int(f.default)
+                out.append(FmuParam(base, key, "Integer", "1", 1.0, None, doc + "; 0 = auto", start, min(lo, 0.0),
+                                    hi, auto=True))
             elif f.kind == "bool":
                 out.append(FmuParam(base, key, "Boolean", "1", 1.0, None, doc, bool(f.default)))
             elif f.kind == "str":
@@ -201,7 +207,7 @@ def scenario_from_values(values: Mapping[str, Any], fmu: str, base: Scenario | N
                 continue
             data[sec][name] = "auto" if (p.auto and x == 0.0) else _unscale(x, p.factor)
         elif p.kind == "Integer":
-            data[sec][name] = int(v)
+            data[sec][name] = "auto" if (p.auto and int(v) == 0) else int(v)
         elif p.kind == "Boolean":
             data[sec][name] = bool(v)
         elif SCHEMA[sec][name].kind == "strs":

@@ -166,6 +166,7 @@ class PowderDEM(RobomouldSlave):
             vr = next(vr for vr, v in self.vars.items() if v.name == n)
             self.vars[vr].getter = (lambda n=n: self._ring_value(n))
         self.sim = None
+        self._threads = None  # numba threads of the kernels (scenario.build.dem_threads), set up once
         self._out = None  # the results file (scenario.h5series.ResultsFile), opened at the first record
         self._tables: dict = {}
 
@@ -192,6 +193,7 @@ class PowderDEM(RobomouldSlave):
         if self["interpolation"] not in INTERPOLATIONS:
             raise ValueError(f"parameter interpolation = {self['interpolation']!r}: allowed "
                              + " or ".join(repr(i) for i in INTERPOLATIONS))
+        self._threads = None
         self._use_threads()  # filling and settling run the same kernels
         path = self["results.file"]
         if path:
@@ -267,7 +269,11 @@ class PowderDEM(RobomouldSlave):
         # numba's thread count is per calling thread: set it where the kernels run (a host may
         # step FMUs from worker threads)
         import numba
-        numba.set_num_threads(max(1, min(int(self.scenario.powder.threads), numba.config.NUMBA_NUM_THREADS)))
+        if self._threads is None:
+            from robomould.scenario.build import dem_threads
+            self._threads = dem_threads(self.scenario)
+        if numba.get_num_threads() != self._threads:
+            numba.set_num_threads(self._threads)
 
     def model_step(self, t, h):
         self._use_threads()

@@ -25,7 +25,8 @@ from robomould.robot.simulate import RobotSim, SimOptions
 from robomould.scenario.schema import SCHEMA, Scenario, ScenarioError
 
 __all__ = ["make_robot", "make_model", "make_payload", "make_motion", "make_options", "mould_mesh", "make_dem",
-           "dem_params", "home_q", "check_wrist_inertia", "WRIST_INERTIA_REFUSAL_FACTOR"]
+           "dem_params", "home_q", "check_wrist_inertia", "WRIST_INERTIA_REFUSAL_FACTOR", "usable_cores",
+           "dem_threads"]
 
 
 def max_mould_extent_m() -> float:
@@ -163,6 +164,26 @@ def dem_params(scenario) -> DemParams:
         cohesion_model=pw.cohesion_model, cohesion_energy_density=pw.cohesion_energy_density,
         wall_cohesion_energy_density=pw.wall_cohesion_energy_density,
         limit_force=pw.limit_force, dt=dt)
+
+
+def usable_cores() -> int:
+    """The cores this process may run on (its CPU affinity where the OS tells it, else the count)."""
+    import os
+    try:
+        return max(1, len(os.sched_getaffinity(0)))
+    except (AttributeError, OSError):
+        return max(1, os.cpu_count() or 1)
+
+
+def dem_threads(scenario) -> int:
+    """numba threads for the scenario's DEM kernels: ``powder.threads``, or for "auto" the cores this
+    process may use, capped at numba's thread ceiling NUMBA_NUM_THREADS -- which a study's Dask
+    worker starts with cores / workers (master.studies.runner), so concurrent runs share the cores."""
+    import numba
+    n = scenario.powder.threads
+    if n == "auto":
+        n = usable_cores()
+    return max(1, min(int(n), numba.config.NUMBA_NUM_THREADS))
 
 
 def make_dem(scenario) -> DemSim:

@@ -44,7 +44,7 @@ class Field:
     """Declaration of one scenario key.
 
     kind: "float", "int", "bool", "str", "floats" (list of floats), "strs" (list of names),
-    or "float_or_auto" (a float, or the string "auto").
+    "float_or_auto" (a float, or the string "auto") or "int_or_auto" (an integer, or "auto").
     lo/hi: inclusive bounds unless lo_open/hi_open; for lists they bound each element.
     choices: allowed strings for "str" / allowed names for "strs".
     length: exact list length for "floats" (None = any).
@@ -67,7 +67,7 @@ class Field:
         lo = "-inf" if self.lo is None else repr(self.lo)
         hi = "inf" if self.hi is None else repr(self.hi)
         txt = ("(" if self.lo_open else "[") + lo + ", " + hi + (")" if self.hi_open else "]")
-        if self.kind == "float_or_auto":
+        if self.kind in ("float_or_auto", "int_or_auto"):
             txt = "'auto' or " + txt
         if self.length is not None:
             txt = f"{self.length} values each in {txt}"
@@ -99,7 +99,9 @@ class Field:
             if value == "auto":
                 return "auto"
             return self._check_number(key, value, value)
-        if k == "int":
+        if k == "int_or_auto" and value == "auto":
+            return "auto"
+        if k in ("int", "int_or_auto"):
             if isinstance(value, bool) or not isinstance(value, int):
                 if isinstance(value, float) and value.is_integer():
                     value = int(value)
@@ -266,10 +268,9 @@ POWDER = {
     "time_step_s": F("auto", "float_or_auto", "s", "DEM time step; 'auto' = a fixed fraction of the "
                      "Rayleigh time.", lo=0.0, hi=1e-2, lo_open=True),
     "seed": F(1, "int", "-", "Random seed for filling (same seed, same run).", lo=0, hi=2**31 - 1),
-    "threads": F(1, "int", "-", "numba threads for the DEM kernels (capped at the cores numba sees). Default "
-                 "1: for the default bed of ~1300 particles on a busy 2-core machine two threads ran 9x "
-                 "slower than one (32 vs 3.5 ms per 2 ms step, docs/validation/performance.md); raise it for large "
-                 "beds on idle cores.", lo=1, hi=1024),
+    "threads": F("auto", "int_or_auto", "-", "numba threads for the DEM kernels; 'auto' = the cores this "
+                 "process may use divided among the runs that share them (a study's worker gets cores / "
+                 "workers; scenario.build.dem_threads). Capped at the cores numba sees.", lo=1, hi=1024),
 }
 
 COSIM = {

@@ -13,7 +13,7 @@ from typing import Any, Sequence
 from robomould.scenario.errors import UserError
 from robomould.scenario.schema import SCHEMA, ScenarioError, parse_value, short
 
-__all__ = ["add_set_argument", "add_vary_argument", "parse_sets", "parse_varies", "check_values", "check_out_dir"]
+__all__ = ["add_threads_argument", "add_set_argument", "check_threads", "add_vary_argument", "parse_sets", "parse_varies", "check_values", "check_out_dir"]
 
 SET_EXAMPLE = "motion.rocking_angle_deg=70"
 
@@ -22,6 +22,17 @@ def add_set_argument(p: argparse.ArgumentParser, example: str = SET_EXAMPLE, wha
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help=f"set {what} to one value, e.g. --set {example} (repeatable; 'robomould keys' lists "
                         "the keys, units and ranges)")
+
+
+def add_threads_argument(p: argparse.ArgumentParser, what: str = "per run") -> None:
+    p.add_argument("--threads", type=int, default=None, metavar="N",
+                   help=f"numba threads for the DEM kernels {what} (default: the cores this process may use, "
+                        "divided among the runs side by side)")
+
+
+def check_threads(threads) -> None:
+    if threads is not None and threads < 1:
+        raise UserError(f"--threads = {threads}: expected an integer >= 1")
 
 
 def add_vary_argument(p: argparse.ArgumentParser, required: bool = True) -> None:

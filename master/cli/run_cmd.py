@@ -22,6 +22,9 @@ def add_arguments(p) -> None:
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
     p.add_argument("--one-way", action="store_true", help="the robot ignores the powder wrench (comparison)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
+    p.add_argument("--threads", type=int, default=None, metavar="N",
+                   help="numba threads for the DEM kernels (sets powder.threads; default: the scenario's, "
+                        "'auto' = every core this process may use)")
 
 
 def run(args) -> int:
@@ -29,8 +32,16 @@ def run(args) -> int:
     from robomould.master.job.run import run_scenario
     from robomould.scenario.build import preflight
     from robomould.scenario.schema import Scenario
+    from robomould.master.cli.options import check_threads
+    check_threads(args.threads)
     out = check_out_dir(args.out)
-    sc = Scenario.load(args.scenario, parse_sets(args.set))
+    sets = parse_sets(args.set)
+    if args.threads is not None:
+        if "powder.threads" in sets:
+            from robomould.scenario.errors import UserError
+            raise UserError(f"--threads {args.threads} and --set powder.threads={sets['powder.threads']}: give one")
+        sets["powder.threads"] = args.threads
+    sc = Scenario.load(args.scenario, sets)
     preflight(sc)
     out = run_scenario(sc, out, resume=args.resume, progress=not args.quiet, one_way=args.one_way)
     print(f"results in {out}: {written_files(Path(out))}")

@@ -3,7 +3,8 @@ from __future__ import annotations
 
 import argparse
 
-from robomould.master.cli.options import add_set_argument, add_vary_argument, parse_sets, parse_varies
+from robomould.master.cli.options import (add_set_argument, add_threads_argument, add_vary_argument, parse_sets,
+                                          parse_varies)
 
 HELP = "run the product of scenario values (--vary KEY=V1,V2,...) on Dask workers; writes sweep.csv and figures"
 DESCRIPTION = (
@@ -28,6 +29,7 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="LocalCluster workers (default: one per core)")
     p.add_argument("--connect-timeout-s", type=float, default=5.0, help="time to reach --scheduler [s]")
+    add_threads_argument(p)
     p.add_argument("--measured", default=None, metavar="DIR",
                    help="folder of measured thickness CSVs, one per setting (see docs/studies.md): adds cmp_* metrics")
     p.add_argument("--angle-offset", type=float, default=0.0, metavar="DEG",
@@ -44,6 +46,8 @@ def run(args: argparse.Namespace) -> int:
     from robomould.master.studies.sweep import run_sweep
     if args.workers is not None and args.workers < 1:
         raise UserError(f"--workers = {args.workers}: expected an integer >= 1")
+    from robomould.master.cli.options import check_threads
+    check_threads(args.threads)
     from robomould.master.cli.options import check_out_dir
     check_out_dir(args.out)
     fixed = parse_sets(args.set)
@@ -57,7 +61,7 @@ def run(args: argparse.Namespace) -> int:
     base = Scenario.load(args.scenario, fixed)
     res = run_sweep(base, varies, args.out, seeds=args.seeds, scheduler=args.scheduler, n_workers=args.workers,
                     run_fn=args.run_function, measured_dir=args.measured, angle_offset_deg=args.angle_offset,
-                    mirror=args.mirror, connect_timeout_s=args.connect_timeout_s)
+                    mirror=args.mirror, connect_timeout_s=args.connect_timeout_s, threads=args.threads)
     n = len(res.outcomes)
     print(f"{n - len(res.failed)} of {n} runs complete; results in {res.csv_path}")
     for o in res.outcomes:

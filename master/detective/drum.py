@@ -318,7 +318,7 @@ def _finding(fit: Fit, e: str, table: Table, scenario, radius_m: float, confirm)
 def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius_m: float = 1e-3, out=None,
                   cache=None, replicates: int = 3, design: int = 5, seed: int = 1, candidates=None,
                   measured_images: int | None = None, floor_deg: float = 0.25, client=None, scheduler=None,
-                  n_workers: int | None = None, threads: int = 1, figures: bool = True, progress=None,
+                  n_workers: int | None = None, threads: int | None = None, figures: bool = True, progress=None,
                   full_cell_run_s: float | None = None) -> DrumVerdict:
     """Diagnose the DAOR table ``table_path`` against ``scenario``'s [powder] in the drum ``cell``
     (module doc).  ``cache``: the simulations' folder (default OUT/../drum-cache or runs/drum-cache).
@@ -344,7 +344,7 @@ def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius
     cache_dir = Path(cache) if cache is not None else (Path(out).parent / "drum-cache" if out is not None
                                                       else Path("runs/drum-cache"))
     sims = DrumRuns(cache_dir, sc.to_toml(), radius_m, cell, protocol, progress=say,
-                    runner_kw=dict(client=client, scheduler=scheduler, n_workers=n_workers, threads=int(threads)))
+                    runner_kw=dict(client=client, scheduler=scheduler, n_workers=n_workers, threads=threads))
     rpm, S, K = table.rpm, len(table.rpm), int(replicates)
 
     def runs_for(points: list[dict], seeds=None) -> list[list]:

@@ -444,7 +444,7 @@ def calibrate(measured: Measured, names: Sequence[str], out_dir, *, base_scenari
               cell=None, protocol=None, bounds: dict | None = None, n_initial: int | None = None, rounds: int = 3,
               batch: int | None = None, seed: int = 1, scheduler: str | None = None, n_workers: int | None = None,
               client=None, connect_timeout_s: float = 5.0, sigma_floor_deg: float = 0.5,
-              measured_images: int = 20, kappa: float = 2.0, replicates: int = 3, threads: int = 1,
+              measured_images: int = 20, kappa: float = 2.0, replicates: int = 3, threads: int | None = None,
               progress=None) -> CalibrationResult:
     """Fit ``names`` to ``measured`` (see module doc); writes the files into ``out_dir``."""
     from robomould.dem.drum import DrumCell, DrumProtocol
@@ -475,7 +475,7 @@ def calibrate(measured: Measured, names: Sequence[str], out_dir, *, base_scenari
     reps: list = []  # DAOR rows of the replicate runs (same parameters, other seeds)
     runner = None
     try:
-        runner = Runner(client=client, scheduler=scheduler, n_workers=n_workers, threads=int(threads),
+        runner = Runner(client=client, scheduler=scheduler, n_workers=n_workers, threads=threads,
                         connect_timeout_s=connect_timeout_s, worker_wait_s=30.0)
         q = int(batch or runner.n_workers)
 

@@ -150,7 +150,8 @@ CELL_OPTIONS = ("diameter_mm", "width_mm", "mu_wall", "fill", "radius_mm", "segm
 
 def cell_and_protocol(*, diameter_mm: float, width_mm: float, mu_wall: float, fill: float, radius_mm: float,
                       segments: int, snapshots: int, interval_s: float, probe_interval_s: float, window: int,
-                      max_spinup_s: float, pixel_mm: float, central_fraction: float, ramp: str, threads: int):
+                      max_spinup_s: float, pixel_mm: float, central_fraction: float, ramp: str,
+                      threads: int | None):
     """(DrumCell, DrumProtocol) in SI from the options in mm and s; lengths, intervals and the
     thread count are checked here (a UserError naming the option), the rest by dem.drum."""
     from robomould.dem.drum import DrumCell, DrumProtocol
@@ -158,7 +159,7 @@ def cell_and_protocol(*, diameter_mm: float, width_mm: float, mu_wall: float, fi
                     ("pixel_mm", pixel_mm), ("interval_s", interval_s)):
         if not v > 0:
             raise UserError(f"--{name.replace('_', '-')} = {v}: must be > 0")
-    if threads < 1:
+    if threads is not None and threads < 1:
         raise UserError(f"--threads = {threads}: must be >= 1")
     cell = DrumCell(diameter_m=1e-3 * diameter_mm, width_m=1e-3 * width_mm, mu_wall=mu_wall, fill_level=fill,
                     segments=segments)
@@ -223,15 +224,17 @@ def plot_daor_vs_rpm(path, rpm, daor_deg, std_deg=None, label: str = "simulation
 
 
 def run_study(params, rpm: Sequence[float], cell, protocol, out_dir, seed: int = 1, attrs: dict | None = None,
-              progress=None, extra: dict | None = None, threads: int = 1):
-    """Run the drum at every speed with ``threads`` numba threads (dem.drum.run_drum: steady state,
+              progress=None, extra: dict | None = None, threads: int | None = None):
+    """Run the drum at every speed with ``threads`` numba threads (None: every core this process may
+    use; dem.drum.run_drum: steady state,
     snapshots, daor.csv, one image per speed, drum.h5), then write DIR/daor_vs_rpm.png and
     DIR/drum.json (rows with regimes, steady flags, spin-up times, the per-image angles, and
     ``extra``, e.g. the Froude match)."""
     from robomould.dem.daor import flow_regimes
     from robomould.dem.drum import run_drum
     from robomould.master.studies.runner import set_threads
-    set_threads(threads)
+    from robomould.scenario.build import usable_cores
+    set_threads(usable_cores() if threads is None else threads)
     out = Path(out_dir)
     rows = run_drum(params, list(rpm), cell, protocol, out_dir=out, seed=seed, attrs=attrs, progress=progress)
     plot_daor_vs_rpm(out / "daor_vs_rpm.png", [r.rpm for r in rows], [r.daor_deg for r in rows],

@@ -3,7 +3,9 @@
 ``Runner`` connects to an existing scheduler (``scheduler="tcp://HOST:PORT"``), uses a given
 ``distributed.Client``, or starts a ``LocalCluster`` of ``n_workers`` worker processes (default one
 per core) with one Dask thread each; ``threads`` is the numba thread count of every task, so
-``n_workers x threads`` cores are in use.  Tasks are submitted with a tag and collected as they
+``n_workers x threads`` cores are in use; by default (None) the cores this process may use divided
+among the local workers (at least 1; 1 per task on a remote scheduler, whose machines this process
+cannot see).  Tasks are submitted with a tag and collected as they
 complete, in completion order; a task may be submitted while collecting (a retry).
 
 Every task runs through :func:`call_in_worker`, which (in the worker) first drops FMU resource
@@ -25,7 +27,7 @@ from typing import Any, Callable, Iterator
 
 from robomould.scenario.errors import UserError
 
-__all__ = ["THREAD_ENV", "Runner", "call_in_worker", "set_threads", "drop_fmu_resource_paths", "resolve"]
+__all__ = ["THREAD_ENV", "Runner", "call_in_worker", "set_threads", "threads_per_task", "drop_fmu_resource_paths", "resolve"]
 
 THREAD_ENV = ("NUMBA_NUM_THREADS", "OMP_NUM_THREADS", "OPENBLAS_NUM_THREADS", "MKL_NUM_THREADS")
 
@@ -40,6 +42,17 @@ def set_threads(n: int) -> None:
             os.environ[var] = str(n)
     import numba
     numba.set_num_threads(max(1, min(int(n), numba.config.NUMBA_NUM_THREADS)))
+
+
+def threads_per_task(n_workers: int | None, local: bool = True) -> int:
+    """The default numba threads of each task: the cores this process may use divided among
+    ``n_workers`` local workers (None: one worker per core), at least 1; 1 on a remote scheduler
+    or a given client, whose machines and worker counts this process does not know."""
+    if not local:
+        return 1
+    from robomould.scenario.build import usable_cores
+    cores = usable_cores()
+    return max(1, cores // (n_workers or cores))
 
 
 def drop_fmu_resource_paths() -> None:
@@ -84,12 +97,16 @@ class Runner:
     started are closed on exit; a given ``client`` is left open."""
 
     def __init__(self, *, client=None, scheduler: str | None = None, n_workers: int | None = None,
-                 threads: int = 1, connect_timeout_s: float = 5.0, worker_wait_s: float = 60.0):
-        if isinstance(threads, bool) or not isinstance(threads, int) or threads < 1:
+                 threads: int | str | None = None, connect_timeout_s: float = 5.0, worker_wait_s: float = 60.0):
+        if threads == "auto":  # a scenario's powder.threads
+            threads = None
+        if threads is not None and (isinstance(threads, bool) or not isinstance(threads, int) or threads < 1):
             raise UserError(f"--threads = {threads!r}: expected an integer >= 1")
         if n_workers is not None and (isinstance(n_workers, bool) or not isinstance(n_workers, int)
                                       or n_workers < 1):
             raise UserError(f"--workers = {n_workers!r}: expected an integer >= 1")
+        if threads is None:
+            threads = threads_per_task(n_workers, local=client is None and not scheduler)
         self.threads = threads
         self._cluster = None
         self._own = client is None
@@ -117,7 +134,8 @@ class Runner:
                 raise UserError(f"the Dask scheduler at {scheduler} has no worker after {worker_wait_s:g} s; start "
                                 f"one with 'dask worker {scheduler} --nthreads 1'") from None
             return client
-        n = n_workers or os.cpu_count() or 1
+        from robomould.scenario.build import usable_cores
+        n = n_workers or usable_cores()
         # numba reads NUMBA_NUM_THREADS once, at import: the worker's environment sets its ceiling
         env = {var: str(self.threads) for var in THREAD_ENV}
         self._cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None,

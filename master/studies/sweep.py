@@ -402,9 +402,11 @@ def run_sweep(base: Scenario, sets: Sequence[tuple[str, list]], out_dir: str | P
               seeds: int | None = None, scheduler: str | None = None, client=None, n_workers: int | None = None,
               run_fn: Callable | str = DEFAULT_RUN_FN, measured_dir: str | Path | None = None,
               angle_offset_deg: float = 0.0, mirror: bool = False, retries: int = 1, progress: bool = True,
-              connect_timeout_s: float = 5.0, worker_wait_s: float = 60.0, figures: bool = True) -> SweepResult:
+              connect_timeout_s: float = 5.0, worker_wait_s: float = 60.0, figures: bool = True,
+              threads: int | None = None) -> SweepResult:
     """Run the sweep (see the module docstring) and write OUT/sweep.csv, OUT/sweep_summary.csv
-    (mean and spread per setting when seeded) and the figures.  ``client``: an existing
+    (mean and spread per setting when seeded) and the figures.  ``threads``: numba threads per run
+    (None: the cores divided among the workers, master.studies.runner.Runner).  ``client``: an existing
     ``distributed.Client`` to use instead of ``scheduler`` / a LocalCluster."""
     out = Path(out_dir)
     specs = plan_sweep(base, sets, seeds)
@@ -478,7 +480,7 @@ def run_sweep(base: Scenario, sets: Sequence[tuple[str, list]], out_dir: str | P
 
     if todo:
         try:
-            with Runner(client=client, scheduler=scheduler, n_workers=n_workers, threads=1,
+            with Runner(client=client, scheduler=scheduler, n_workers=n_workers, threads=threads,
                         connect_timeout_s=connect_timeout_s, worker_wait_s=worker_wait_s) as runner:
                 for o in todo:
                     o.attempts = 1

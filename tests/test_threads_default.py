@@ -1,0 +1,71 @@
+"""Every command uses the machine's cores by default: threads per run = cores / concurrent runs.
+
+powder.threads = "auto" (the default) resolves to the cores this process may use, capped at numba's
+ceiling; a study's local workers get cores / workers; an explicit value is kept; a bad one is an
+error naming the key or option.
+"""
+from __future__ import annotations
+
+import numba
+import pytest
+
+from robomould.fmus.params import fmu_params, scenario_from_values, start_values
+from robomould.master.cli.main import main
+from robomould.master.studies.runner import Runner, threads_per_task
+from robomould.scenario.build import dem_threads, usable_cores
+from robomould.scenario.errors import UserError
+from robomould.scenario.schema import Scenario, ScenarioError
+
+
+def test_auto_is_the_default_and_takes_every_usable_core():
+    sc = Scenario.load()
+    assert sc.powder.threads == "auto"
+    assert dem_threads(sc) == min(usable_cores(), numba.config.NUMBA_NUM_THREADS)
+
+
+def test_an_explicit_thread_count_is_kept_and_capped_at_numbas_ceiling():
+    assert dem_threads(Scenario.load(None, {"powder.threads": 1})) == 1
+    big = Scenario.load(None, {"powder.threads": 1024})
+    assert dem_threads(big) == numba.config.NUMBA_NUM_THREADS
+
+
+@pytest.mark.parametrize("value, words", [(0, "powder.threads = 0"), (2.5, "expected an integer"),
+                                          ("many", "expected an integer")])
+def test_bad_thread_counts_name_the_key(value, words):
+    with pytest.raises(ScenarioError, match=words):
+        Scenario.load(None, {"powder.threads": value})
+
+
+def test_the_powder_fmu_carries_auto_as_zero_and_back():
+    p = next(p for p in fmu_params("PowderDEM") if p.key == "powder.threads")
+    assert p.kind == "Integer" and p.start == 0
+    for value in ("auto", 3):
+        vals = start_values(Scenario.load(None, {"powder.threads": value}), "PowderDEM")
+        assert vals[p.name] == (0 if value == "auto" else 3)
+        assert scenario_from_values(vals, "PowderDEM").powder.threads == value
+
+
+def test_local_workers_share_the_cores():
+    cores = usable_cores()
+    assert threads_per_task(None) == 1                      # one worker per core
+    assert threads_per_task(1) == cores                     # one run takes every core
+    assert threads_per_task(2) == max(1, cores // 2)
+    assert threads_per_task(4 * cores) == 1                 # more workers than cores: never 0
+    assert threads_per_task(1, local=False) == 1            # remote workers: their machines are unknown here
+
+
+def test_runner_takes_auto_from_a_scenario_and_refuses_zero():
+    with pytest.raises(UserError, match="--threads = 0"):
+        Runner(threads=0)
+    # "auto" (a scenario's value) is accepted as the default, not refused as a non-integer
+    with pytest.raises(UserError, match="--workers = 0"):
+        Runner(threads="auto", n_workers=0)
+
+
+@pytest.mark.parametrize("argv, words", [(["run", "--threads", "0"], "--threads = 0"),
+                                         (["run", "--threads", "2", "--set", "powder.threads=1"], "give one"),
+                                         (["drum", "--rpm", "10", "20", "--threads", "0"], "--threads = 0")])
+def test_cli_thread_options_are_checked(argv, words, capsys, tmp_path):
+    rc = main(argv + ["--out", str(tmp_path / "o")])
+    assert rc == 2
+    assert words in capsys.readouterr().err
