@@ -20,3 +20,20 @@ def _prefer_omp_threads() -> None:
 
 
 _prefer_omp_threads()
+
+#: spin iterations an idle OpenMP thread waits before it sleeps (libgomp's GOMP_SPINCOUNT, unless the
+#: user set it or OMP_WAIT_POLICY).  libgomp's default spins ~300 000 times: with another program on
+#: the other core of a 2-core machine, two threads then stepped the default bed 45x slower than one
+#: (DEM 72 s against 1.6 s for 1 s simulated), since each of the ~28 000 parallel regions per
+#: simulated second waited for a spinning thread the OS had descheduled; with short spinning two
+#: threads there were 1.5x slower than one (dem/threads.py then picks one).
+OMP_SPINCOUNT = 10000
+
+
+def _short_omp_spin() -> None:
+    import os
+    if "OMP_WAIT_POLICY" not in os.environ:
+        os.environ.setdefault("GOMP_SPINCOUNT", str(OMP_SPINCOUNT))
+
+
+_short_omp_spin()

@@ -29,6 +29,7 @@ from __future__ import annotations
 import math
 import time
 
+import numba
 import numpy as np
 
 from robomould.dem.errors import DemInputError
@@ -77,6 +78,11 @@ class DemSim:
         self.wall_wrench_mean = np.zeros((nw, 6))
         self.wall_work_window = np.zeros(nw)
         self.n_rebuilds = 0
+        #: a dem.threads.ThreadTuner choosing numba's thread count for each advance (None: the
+        #: caller's setting stands); results do not depend on it
+        self.thread_tuner = None
+        #: particle sub-steps stepped at each thread count {threads: particle sub-steps}
+        self.work_by_threads: dict[int, float] = {}
         self.n_contacts = (0, 0)
         self.kinetic_energy_mean = 0.0
         self.n_contacts_mean = (0.0, 0.0)
@@ -272,6 +278,13 @@ class DemSim:
         """Advance by h seconds (or n_steps parameter steps) with the walls following ``trajectory``
         (a WallTrajectory, one per wall in a list, or None = walls at rest at their current pose)."""
         t_call = time.perf_counter()
+        tuner = self.thread_tuner
+        n_threads = numba.get_num_threads()  # (numba's count of the calling thread)
+        if tuner is not None:
+            wanted = tuner.threads()
+            if wanted != n_threads:
+                numba.set_num_threads(wanted)
+                n_threads = wanted
         st = self.state
         if n_steps is None:
             if h is None or not (h > 0) or not math.isfinite(h):
@@ -333,8 +346,17 @@ class DemSim:
         self.n_contacts_mean = (float(wins[1] / n), float(wins[2] / n))
         self.wall_work_window = wwork
         self.last_dt = dt
-        self.wall_time_s["advance"] += time.perf_counter() - t_call
+        t_done = time.perf_counter()
+        self.wall_time_s["advance"] += t_done - t_call
+        self.work_by_threads[n_threads] = self.work_by_threads.get(n_threads, 0.0) + float(st.n) * n
+        if tuner is not None:
+            tuner.record(float(st.n) * n, t_done - t_call)
         return self
+
+    def mean_threads(self) -> float:
+        """Mean numba thread count over the particle sub-steps stepped so far (0 before any)."""
+        w = sum(self.work_by_threads.values())
+        return sum(k * v for k, v in self.work_by_threads.items()) / w if w > 0 else 0.0
 
     def _disp_max(self, poses):
         # the displacement array was filled by the preceding kick_drift for these poses

@@ -77,10 +77,15 @@ def make_powder_sim(scenario, pose):
     """DemSim of the scenario's powder and mould (scenario.build.make_dem) with the wall at
     ``pose`` = (p, q), filled (powder.mass_kg, powder.seed) and settled there (walls at rest, at
     least cosim.settle_time_s, then until DemSim.settle's kinetic-energy criterion, at most 10 s
-    more: DemSim.fill_and_settle); clock and contact maps not yet reset."""
-    from robomould.scenario.build import make_dem
+    more: DemSim.fill_and_settle); clock and contact maps not yet reset.  ``powder.threads = "auto"``
+    gives it a dem.threads.ThreadTuner over 1 .. scenario.build.dem_threads threads; a number is
+    the caller's to set (PowderDEM does, in the thread that steps it)."""
+    from robomould.scenario.build import dem_threads, make_dem
     p, q = pose
     sim = make_dem(scenario)
+    if scenario.powder.threads == "auto":  # measured: the faster count on this machine now (dem/threads.py)
+        from robomould.dem.threads import ThreadTuner
+        sim.thread_tuner = ThreadTuner(dem_threads(scenario))
     sim.place_walls(p, q)
     sim.fill_and_settle(scenario.powder.mass_kg, scenario.powder.seed, min_time=float(scenario.cosim.settle_time_s))
     return sim
@@ -158,6 +163,9 @@ class PowderDEM(RobomouldSlave):
                           ("dem_substeps", "the DEM sub-steps of every step (kick, force passes, list rebuilds): "
                                            "the rest of timing.model_step_s is the step's fixed cost")):
             self.real(f"timing.{key}_s", causality="local", unit="s", description=f"wall time spent {what}")
+        self.real("timing.dem_threads_mean", causality="local", unit="1",
+                  description="numba threads of the DEM kernels, mean over the particle sub-steps (with "
+                              "powder.threads = auto the measured faster count: dem/threads.py)")
         self._ring = ring_names()
         for n, a in zip(self._ring, range(0, 360, 10)):
             self.real(n, causality="output", unit="1",
@@ -267,7 +275,9 @@ class PowderDEM(RobomouldSlave):
 
     def _use_threads(self):
         # numba's thread count is per calling thread: set it where the kernels run (a host may
-        # step FMUs from worker threads)
+        # step FMUs from worker threads); with "auto" the sim's ThreadTuner sets it in advance
+        if self.scenario.powder.threads == "auto" and self.sim is not None:
+            return
         import numba
         if self._threads is None:
             from robomould.scenario.build import dem_threads
@@ -296,6 +306,7 @@ class PowderDEM(RobomouldSlave):
         sim.time = float(t + h)
         self._record(t + h)
         self["timing.dem_substeps_s"] = float(sim.wall_time_s["substeps"])
+        self["timing.dem_threads_mean"] = sim.mean_threads()
 
     # ------------------------------------------------------------------ ring output
     def _ring_value(self, name):

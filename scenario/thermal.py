@@ -456,7 +456,7 @@ def run_cycle(sc: Scenario, shell: Shell, contact, control: Callable | None = No
         s = step(shell, s, heat.heating, contact, to_seconds(nxt - tick), ledger)
         tick = nxt
         record(tick, s, p.copy())
-        if exhausted is None and s.pool_kg(shell) <= 0.0:
+        if exhausted is None and s.pool_empty(shell):
             exhausted = to_seconds(tick)
         if auto and exhausted is not None and (not maps or tick >= maps[-1]):
             break

@@ -32,13 +32,16 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.sparse import coo_matrix, diags
-from scipy.sparse.linalg import spsolve
+from scipy.sparse import csc_matrix
+from scipy.sparse.linalg import splu
 
 from robomould.thermal.errors import ThermalInputError
 
 __all__ = ["WallMaterial", "Polymer", "Shell", "ThermalState", "Ledger", "Heating", "ContactMap",
            "MATERIALS", "HDPE", "biot_number", "step", "run"]
+
+
+EMPTY_FRACTION = 1e-12  # a pool below this fraction of the charge is empty (ThermalState.pool_empty)
 
 
 def _positive(name: str, value: float, unit: str, allow_zero: bool = False) -> float:
@@ -204,6 +207,11 @@ class ThermalState:
         """Powder left in the pool: the charge minus what deposited."""
         return shell.charge_kg - float(self.deposit @ shell.area)
 
+    def pool_empty(self, shell: Shell) -> bool:
+        """The pool is empty: what is left is below EMPTY_FRACTION of the charge (round-off of the
+        deposit sum, never a physical amount)."""
+        return self.pool_kg(shell) <= EMPTY_FRACTION * shell.charge_kg
+
     def thickness_m(self, shell: Shell) -> np.ndarray:
         """Layer thickness per face [m]: deposited mass per area / solid density."""
         return self.deposit / shell.polymer.rho_solid
@@ -270,6 +278,32 @@ class ContactMap:
         return (1 - w) * self.phi[i - 1] + w * self.phi[i]
 
 
+def _face_factor(shell: Shell, diag: np.ndarray):
+    """LU factors of the faces' matrix K = diag(diag) - sum_edges G (e_fg + e_gf) (CSC, SuperLU with a
+    minimum-degree ordering of K + K^T, K being symmetric).  The sparsity pattern is built once per
+    shell (kept on it); each call only writes the diagonal."""
+    pat = getattr(shell, "_k_pattern", None)
+    if pat is None:
+        n = shell.n
+        i, j = shell.edges[:, 0], shell.edges[:, 1]
+        G = shell.conductance
+        rows = np.concatenate([i, j, np.arange(n)])
+        cols = np.concatenate([j, i, np.arange(n)])
+        K = csc_matrix((np.concatenate([-G, -G, np.ones(n)]), (rows, cols)), shape=(n, n))
+        K.sum_duplicates()
+        K.sort_indices()
+        col = np.repeat(np.arange(n), np.diff(K.indptr))
+        on_diag = np.flatnonzero(K.indices == col)
+        base = K.data.copy()
+        base[on_diag] = 0.0
+        pat = (K, base, on_diag[np.argsort(col[on_diag])])
+        object.__setattr__(shell, "_k_pattern", pat)
+    K, base, on_diag = pat
+    K.data = base.copy()
+    K.data[on_diag] += diag
+    return splu(K, permc_spec="MMD_AT_PLUS_A")
+
+
 def _solve(shell: Shell, s: ThermalState, heating: Heating, phi: np.ndarray, dt: float):
     """One backward-Euler step of the temperatures; returns (T, T_air, T_pool, U_c, depositing,
     heat_in, heat_out) with the end-of-step fluxes."""
@@ -281,7 +315,7 @@ def _solve(shell: Shell, s: ThermalState, heating: Heating, phi: np.ndarray, dt:
     Ua = 1.0 / (delta / p.k + 1.0 / shell.h_air)
     pool = s.pool_kg(shell)
     T_s = s.T - Uc * (s.T - s.T_pool) * delta / p.k
-    dep = (phi > 0) & (T_s >= p.tack_K) & (pool > 0)
+    dep = (phi > 0) & (T_s >= p.tack_K) & (pool > EMPTY_FRACTION * shell.charge_kg)
     q, hl, To = np.asarray(heating.flux(t1), float), np.asarray(heating.loss(t1), float), float(heating.oven(t1))
     pool_heat_capacity = max(pool, 0.0) * p.c
     has_pool = pool_heat_capacity > 0
@@ -291,33 +325,37 @@ def _solve(shell: Shell, s: ThermalState, heating: Heating, phi: np.ndarray, dt:
     i, j = shell.edges[:, 0], shell.edges[:, 1]
     G = shell.conductance
     diag_f = A * C / dt + A * (heating.h_out + hl) + ca + cp + np.bincount(i, G, n) + np.bincount(j, G, n)
-    m = n + 2
     cp_pool = np.where(dep, 0.0, cp)  # depositing faces' contact heat melts powder, not the pool
-    r_list = [i, j, np.arange(n), np.full(n, n)]
-    c_list = [j, i, np.full(n, n), np.arange(n)]
-    v_list = [-G, -G, -ca, -ca]
+    # the system [K -ca -cp; -ca' d_air 0; -cp_pool' 0 d_pool] [T; T_air; T_pool] = [b_f; b_air; b_pool]
+    # by block elimination: K (the faces' sparse symmetric conduction matrix) factorised once and
+    # applied to b_f, ca and cp, then the 2 x 2 system of the two nodes -- the same solution as one
+    # sparse solve of the whole, without the fill the two nodes coupled to every face cause in it
+    b_f = A * C / dt * s.T + A * q + A * heating.h_out * To + A * hl * heating.ambient_K
+    X = _face_factor(shell, diag_f).solve(np.column_stack([b_f, ca, cp]))
+    d_air = shell.air_capacity / dt + ca.sum()
+    b_air = shell.air_capacity / dt * s.T_air
     if has_pool:
-        r_list += [np.arange(n), np.full(n, n + 1)]
-        c_list += [np.full(n, n + 1), np.arange(n)]
-        v_list += [-cp, -cp_pool]
-    d = np.concatenate([diag_f, [shell.air_capacity / dt + ca.sum(),
-                                 pool_heat_capacity / dt + cp_pool.sum() if has_pool else 1.0]])
-    M = coo_matrix((np.concatenate(v_list), (np.concatenate(r_list), np.concatenate(c_list))), shape=(m, m))
-    M = (M + diags(d)).tocsc()
-    b = np.empty(m)
-    b[:n] = A * C / dt * s.T + A * q + A * heating.h_out * To + A * hl * heating.ambient_K
-    b[n] = shell.air_capacity / dt * s.T_air
-    b[n + 1] = pool_heat_capacity / dt * s.T_pool if has_pool else s.T_pool
-    x = spsolve(M, b)
-    T, T_air, T_pool = x[:n], float(x[n]), float(x[n + 1])
+        d_pool = pool_heat_capacity / dt + cp_pool.sum()
+        a = np.array([[d_air - ca @ X[:, 1], -(ca @ X[:, 2])],
+                      [-(cp_pool @ X[:, 1]), d_pool - cp_pool @ X[:, 2]]])
+        T_air, T_pool = np.linalg.solve(a, [b_air + ca @ X[:, 0], pool_heat_capacity / dt * s.T_pool + cp_pool @ X[:, 0]])
+    else:  # no pool: its node is decoupled (cp = 0) and keeps its temperature
+        T_air, T_pool = (b_air + ca @ X[:, 0]) / (d_air - ca @ X[:, 1]), s.T_pool
+    T_air, T_pool = float(T_air), float(T_pool)
+    T = X[:, 0] + X[:, 1] * T_air + X[:, 2] * T_pool
     heat_in = dt * float(A @ (q + heating.h_out * np.maximum(To - T, 0.0)))
     heat_out = dt * float(A @ (heating.h_out * np.maximum(T - To, 0.0) + hl * (T - heating.ambient_K)))
     return T, T_air, T_pool, Uc, dep, heat_in, heat_out
 
 
 def step(shell: Shell, s: ThermalState, heating: Heating, contact: ContactMap, dt: float,
-         ledger: Ledger | None = None, _split: bool = True) -> ThermalState:
-    """Advance the state by ``dt`` seconds (see module doc); books energy into ``ledger``."""
+         ledger: Ledger | None = None, _split: bool = True, _empty: bool = False) -> ThermalState:
+    """Advance the state by ``dt`` seconds (see module doc); books energy into ``ledger``.
+
+    The step in which the pool runs out is split at the moment it does (estimated from the step's
+    deposition rate); the first part deposits exactly what is left (``_empty``), so the pool is
+    empty to round-off (``ThermalState.pool_empty``) at the end of the step it ran out in, whichever
+    way the shorter part's rate rounds."""
     _positive("thermal time step dt", dt, "s")
     p = shell.polymer
     pool = s.pool_kg(shell)
@@ -327,14 +365,15 @@ def step(shell: Shell, s: ThermalState, heating: Heating, contact: ContactMap, d
     H = p.c * (p.melt_K - T_pool) + p.latent
     dm = np.maximum(np.where(dep, dt * phi * Uc * (T - T_pool) / H, 0.0), 0.0)  # kg/m^2
     total = float(dm @ shell.area)
-    if total > max(pool, 0.0):  # (an emptied pool may sit a round-off below 0: nothing deposits then)
+    if total > max(pool, 0.0) or (_empty and total > 0.0):  # (an emptied pool may sit a round-off below 0)
         if _split:  # the pool runs out inside this step: step to that moment, then on without powder
             part = dt * pool / total
-            mid = step(shell, s, heating, contact, part, ledger, _split=False)
+            mid = step(shell, s, heating, contact, part, ledger, _split=False, _empty=True)
             empty = ContactMap(np.array([1.0]), np.zeros((1, shell.n)))
             return step(shell, mid, heating, empty, dt - part, ledger, _split=False) if dt - part > 0 else mid
         # what remains of the pool is all that deposits; the contact heat it did not need goes
-        # back into the wall it was drawn from (mass and energy both close exactly)
+        # back into the wall it was drawn from, or the little more it needs comes from it (mass
+        # and energy both close exactly)
         f = pool / total
         T = T + (1.0 - f) * dm * H / shell.capacity
         dm = dm * f

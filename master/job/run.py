@@ -328,7 +328,8 @@ def time_breakdown(result, wall_s: float) -> dict:
     the DEM kernels to compile: 0 with a warm cache) + ``fill_s`` + ``settle_s`` + ``init_other_s``.
     The stepping loop ``loop_s`` = the models' own stepping -- ``robot_s`` (the robot FMU's
     model_step), ``dem_s`` (the DEM sub-steps inside the powder FMU's step) -- plus
-    ``powder_step_fixed_s`` (the rest of the powder FMU's own step: wall trajectory, outputs,
+    ``dem_threads_mean``: the DEM kernels' mean numba thread count.  ``powder_step_fixed_s`` (the rest
+    of the powder FMU's own step: wall trajectory, outputs,
     results rows), ``fmi_layer_s`` (pythonfmu and the FMU base around every model step: the time the
     master measures around fmi2DoStep minus the model's own) and ``master_s`` (get/set, coupling,
     observers, checkpoints).  ``overhead_fraction`` = (loop - robot_s - dem_s) / loop: everything
@@ -353,7 +354,8 @@ def time_breakdown(result, wall_s: float) -> dict:
             "fmi_layer_s": fmi_layer, "master_s": max(loop - robot_fmu - powder_fmu, 0.0),
             "fmi_master_overhead_s": max(loop - robot - dem, 0.0),
             "overhead_fraction": max(loop - robot - dem, 0.0) / max(loop, 1e-12), "steps": st.steps,
-            "powder_step_fixed_us_per_step": 1e6 * max(powder_model - dem, 0.0) / max(st.steps, 1)}
+            "powder_step_fixed_us_per_step": 1e6 * max(powder_model - dem, 0.0) / max(st.steps, 1),
+            "dem_threads_mean": pt.get("dem_threads_mean", 0.0)}
 
 
 def format_timing(t: dict) -> str:
@@ -361,7 +363,7 @@ def format_timing(t: dict) -> str:
     return (f"time: {t['wall_s']:.1f} s wall: initialisation {t['init_s']:.1f} s (compile {t['compile_s']:.1f} s, "
             f"fill {t['fill_s']:.1f} s, settle {t['settle_s']:.1f} s, other {t['init_other_s']:.1f} s), "
             f"then {t['steps']} steps -- robot {t['robot_s']:.1f} s ({100 * t['robot_s'] / w:.0f} %), "
-            f"DEM {t['dem_s']:.1f} s ({100 * t['dem_s'] / w:.0f} %), outside the models' stepping "
+            f"DEM {t['dem_s']:.1f} s ({100 * t['dem_s'] / w:.0f} %, {t.get('dem_threads_mean', 0.0):.2g} threads), outside the models' stepping "
             f"{t['fmi_master_overhead_s']:.1f} s ({100 * t['overhead_fraction']:.1f} % of the stepping: powder FMU "
             f"fixed {t['powder_step_fixed_s']:.1f} s, FMI layer {t['fmi_layer_s']:.1f} s, master "
             f"{t['master_s']:.1f} s); results file set-up and finish {t.get('setup_finish_s', 0.0):.2f} s")
