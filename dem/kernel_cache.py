@@ -58,39 +58,89 @@ def _in_cache(dispatcher) -> bool:
         return False
 
 
-def ensure_cached(timeout_s: float = 1800.0) -> bool:
-    """Fill numba's cache from a child process if the fastmath kernels are not in it yet (once per
-    process).  Returns True when the kernels are (now) in the cache."""
-    global _checked, compile_s
-    if _checked or os.environ.get(_ENV_FLAG):
-        return True
-    _checked = True
-    kernels = _fastmath_kernels()
-    if all(_in_cache(k) for k in kernels):
-        return True
+#: the warm-up child started ahead by :func:`start_warmup` (Popen, start time), or None
+_ahead = None
+
+
+def _child_command():
     exe = sys.executable
     if not exe or not Path(exe).name.lower().startswith(("python", "pypy")):
-        log.info("DEM kernels not cached and no Python executable to compile them apart (%r)", exe)
-        return False
+        return None, None
     # the child imports this very source tree as robomould.dem, not another installed copy: the
     # namespace robomould is pointed at the folder that holds dem/ (a tree or site-packages)
     root = str(Path(__file__).resolve().parents[1])
     child = ("import sys, types; ns = types.ModuleType('robomould'); ns.__path__ = [sys.argv[1]]; "
              "sys.modules['robomould'] = ns; from robomould.dem.warmup import exercise; exercise()")
-    env = dict(os.environ, **{_ENV_FLAG: "1"})
-    # never silent: a cold cache costs tens of seconds before the first step
+    return [exe, "-c", child, root], root
+
+
+def start_warmup() -> bool:
+    """Start the warm-up child now, without waiting, if the fastmath kernels are not cached: a
+    program that will build a DemSim later (the main job) calls this first, so the kernels compile
+    on another core while it sets up the rest (the robot's kernels, the FMUs).  :func:`ensure_cached`
+    then waits for this child instead of starting one.  Returns True when a child was started."""
+    global _ahead
+    if _ahead is not None or _checked or os.environ.get(_ENV_FLAG):
+        return False
+    if all(_in_cache(k) for k in _fastmath_kernels()):
+        return False
+    cmd, root = _child_command()
+    if cmd is None:
+        return False
     log.info("compiling the DEM kernels (first use of this install or of changed sources; cached afterwards)...")
+    try:
+        proc = subprocess.Popen(cmd, env=dict(os.environ, **{_ENV_FLAG: "1"}), cwd=root, stdout=subprocess.DEVNULL,
+                                stderr=subprocess.PIPE, text=True)
+    except OSError as e:
+        log.info("DEM kernel warm-up process failed to start: %s", e)
+        return False
+    _ahead = (proc, time.perf_counter())
+    return True
+
+
+def ensure_cached(timeout_s: float = 1800.0) -> bool:
+    """Fill numba's cache from a child process if the fastmath kernels are not in it yet (once per
+    process; waits for a child :func:`start_warmup` started).  Returns True when the kernels are
+    (now) in the cache.  ``compile_s`` books the wait: the compile time this process lost."""
+    global _checked, compile_s
+    if _checked or os.environ.get(_ENV_FLAG):
+        return True
+    _checked = True
+    kernels = _fastmath_kernels()
+    if _ahead is None and all(_in_cache(k) for k in kernels):
+        return True
     t0 = time.perf_counter()
     try:
-        proc = subprocess.run([exe, "-c", child, root], env=env, cwd=root, capture_output=True, text=True,
-                              timeout=timeout_s)
-    except (OSError, subprocess.SubprocessError) as e:
-        log.info("DEM kernel warm-up process failed to run: %s", e)
-        return False
+        if _ahead is not None:
+            proc, started = _ahead
+            try:
+                _, err = proc.communicate(timeout=timeout_s)
+            except subprocess.TimeoutExpired:
+                proc.kill()
+                log.info("DEM kernel warm-up process timed out after %.0f s", timeout_s)
+                return False
+            rc = proc.returncode
+            log.info("compiled the DEM kernels in %.1f s (%.1f s of it waited for)", time.perf_counter() - started,
+                     time.perf_counter() - t0)
+        else:
+            cmd, root = _child_command()
+            if cmd is None:
+                log.info("DEM kernels not cached and no Python executable to compile them apart (%r)", sys.executable)
+                return False
+            # never silent: a cold cache costs tens of seconds before the first step
+            log.info("compiling the DEM kernels (first use of this install or of changed sources; cached "
+                     "afterwards)...")
+            try:
+                out = subprocess.run(cmd, env=dict(os.environ, **{_ENV_FLAG: "1"}), cwd=root, capture_output=True,
+                                     text=True, timeout=timeout_s)
+            except (OSError, subprocess.SubprocessError) as e:
+                log.info("DEM kernel warm-up process failed to run: %s", e)
+                return False
+            rc, err = out.returncode, out.stderr
+            log.info("compiled the DEM kernels in %.1f s", time.perf_counter() - t0)
     finally:
         compile_s += time.perf_counter() - t0
-    log.info("compiled the DEM kernels in %.1f s", compile_s)
-    if proc.returncode != 0:
-        log.info("DEM kernel warm-up process failed (rc %s): %s", proc.returncode, proc.stderr[-2000:])
+    if rc != 0:
+        log.info("DEM kernel warm-up process failed (rc %s): %s", rc, (err or "")[-2000:])
         return False
     return all(_in_cache(k) for k in kernels)

@@ -21,7 +21,10 @@ ROOT = Path(__file__).resolve().parents[1]
 
 # the default liner's bed: fill with the scenario's seed, then single steps (the sequence that diverged)
 SCRIPT = r"""
-import hashlib, numpy as np
+import hashlib, sys, numpy as np
+if "ahead" in sys.argv:  # as the main job: the warm-up child started before anything else is set up
+    from robomould.dem.kernel_cache import start_warmup
+    assert start_warmup() == ("cold" in sys.argv)
 from robomould.scenario.schema import Scenario
 from robomould.scenario.build import make_dem
 sc = Scenario.load(None, {})
@@ -37,10 +40,10 @@ print("HASH", h.hexdigest(), sim.n_rebuilds)
 """
 
 
-def _run(cache: Path, threads: int) -> str:
+def _run(cache: Path, threads: int, *flags: str) -> str:
     env = dict(os.environ, NUMBA_CACHE_DIR=str(cache), NUMBA_NUM_THREADS=str(threads),
                PYTHONPATH=str(ROOT) + os.pathsep + os.environ.get("PYTHONPATH", ""))
-    out = subprocess.run([sys.executable, "-c", SCRIPT], capture_output=True, text=True, env=env, cwd=ROOT,
+    out = subprocess.run([sys.executable, "-c", SCRIPT, *flags], capture_output=True, text=True, env=env, cwd=ROOT,
                          timeout=900)
     lines = [ln for ln in out.stdout.splitlines() if ln.startswith("HASH")]
     assert out.returncode == 0 and lines, out.stderr[-3000:]
@@ -55,3 +58,11 @@ def test_compiled_and_cached_kernels_give_the_same_run(tmp_path):
     assert compiled == cached, "a process that compiles the kernels and one that loads them disagree"
     assert cached == two_threads, "the run depends on the number of threads"
     assert int(compiled.split()[2]) > 0  # the sequence crossed neighbour-list rebuilds
+
+
+def test_kernels_compiled_ahead_by_the_main_jobs_early_start_give_the_same_run(tmp_path):
+    """start_warmup (the main job's first step: the cold cache compiles in a child while the robot
+    and FMUs are set up) and ensure_cached waiting for that child: the run loads cached kernels."""
+    ahead = _run(tmp_path / "numba_cache", 1, "ahead", "cold")
+    cached = _run(tmp_path / "numba_cache", 1, "ahead")   # warm: start_warmup starts nothing
+    assert ahead == cached

@@ -34,6 +34,8 @@ def run(args) -> int:
     from robomould.scenario.schema import Scenario
     from robomould.master.cli.options import check_threads
     check_threads(args.threads)
+    from robomould.dem.kernel_cache import start_warmup
+    start_warmup()  # a cold kernel cache compiles on another core while the robot and FMUs are set up
     out = check_out_dir(args.out)
     sets = parse_sets(args.set)
     if args.threads is not None:

@@ -197,8 +197,10 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, resume: bool = Fals
     ``resume``: continue a killed run from ``out_dir/checkpoint.rmstate`` (same scenario
     required) to the same result as an uninterrupted run.  A refused resume (no checkpoint,
     a corrupt one, another scenario or robomould version) changes nothing in ``out_dir``."""
+    from robomould.dem.kernel_cache import start_warmup
     from robomould.master.cosim.observers import HDF5Writer
     from robomould.scenario.provenance import provenance_attrs
+    start_warmup()  # (no-op with a warm cache) a cold one compiles on another core while the rest is set up
 
     from robomould.scenario.thermal import thermal_preflight
     thermal_preflight(scenario)  # heater zones against the mesh before minutes of DEM (the CLI's preflight does too)
