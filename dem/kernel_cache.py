@@ -11,8 +11,9 @@ default liner's sequence).
 
 :func:`ensure_cached` (called by ``DemSim`` once per process, before any kernel runs) looks up
 numba's cache index of the fastmath kernels; when it is empty or stale (the source changed) it
-runs dem/warmup.py in a child process -- a small drum that calls every kernel with the argument
-types ``DemSim`` uses -- and waits for it; this process then loads the kernels from the cache.  Where no
+runs dem/warmup.py in two child processes side by side -- small drums that call every kernel with
+the argument types ``DemSim`` uses, the step kernels in one, the motion, list and fill kernels in
+the other -- and waits for them; this process then loads the kernels from the cache.  Where no
 Python executable can run it (an FMU inside a host program that embeds Python) or the cache is
 not writable, the process compiles as before (tests/test_dem_reproducible.py checks the path).
 """
@@ -58,11 +59,11 @@ def _in_cache(dispatcher) -> bool:
         return False
 
 
-#: the warm-up child started ahead by :func:`start_warmup` (Popen, start time), or None
+#: the warm-up children started ahead by :func:`start_warmup` ([Popen], start time), or None
 _ahead = None
 
 
-def _child_command():
+def _child_command(part: str):
     exe = sys.executable
     if not exe or not Path(exe).name.lower().startswith(("python", "pypy")):
         return None, None
@@ -70,38 +71,70 @@ def _child_command():
     # namespace robomould is pointed at the folder that holds dem/ (a tree or site-packages)
     root = str(Path(__file__).resolve().parents[1])
     child = ("import sys, types; ns = types.ModuleType('robomould'); ns.__path__ = [sys.argv[1]]; "
-             "sys.modules['robomould'] = ns; from robomould.dem.warmup import exercise; exercise()")
+             "sys.modules['robomould'] = ns; from robomould.dem import warmup; "
+             f"warmup.exercise_{part}()")
     return [exe, "-c", child, root], root
 
 
+def _spawn():
+    """The warm-up children, one per part of dem/warmup.py, side by side (None: cannot run one)."""
+    from robomould.dem.warmup import PARTS
+    procs = []
+    for part in PARTS:
+        cmd, root = _child_command(part)
+        if cmd is None:
+            return None
+        try:
+            procs.append(subprocess.Popen(cmd, env=dict(os.environ, **{_ENV_FLAG: "1"}), cwd=root,
+                                          stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True))
+        except OSError as e:
+            log.info("DEM kernel warm-up process failed to start: %s", e)
+            for p in procs:
+                p.kill()
+            return None
+    return procs
+
+
+def _wait(procs, timeout_s: float):
+    """(ok, error text) once every child has ended (killed at the timeout)."""
+    deadline = time.perf_counter() + timeout_s
+    errors = []
+    for p in procs:
+        try:
+            _, err = p.communicate(timeout=max(1.0, deadline - time.perf_counter()))
+        except subprocess.TimeoutExpired:
+            p.kill()
+            p.communicate()
+            errors.append(f"timed out after {timeout_s:.0f} s")
+            continue
+        if p.returncode != 0:
+            errors.append(f"rc {p.returncode}: {(err or '')[-2000:]}")
+    return not errors, "; ".join(errors)
+
+
 def start_warmup() -> bool:
-    """Start the warm-up child now, without waiting, if the fastmath kernels are not cached: a
+    """Start the warm-up children now, without waiting, if the fastmath kernels are not cached: a
     program that will build a DemSim later (the main job) calls this first, so the kernels compile
-    on another core while it sets up the rest (the robot's kernels, the FMUs).  :func:`ensure_cached`
-    then waits for this child instead of starting one.  Returns True when a child was started."""
+    on the other core(s) while it sets up the rest (the robot's kernels, the FMUs).
+    :func:`ensure_cached` then waits for them instead of starting its own.  Returns True when
+    children were started."""
     global _ahead
     if _ahead is not None or _checked or os.environ.get(_ENV_FLAG):
         return False
     if all(_in_cache(k) for k in _fastmath_kernels()):
         return False
-    cmd, root = _child_command()
-    if cmd is None:
-        return False
     log.info("compiling the DEM kernels (first use of this install or of changed sources; cached afterwards)...")
-    try:
-        proc = subprocess.Popen(cmd, env=dict(os.environ, **{_ENV_FLAG: "1"}), cwd=root, stdout=subprocess.DEVNULL,
-                                stderr=subprocess.PIPE, text=True)
-    except OSError as e:
-        log.info("DEM kernel warm-up process failed to start: %s", e)
+    procs = _spawn()
+    if procs is None:
         return False
-    _ahead = (proc, time.perf_counter())
+    _ahead = (procs, time.perf_counter())
     return True
 
 
 def ensure_cached(timeout_s: float = 1800.0) -> bool:
-    """Fill numba's cache from a child process if the fastmath kernels are not in it yet (once per
-    process; waits for a child :func:`start_warmup` started).  Returns True when the kernels are
-    (now) in the cache.  ``compile_s`` books the wait: the compile time this process lost."""
+    """Fill numba's cache from child processes if the fastmath kernels are not in it yet (once per
+    process; waits for the children :func:`start_warmup` started).  Returns True when the kernels
+    are (now) in the cache.  ``compile_s`` books the wait: the compile time this process lost."""
     global _checked, compile_s
     if _checked or os.environ.get(_ENV_FLAG):
         return True
@@ -112,35 +145,21 @@ def ensure_cached(timeout_s: float = 1800.0) -> bool:
     t0 = time.perf_counter()
     try:
         if _ahead is not None:
-            proc, started = _ahead
-            try:
-                _, err = proc.communicate(timeout=timeout_s)
-            except subprocess.TimeoutExpired:
-                proc.kill()
-                log.info("DEM kernel warm-up process timed out after %.0f s", timeout_s)
-                return False
-            rc = proc.returncode
-            log.info("compiled the DEM kernels in %.1f s (%.1f s of it waited for)", time.perf_counter() - started,
-                     time.perf_counter() - t0)
+            procs, started = _ahead
         else:
-            cmd, root = _child_command()
-            if cmd is None:
-                log.info("DEM kernels not cached and no Python executable to compile them apart (%r)", sys.executable)
-                return False
             # never silent: a cold cache costs tens of seconds before the first step
             log.info("compiling the DEM kernels (first use of this install or of changed sources; cached "
                      "afterwards)...")
-            try:
-                out = subprocess.run(cmd, env=dict(os.environ, **{_ENV_FLAG: "1"}), cwd=root, capture_output=True,
-                                     text=True, timeout=timeout_s)
-            except (OSError, subprocess.SubprocessError) as e:
-                log.info("DEM kernel warm-up process failed to run: %s", e)
+            procs, started = _spawn(), t0
+            if procs is None:
+                log.info("DEM kernels not cached and no Python executable to compile them apart (%r)", sys.executable)
                 return False
-            rc, err = out.returncode, out.stderr
-            log.info("compiled the DEM kernels in %.1f s", time.perf_counter() - t0)
+        ok, err = _wait(procs, timeout_s)
+        log.info("compiled the DEM kernels in %.1f s (%.1f s of it waited for)", time.perf_counter() - started,
+                 time.perf_counter() - t0)
     finally:
         compile_s += time.perf_counter() - t0
-    if rc != 0:
-        log.info("DEM kernel warm-up process failed (rc %s): %s", rc, (err or "")[-2000:])
+    if not ok:
+        log.info("DEM kernel warm-up process failed: %s", err)
         return False
     return all(_in_cache(k) for k in kernels)

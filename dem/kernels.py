@@ -373,7 +373,7 @@ def reduce_walls_touched(wbuf, fimp, fflag, ftouch, dt, face_impulse, face_time,
 
 
 @njit(cache=True, fastmath=FAST)
-def run_steps(k0, check_first, poses, x, v, om, f, tq, radius, mass, inertia, pstart, pj, phist, wstart, wtri,
+def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass, inertia, pstart, pj, phist, wstart, wtri,
               whist, wreg, wd2, wq, verts, tri_v, tri_n, tri_wall, tri_mu, tri_edges, edge_tris, edge_owner,
               vert_owner, vt_start, vt_idx, const, dt, bounds, span, fbuf, tbuf, wbuf, fimp, fflag, ftouch, ncnt, gvec,
               x_ref,
@@ -390,9 +390,14 @@ def run_steps(k0, check_first, poses, x, v, om, f, tq, radius, mass, inertia, ps
 
     Stops before step k when the lists need a rebuild (some particle moved more than skin/2
     since the last build, disp2 from the preceding kick_drift) and returns k; returns n_sub
-    when done.  ``check_first`` False skips that check at k0 (the lists were just rebuilt)."""
+    when done.  ``check_first`` False skips that check at k0 (the lists were just rebuilt).
+    ``first_kick``: begin with the advance's first half kick and drift (with the stored forces,
+    displacements against poses[0]) -- compiled here, not a call from Python per advance."""
     n_sub = poses.shape[0]
     n = x.shape[0]
+    if first_kick:
+        kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, 0.5 * dt, dt, x_ref, poses[0], poses_ref, disp2,
+                   False, 0.0)
     for k in range(k0, n_sub):
         pk = poses[k]
         if n > 0 and (check_first or k > k0):

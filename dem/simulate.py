@@ -309,14 +309,12 @@ class DemSim:
         wwork = np.zeros(len(self.walls))
         g = self._g
         t_sub = time.perf_counter()
-        # first half kick with the stored forces, drift, displacement w.r.t. the first sub-step's poses
-        kick_drift(st.x, st.v, st.omega, st.force, st.torque, st.mass, st.inertia, self._fbuf, self._tbuf, g,
-                   0.5 * dt, dt, st.x_ref, poses[0], st.wall_pose_ref, self._disp2, False)
         wp = self._wp
         k = 0
         check = True
+        first = True  # the first call begins with the half kick with the stored forces and the drift
         while k < n:
-            k = run_steps(k, check, poses, st.x, st.v, st.omega, st.force, st.torque, st.radius, st.mass,
+            k = run_steps(k, check, first, poses, st.x, st.v, st.omega, st.force, st.torque, st.radius, st.mass,
                           st.inertia, st.pstart, st.pj, st.phist, st.wstart, st.wtri, st.whist, self._wreg,
                           self._wd2, self._wq, wp["verts"], wp["tri_v"], wp["tri_n"], wp["tri_wall"], wp["tri_mu"],
                           wp["tri_edges"], wp["edge_tris"], wp["edge_owner"], wp["vert_owner"], wp["vt_start"],
@@ -324,6 +322,7 @@ class DemSim:
                           self._wbuf, self._fimp, self._fflag, self._ftouch, self._ncnt, g, st.x_ref,
                           st.wall_pose_ref, self._disp2, skin2, st.face_impulse, st.face_contact_time, self._wrench_step, wsum,
                           wins, wwork)
+            first = False
             if k < n:  # lists out of date before sub-step k: rebuild at its poses, then go on
                 st.wall_pose = poses[k]
                 self._rebuild()
