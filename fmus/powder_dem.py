@@ -202,7 +202,7 @@ class PowderDEM(RobomouldSlave):
             raise ValueError(f"parameter interpolation = {self['interpolation']!r}: allowed "
                              + " or ".join(repr(i) for i in INTERPOLATIONS))
         self._threads = None
-        self._use_threads()  # filling and settling run the same kernels
+        self._use_threads()  # filling and settling run the same kernels (auto: the sim's tuner takes over)
         path = self["results.file"]
         if path:
             d = Path(path).resolve().parent
@@ -214,6 +214,8 @@ class PowderDEM(RobomouldSlave):
         except StepRefused as e:
             raise ValueError(f"initial inputs: {e}") from None
         self.sim = make_powder_sim(self.scenario, (p, q))
+        if self.sim.thread_tuner is not None:
+            self._threads = "tuned"
         st = self.sim.state
         self.sim.time = float(t0)
         self.sim.reset_face_maps()
@@ -276,7 +278,7 @@ class PowderDEM(RobomouldSlave):
     def _use_threads(self):
         # numba's thread count is per calling thread: set it where the kernels run (a host may
         # step FMUs from worker threads); with "auto" the sim's ThreadTuner sets it in advance
-        if self.scenario.powder.threads == "auto" and self.sim is not None:
+        if self._threads == "tuned":
             return
         import numba
         if self._threads is None:
