@@ -69,3 +69,19 @@ def test_cli_thread_options_are_checked(argv, words, capsys, tmp_path):
     rc = main(argv + ["--out", str(tmp_path / "o")])
     assert rc == 2
     assert words in capsys.readouterr().err
+
+
+@pytest.mark.parametrize("threads, tuned", [("auto", True), (1, False)])
+def test_the_powder_sim_is_tuned_only_when_threads_are_auto(threads, tuned):
+    """make_powder_sim (the powder FMU's bed) measures the thread count for "auto" and leaves a
+    given count to the FMU; the tuner's ceiling is dem_threads."""
+    import numpy as np
+
+    from robomould.fmus.powder_dem import make_powder_sim
+    sc = Scenario.load(None, {"powder.threads": threads, "powder.particle_radius_m": 0.03, "powder.mass_kg": 1.0,
+                              "cosim.settle_time_s": 0.05, "mould.liner_length_m": 0.2, "mould.mesh_segments": 12})
+    sim = make_powder_sim(sc, (np.zeros(3), np.array([1.0, 0.0, 0.0, 0.0])))
+    assert (sim.thread_tuner is not None) == tuned
+    if tuned:
+        assert sim.thread_tuner.max_threads == dem_threads(sc)
+    assert sum(sim.work_by_threads.values()) > 0  # the settling was stepped and booked
