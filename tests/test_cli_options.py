@@ -139,7 +139,7 @@ def test_converge_set_reaches_every_run(tmp_path, monkeypatch, capsys):
     rc = main(["converge", "--out", str(tmp_path / "c"), "--intervals", "0.004", "0.002", "0.001",
                "--set", "powder.mass_kg=2", "--set", "motion.roll_speed_rpm=6"])
     assert rc == 0, capsys.readouterr().err
-    assert len(seen) == 3 + 1 + 1  # intervals, one more seed, one-way
+    assert len(seen) == 3 * 4 + 1  # intervals x the default 4 seeds, one-way
     assert all(s.powder.mass_kg == 2.0 and s.motion.roll_speed_rpm == 6.0 for s in seen)
     assert (tmp_path / "c" / "converge.csv").is_file()
 

@@ -72,4 +72,4 @@ def test_study_on_dask_workers_matches_the_one_in_this_process(tmp_path):
         assert set(a) == set(b) and all(np.array_equal(a[k], b[k]) for k in a)
     assert par.noise == seq.noise and par.noise["force_mean_N"] > 0
     pids = {int(p.read_text()) for p in (tmp_path / "dask").glob("*/pid.txt")}
-    assert len(list((tmp_path / "dask").glob("*/pid.txt"))) == 4 + 2 + 1 and os.getpid() not in pids
+    assert len(list((tmp_path / "dask").glob("*/pid.txt"))) == 4 * 3 + 1 and os.getpid() not in pids

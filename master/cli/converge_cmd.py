@@ -7,21 +7,27 @@ from pathlib import Path
 from robomould.master.cli.options import add_set_argument, parse_sets
 from robomould.master.studies.converge import check_plan
 
-HELP = "convergence study in the coupling interval (table + plot)"
-DESCRIPTION = ("Run the scenario at halving coupling intervals (seconds), sampled at one fixed rate, plus "
-               "extra seeds at the reference interval (the granular noise floor) and a one-way-coupled run; "
-               "write converge.csv (metrics, successive differences, noise floor) and converge.png.")
+HELP = "convergence study in the coupling interval (ensemble per interval, 95 % CIs, table + plot)"
+DESCRIPTION = ("Run the scenario at halving coupling intervals (seconds), sampled at one fixed rate, with --seeds "
+               "runs at every interval and the DEM and robot steps held fixed, plus a one-way-coupled run; compare "
+               "each interval's ensemble mean with the finest interval's (95 % CI, observed order, verdict per "
+               "metric); write converge.csv, converge.json and converge.png.  Finished runs in --out are reused.")
 
 
 def add_arguments(p) -> None:
     p.add_argument("scenario", nargs="?", default=None, help="scenario TOML file (default: built-in defaults)")
     p.add_argument("--intervals", nargs="+", type=float, default=[0.008, 0.004, 0.002, 0.001],
                    help="coupling intervals [s], halving")
-    p.add_argument("--seeds", type=int, default=2, help="runs at the reference interval for the noise floor")
+    p.add_argument("--seeds", type=int, default=4,
+                   help="runs at EVERY interval (powder.seed + 0 ... N-1), >= 2 (default 4: 16 runs for the default "
+                        "4 intervals; the issue's study used 8)")
     p.add_argument("--reference", type=float, default=None,
-                   help="reference interval [s] (default: the scenario's cosim.coupling_interval_s)")
+                   help="the interval to judge and to run one-way (default: the scenario's cosim.coupling_interval_s)")
     p.add_argument("--skip-s", type=float, default=0.0, help="ignore samples before this time [s]")
     p.add_argument("--no-one-way", action="store_true", help="skip the one-way-coupled comparison run")
+    p.add_argument("--free-steps", action="store_true",
+                   help="let the DEM and robot sub-step each interval with ceil(h/dt) steps of h/N (the engines' "
+                        "steps then change with h) instead of holding one dividing step fixed")
     add_set_argument(p)
     p.add_argument("--workers", type=int, default=None, metavar="N",
                    help="run side by side on a Dask LocalCluster of N workers (default: one after the other here)")
@@ -34,12 +40,12 @@ def add_arguments(p) -> None:
 def run(args) -> int:
     import numpy as np
 
-    from robomould.master.studies.converge import plot, study, write_table
+    from robomould.master.studies.converge import format_table, plot, study, write_json, write_table
     from robomould.scenario.errors import UserError
     from robomould.scenario.schema import Scenario
     from robomould.master.cli.options import check_out_dir, check_values
-    if args.seeds < 1:
-        raise UserError(f"--seeds = {args.seeds}: must be >= 1")
+    if args.seeds < 2:
+        raise UserError(f"--seeds = {args.seeds}: must be >= 2 (a confidence interval needs two runs per interval)")
     # every interval checked (range, whole ticks, halving) before the first run
     intervals = check_values("--intervals", args.intervals, "cosim.coupling_interval_s")
     if args.reference is not None:
@@ -48,10 +54,16 @@ def run(args) -> int:
         raise UserError(f"--skip-s = {args.skip_s!r}: allowed [0, inf) s")
     out = check_out_dir(args.out)
     sc = Scenario.load(args.scenario, parse_sets(args.set))
-    check_plan(sc, intervals, args.reference, args.seeds)
+    steps = check_plan(sc, intervals, args.reference, args.seeds, fix_steps=not args.free_steps)
     from robomould.scenario.build import preflight
     preflight(sc)
-    kw = dict(seeds=args.seeds, reference=args.reference, one_way=not args.no_one_way, skip_s=args.skip_s)
+    if steps:
+        print("engine steps held fixed in every run (they divide every interval): "
+              + ", ".join(f"{k} = {v:.6g} s" for k, v in steps.items()))
+    else:
+        print("--free-steps: the DEM and robot sub-step each interval with ceil(h/dt) steps of h/N")
+    kw = dict(seeds=args.seeds, reference=args.reference, one_way=not args.no_one_way, skip_s=args.skip_s,
+              fix_steps=not args.free_steps)
     if args.workers is None and args.scheduler is None:
         res = study(sc, intervals, out, progress=True, **kw)
     else:
@@ -60,18 +72,21 @@ def run(args) -> int:
                     connect_timeout_s=args.connect_timeout_s) as runner:
             res = study(sc, intervals, out, runner=runner, **kw)
     write_table(res, out / "converge.csv")
+    write_json(res, out / "converge.json")
     plot(res, out / "converge.png")
-    for k, d in res.differences().items():
-        print(f"{k:16s} diffs " + " ".join(f"{x:.3g}" for x in d) + f"   noise {res.noise.get(k, float('nan')):.3g}")
-    conv = res.converged_from()
-    print(f"converged from (interval): {conv}")
-    ref = args.reference if args.reference is not None else sc.cosim.coupling_interval_s
-    bad = [k for k, h in conv.items() if h is None or h < ref]
-    print(f"reference interval {ref:g} s: " + ("inside the converged range of every metric" if not bad else
-                                                "NOT converged (successive difference above 2 x sqrt(2) x the seed noise) for "
-                                                + ", ".join(bad)))
+    print(f"{len(res.seeds)} seeds per interval; differences D from the finest interval, +- the 95 % CI half-width "
+          "(* resolved: the CI excludes 0)")
+    print(format_table(res))
+    ref = res.reference
+    inside = res.in_converged_range(ref)
+    bad = [k for k, ok in inside.items() if not ok]
+    print(f"reference interval {ref:g} s: " + ("inside the converged range of every metric (its difference from "
+                                                "the finest, and that of every finer interval, within the ensemble's "
+                                                "uncertainty)" if not bad else
+                                                "NOT inside the converged range for " + ", ".join(bad)))
     if res.one_way is not None:
-        print("one-way minus two-way (finest interval): " + ", ".join(
+        print("one-way minus two-way (finest interval, ensemble mean): " + ", ".join(
             f"{k} {float(np.mean(np.asarray(res.one_way[k]) - np.asarray(res.metrics[-1][k]))):.3g}"
-            for k in res.differences() if k != "ring_profile"))
+            for k in res.ensemble_metrics() if k not in ("ring_profile", "thickness_grid")))
+    print(f"wrote {out / 'converge.csv'}, {out / 'converge.json'}, {out / 'converge.png'}")
     return 0
