@@ -213,10 +213,29 @@ def check_servo_carries_the_powder(run_dir, one_way_dir):
     assert meas[4:] == pytest.approx(pred[4:], rel=0.05)
 
 
+def check_ensemble_verdicts(res, deterministic=("energy_residual_J",), order=1.0):
+    """The ensemble view of the same runs: every granular metric's difference from the finest interval
+    is inside the 95 % CI at every interval (h* = the coarsest), none grows; the interface energy
+    residual, which exact coupling makes 0 and the seeds barely move, is resolved at every interval
+    and converges at the scheme's order (Jacobi, zero-order hold: first)."""
+    from robomould.master.studies.converge import format_table
+    ver = res.verdicts()
+    print(format_table(res))
+    for k, v in ver.items():
+        assert not v.growing, (k, v.text())
+        if k not in deterministic:
+            assert v.converged_from == res.intervals[0], (k, v.text())
+    for k in deterministic:
+        assert all(d.resolved for d in ver[k].against_finest), k
+        assert ver[k].order[0] == pytest.approx(order, abs=0.15), ver[k].order
+
+
 def test_tiny_powder_converges_in_the_interval_to_the_seed_noise_floor(tmp_path):
-    """8, 4, 2, 1 ms on the tiny bed for 0.4 s (the start of a half-rock), 3 seeds at 2 ms, one-way run."""
+    """8, 4, 2, 1 ms on the tiny bed for 0.4 s (the start of a half-rock), 3 seeds at every interval,
+    one-way run."""
     res = powder_study(tmp_path, dict(POWDER_TINY, **{"cosim.end_time_s": 0.4}), [0.008, 0.004, 0.002, 0.001], 3)
     check_powder_study(res, shrinking=("tau6_rms_Nm",))
+    check_ensemble_verdicts(res)
     check_servo_carries_the_powder(tmp_path / "interval_2ms", tmp_path / "one_way")
     assert (tmp_path / "converge.png").is_file()
     assert (tmp_path / "converge.csv").read_text().splitlines()[-2].startswith("noise_floor")

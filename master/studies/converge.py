@@ -425,12 +425,10 @@ def _done(run_dir: Path, scenario: Scenario, one_way: bool) -> bool:
 
 
 def complete_run(run, scenario: Scenario, run_dir: Path, one_way: bool, progress: bool = False) -> None:
-    """One run of the study: reused when finished (DONE_FILE), continued from its checkpoint where
-    it was cut off and ``run`` takes ``resume``; DONE_FILE written last."""
+    """One run of the study (the study skips those already finished, :func:`_done`): continued from
+    its checkpoint where it was cut off and ``run`` takes ``resume``; DONE_FILE written last."""
     from robomould.scenario.provenance import robomould_version
     run_dir = Path(run_dir)
-    if _done(run_dir, scenario, one_way):
-        return
     (run_dir / DONE_FILE).unlink(missing_ok=True)
     kw = {"one_way": True} if one_way else {}
     if _accepts(run, "progress"):
