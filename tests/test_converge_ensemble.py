@@ -49,7 +49,8 @@ def test_welch_interval_covers_at_its_nominal_rate_with_the_standard_error():
 def test_profile_noise_threshold_has_its_nominal_false_rate(kind):
     """Two ensembles of 8 profiles (36 points) with the same mean: D above its threshold in about 5 %
     of repeats whether the points are independent or strongly correlated (a threshold for P
-    independent points would claim ~15 % on the random walk, the bootstrap over seeds ~0.5 %)."""
+    independent points claims ~20 % on the smoothed and random-walk ones, the bootstrap over seeds
+    ~0.5 % on independent ones)."""
     rng = np.random.default_rng({"independent": 1, "smoothed": 2, "random_walk": 3}[kind])
 
     def draw():

@@ -24,9 +24,10 @@ difference from the finest interval, D(h) = m(h) - m(h_f), with a 95 % confidenc
   own estimate (Welch-Satterthwaite w degrees of freedom per point) turns chi^2_nu / nu into
   F(nu, nu w), as the t does for a scalar.  The neighbouring points of a profile are correlated
   (the thickness kernel smooths over several), so P independent points would claim differences
-  too readily; a bootstrap over 8 seeds of whole profiles has only n - 1 directions and was far
-  too wide (measured: 0.5 % false claims at a nominal 5 %, this test 5.4-5.8 % on independent,
-  smoothed and random-walk profiles, tests/test_converge_ensemble.py).
+  too readily (measured with 8 seeds: 19 % / 24 % false claims at a nominal 5 % on smoothed /
+  random-walk profiles); a bootstrap over 8 seeds of whole profiles has only n - 1 directions and
+  was far too wide (0.5 % on independent points); this threshold 4-8 % on all three
+  (tests/test_converge_ensemble.py).
 
 D(h) is *resolved* where its CI excludes 0.  The observed order p is the weighted least-squares fit
 of D(h) = C (h^p - h_f^p) over the resolved intervals (the log|D| vs log h slope, corrected for the
