@@ -84,6 +84,9 @@ def run(args) -> int:
                                                 "the finest, and that of every finer interval, within the ensemble's "
                                                 "uncertainty)" if not bad else
                                                 "NOT inside the converged range for " + ", ".join(bad)))
+    if "energy_residual_J" in bad:
+        print("  (the energy residual is the coupling error itself, 0 for exact coupling: where the seeds barely "
+              "move it, it is resolved at every interval; read its order and size)")
     if res.one_way is not None:
         print("one-way minus two-way (finest interval, ensemble mean): " + ", ".join(
             f"{k} {float(np.mean(np.asarray(res.one_way[k]) - np.asarray(res.metrics[-1][k]))):.3g}"
