@@ -86,12 +86,27 @@ def main() -> None:
     cost = np.array([r[3] for r in rows])
     ep = fit_exponent(n, cost)
     et = fit_exponent(times, trow)
+    plot(n, cost, times, trow, mass, args.plot)
+    print(f"plot: {args.plot}")
+    print(f"cost_exponent_particles: {ep:.3f}")
+    print(f"cost_exponent_time: {et:.3f}")
+
+
+def plot(n, cost, times, trow, mass, path) -> None:
+    """Cost per simulated second against particles (log-log, with the N^(4/3) line) and stepping
+    time against simulated time, each with its fitted exponent."""
     import matplotlib
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
+    from matplotlib.ticker import NullFormatter, ScalarFormatter
+    n, cost = np.asarray(n, float), np.asarray(cost, float)
+    ep, et = fit_exponent(n, cost), fit_exponent(times, trow)
     fig, (a, b) = plt.subplots(1, 2, figsize=(10, 4))
     a.loglog(n, cost, "o-", label=f"measured (exponent {ep:.2f})")
     a.loglog(n, cost[0] * (n / n[0]) ** (4 / 3), "k:", label="N^(4/3) (flat rate, dt ~ r)")
+    a.set_xticks(n)
+    a.xaxis.set_major_formatter(ScalarFormatter())
+    a.xaxis.set_minor_formatter(NullFormatter())
     a.set_xlabel("particles (equal powder mass)")
     a.set_ylabel("wall time per simulated second [s]")
     a.legend()
@@ -101,11 +116,9 @@ def main() -> None:
     b.legend()
     fig.suptitle(f"robomould run, default scenario ({mass:g} kg)")
     fig.tight_layout()
-    Path(args.plot).parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(args.plot, dpi=110)
-    print(f"plot: {args.plot}")
-    print(f"cost_exponent_particles: {ep:.3f}")
-    print(f"cost_exponent_time: {et:.3f}")
+    Path(path).parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 if __name__ == "__main__":
