@@ -268,9 +268,10 @@ POWDER = {
     "time_step_s": F("auto", "float_or_auto", "s", "DEM time step; 'auto' = a fixed fraction of the "
                      "Rayleigh time.", lo=0.0, hi=1e-2, lo_open=True),
     "seed": F(1, "int", "-", "Random seed for filling (same seed, same run).", lo=0, hi=2**31 - 1),
-    "threads": F("auto", "int_or_auto", "-", "numba threads for the DEM kernels; 'auto' = the cores this "
-                 "process may use divided among the runs that share them (a study's worker gets cores / "
-                 "workers; scenario.build.dem_threads). Capped at the cores numba sees.", lo=1, hi=1024),
+    "threads": F("auto", "int_or_auto", "-", "numba threads for the DEM kernels; 'auto' = measured during "
+                 "the run: the faster of 1, 2, ... up to the cores this process may use, divided among the runs "
+                 "that share them (a study's worker gets cores / workers; dem/threads.py, "
+                 "scenario.build.dem_threads). Capped at the cores numba sees.", lo=1, hi=1024),
 }
 
 COSIM = {
