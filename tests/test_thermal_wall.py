@@ -191,3 +191,65 @@ def test_heater_zones_spread_their_power_and_refuse_overlaps_empty_zones_and_bad
         zone_flux([Zone("far", Schedule.constant(1.0), axial_m=(5.0, 6.0))], sh.centroid, sh.area)
     with pytest.raises(ThermalInputError, match="times out of order at point 3"):
         Schedule(np.array([0.0, 60.0, 30.0]), np.array([1.0, 2.0, 3.0]), "zone left power")
+
+
+def test_the_block_eliminated_solve_is_the_direct_solve_of_the_whole_system():
+    """thermal.wall._solve eliminates the air and pool nodes around one factorisation of the faces'
+    matrix; the direct sparse solve of the assembled (n + 2) system (the slow reference, written
+    from the module docstring) gives the same temperatures, with and without a pool, on a curved
+    mesh with partial contact and an uneven heater."""
+    from scipy.sparse import coo_matrix, diags
+    from scipy.sparse.linalg import spsolve
+
+    from robomould.thermal.wall import _solve
+    sh = liner_shell(charge=0.5)
+    rng = np.random.default_rng(4)
+    phi = rng.uniform(0.0, 0.8, sh.n) * (sh.centroid[:, 1] < 0)
+    q = rng.uniform(2000.0, 9000.0, sh.n)
+    heat = Heating(sh.n, flux=lambda t: q, loss=lambda t: np.full(sh.n, 5.0))
+    dt = 7.0
+    for deposit in (np.zeros(sh.n), np.full(sh.n, 0.5 / sh.area.sum())):  # a pool, then none (all deposited)
+        s = ThermalState(rng.uniform(380.0, 460.0, sh.n), 350.0, 330.0, deposit.copy())
+        T, T_air, T_pool, Uc, dep, _, _ = _solve(sh, s, heat, phi, dt)
+        p, n, A, C = sh.polymer, sh.n, sh.area, sh.capacity
+        delta = s.deposit / p.rho_solid
+        Ua = 1.0 / (delta / p.k + 1.0 / sh.h_air)
+        pool_c = max(s.pool_kg(sh), 0.0) * p.c
+        cp = A * phi * Uc if pool_c > 0 else np.zeros(n)
+        ca = A * (1 - phi) * Ua
+        cpp = np.where(dep, 0.0, cp)
+        i, j, G = sh.edges[:, 0], sh.edges[:, 1], sh.conductance
+        hl, To = np.full(n, 5.0), float(heat.oven(s.t + dt))
+        diag = A * C / dt + A * (heat.h_out + hl) + ca + cp + np.bincount(i, G, n) + np.bincount(j, G, n)
+        rows = [i, j, np.arange(n), np.full(n, n), np.arange(n), np.full(n, n + 1)]
+        cols = [j, i, np.full(n, n), np.arange(n), np.full(n, n + 1), np.arange(n)]
+        vals = [-G, -G, -ca, -ca, -cp, -cpp]
+        d = np.concatenate([diag, [sh.air_capacity / dt + ca.sum(), pool_c / dt + cpp.sum() if pool_c > 0 else 1.0]])
+        M = (coo_matrix((np.concatenate(vals), (np.concatenate(rows), np.concatenate(cols))), shape=(n + 2, n + 2))
+             + diags(d)).tocsc()
+        b = np.concatenate([A * C / dt * s.T + A * q + A * heat.h_out * To + A * hl * heat.ambient_K,
+                            [sh.air_capacity / dt * s.T_air, pool_c / dt * s.T_pool if pool_c > 0 else s.T_pool]])
+        ref = spsolve(M, b)
+        assert np.max(np.abs(ref[:n] - T)) < 1e-9 * np.max(np.abs(ref[:n]))
+        assert T_air == pytest.approx(ref[n], rel=1e-12) and T_pool == pytest.approx(ref[n + 1], rel=1e-12)
+        assert (T_pool == s.T_pool) == (pool_c == 0)  # no pool: its node keeps its temperature
+
+
+def test_the_step_the_pool_runs_out_in_leaves_it_empty_whatever_the_shorter_parts_rate():
+    """A pool that runs out inside a step is empty (ThermalState.pool_empty) at the end of that very
+    step, for step sizes around the exhaustion moment -- not left with a remainder that later steps,
+    under a contact that shrinks with the pool, deposit slowly (the cycle's end then hung on it)."""
+    sh = liner_shell(charge=0.05)
+    phi = np.where(sh.centroid[:, 1] < 0, 0.6, 0.0)
+    contact = ContactMap(np.array([0.01, 1.0]), np.vstack([0.01 * phi, phi]))  # contact shrinks with the pool
+    heat = Heating(sh.n, flux=lambda t: np.full(sh.n, 8000.0))
+    for dt in (3.0, 7.0, 13.0):
+        s = ThermalState.uniform(sh, 440.0)
+        nearly = 0  # steps that end with a little powder left (below 0.1 % of the charge)
+        while not s.pool_empty(sh):
+            s = step(sh, s, heat, contact, dt)
+            assert s.t < 3000.0, "the pool never ran out"
+            if not s.pool_empty(sh) and s.pool_kg(sh) < 1e-3 * sh.charge_kg:
+                nearly += 1
+        assert nearly <= 1, f"dt = {dt} s: {nearly} steps ended with a remainder before the pool was empty"
+        assert abs(s.pool_kg(sh) + float(s.deposit @ sh.area) - sh.charge_kg) < 1e-15
