@@ -79,6 +79,8 @@ def _child_command(part: str):
 def _spawn():
     """The warm-up children, one per part of dem/warmup.py, side by side (None: cannot run one)."""
     from robomould.dem.warmup import PARTS
+    # never silent: a cold cache costs tens of seconds before the first step
+    log.info("compiling the DEM kernels (first use of this install or of changed sources; cached afterwards)...")
     procs = []
     for part in PARTS:
         cmd, root = _child_command(part)
@@ -123,7 +125,6 @@ def start_warmup() -> bool:
         return False
     if all(_in_cache(k) for k in _fastmath_kernels()):
         return False
-    log.info("compiling the DEM kernels (first use of this install or of changed sources; cached afterwards)...")
     procs = _spawn()
     if procs is None:
         return False
@@ -147,9 +148,6 @@ def ensure_cached(timeout_s: float = 1800.0) -> bool:
         if _ahead is not None:
             procs, started = _ahead
         else:
-            # never silent: a cold cache costs tens of seconds before the first step
-            log.info("compiling the DEM kernels (first use of this install or of changed sources; cached "
-                     "afterwards)...")
             procs, started = _spawn(), t0
             if procs is None:
                 log.info("DEM kernels not cached and no Python executable to compile them apart (%r)", sys.executable)

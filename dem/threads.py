@@ -1,6 +1,6 @@
 """How many numba threads the DEM kernels run on: measured, not guessed (``threads = "auto"``).
 
-Why: on an idle 2-core machine two threads step the default bed about twice as fast as one; on a
+Why: on an idle 2-core machine two threads step the default bed about 1.7x as fast as one; on a
 machine whose other core is busy with another program, every parallel region waits for a thread
 the OS has descheduled, and two threads ran slower than one (1.5x with short OpenMP spinning, 45x
 with libgomp's default long spin: dem/__init__.py).  Which count is faster depends on what else
@@ -41,8 +41,8 @@ class ThreadTuner:
             c.append(n)
             n //= 2
         self.candidates = c + [1]  # descending; probed in ascending order
-        #: count in use, and the history of choices [(clock time, chosen count)] (a run can report it)
-        self.current = self.candidates[0]
+        #: the history of choices [(clock time, chosen count)] (a run can report it); ``current``, the
+        #: count in use, is set by the probe
         self.choices: list[tuple[float, int]] = []
         self._hold = self.first_hold_s
         self._last_best: int | None = None
@@ -73,8 +73,9 @@ class ThreadTuner:
         self._last_best = best
         self._probing = False
         self.current = best
-        self._until = self._clock() + self._hold
-        self.choices.append((self._clock(), best))
+        now = self._clock()
+        self._until = now + self._hold
+        self.choices.append((now, best))
 
     def threads(self) -> int:
         """The thread count for the next call."""
@@ -96,7 +97,3 @@ class ThreadTuner:
         slow = self._calls >= 2 and best > 0 and self._secs > 0 and self._work / self._secs < best / 3.0
         if self._calls >= self.probe_calls or slow:
             self._finish_candidate()
-
-    def rates(self) -> dict[int, float]:
-        """Work per second of each candidate in the last completed (or current) probe."""
-        return dict(self._rates)

@@ -11,7 +11,7 @@ is single-threaded, and the two parts take about as long):
   (dem/neighbours.py) and the fill's winding-number kernel (dem/fill.py), through a DemSim whose
   force pass is left out.
 
-``exercise()`` runs both in this process, one after the other.
+Each part patches the module it drives, so each runs in a process of its own.
 """
 from __future__ import annotations
 
@@ -78,21 +78,5 @@ def exercise_lists() -> None:
     sim._rebuild()
 
 
-def exercise() -> None:
-    """Both parts in this process, one after the other (each patches the module it drives only
-    while it runs)."""
-    from robomould.dem import simulate
-    saved = (simulate.build_pair_list, simulate.build_wall_list, simulate.DemSim._initial_forces)
-    try:
-        exercise_steps()
-    finally:
-        simulate.build_pair_list, simulate.build_wall_list = saved[:2]
-    try:
-        exercise_lists()
-    finally:
-        simulate.DemSim._initial_forces = saved[2]
-
-
 if __name__ == "__main__":
-    part = sys.argv[1] if len(sys.argv) > 1 else "all"
-    {"steps": exercise_steps, "lists": exercise_lists, "all": exercise}[part]()
+    {"steps": exercise_steps, "lists": exercise_lists}[sys.argv[1]]()  # python -m robomould.dem.warmup steps|lists

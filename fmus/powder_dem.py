@@ -174,7 +174,7 @@ class PowderDEM(RobomouldSlave):
             vr = next(vr for vr, v in self.vars.items() if v.name == n)
             self.vars[vr].getter = (lambda n=n: self._ring_value(n))
         self.sim = None
-        self._threads = None  # numba threads of the kernels (scenario.build.dem_threads), set up once
+        self._threads = None  # a fixed powder.threads resolved (scenario.build.dem_threads), set up once
         self._out = None  # the results file (scenario.h5series.ResultsFile), opened at the first record
         self._tables: dict = {}
 
@@ -214,8 +214,6 @@ class PowderDEM(RobomouldSlave):
         except StepRefused as e:
             raise ValueError(f"initial inputs: {e}") from None
         self.sim = make_powder_sim(self.scenario, (p, q))
-        if self.sim.thread_tuner is not None:
-            self._threads = "tuned"
         st = self.sim.state
         self.sim.time = float(t0)
         self.sim.reset_face_maps()
@@ -278,7 +276,7 @@ class PowderDEM(RobomouldSlave):
     def _use_threads(self):
         # numba's thread count is per calling thread: set it where the kernels run (a host may
         # step FMUs from worker threads); with "auto" the sim's ThreadTuner sets it in advance
-        if self._threads == "tuned":
+        if self.sim is not None and self.sim.thread_tuner is not None:
             return
         import numba
         if self._threads is None:

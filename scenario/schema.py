@@ -424,6 +424,15 @@ THERMAL_NEEDS: tuple[tuple[str, str, tuple], ...] = tuple(
     + [(f"thermal.zone{i}_mesh_group", "mould.geometry", ("mesh",)) for i in range(1, MAX_ZONES + 1)])
 
 
+def _check_range(key: str, v, unit: str) -> None:
+    """A [from, to] range key of [thermal] (a heater zone's, the wall region's): empty, or two values,
+    an axial one increasing."""
+    if v and len(v) != 2:
+        raise ScenarioError(f"thermal.{key} = {short(v)}: expected 2 values [from, to] in {unit}, or an empty list")
+    if unit == "m" and v and not v[0] < v[1]:
+        raise ScenarioError(f"thermal.{key} = {short(v)} m: expected z0 < z1")
+
+
 def _check_thermal(t: Mapping[str, Any], explicit: frozenset[str]) -> None:
     """[thermal] consistency the per-key ranges cannot see (the mesh-dependent zone checks, overlap
     and coverage, are robomould.scenario.thermal.thermal_preflight's)."""
@@ -461,17 +470,9 @@ def _check_thermal(t: Mapping[str, Any], explicit: frozenset[str]) -> None:
                 if v and not t[zone_keys[k - 1]]:
                     raise ScenarioError(f"thermal.{key} = {short(v)} has no effect: heater zone {k} has no "
                                         f"schedule; give thermal.{zone_keys[k - 1]} or remove thermal.{key}")
-                if v and len(v) != 2:
-                    raise ScenarioError(f"thermal.{key} = {short(v)}: expected 2 values [from, to] in {unit}, or "
-                                        "an empty list")
-                if rng == "axial_m" and v and not v[0] < v[1]:
-                    raise ScenarioError(f"thermal.{key} = {short(v)} m: expected z0 < z1")
-    for key in ("wall_region_axial_m", "wall_region_angle_deg"):
-        v = t[key]
-        if v and len(v) != 2:
-            raise ScenarioError(f"thermal.{key} = {short(v)}: expected 2 values [from, to], or an empty list")
-        if key == "wall_region_axial_m" and v and not v[0] < v[1]:
-            raise ScenarioError(f"thermal.{key} = {short(v)} m: expected z0 < z1")
+                _check_range(key, v, unit)
+    _check_range("wall_region_axial_m", t["wall_region_axial_m"], "m")
+    _check_range("wall_region_angle_deg", t["wall_region_angle_deg"], "deg")
     for key in schedules:
         v = t[key]
         if len(v) not in (1, len(times)):

@@ -315,7 +315,7 @@ def _solve(shell: Shell, s: ThermalState, heating: Heating, phi: np.ndarray, dt:
     Ua = 1.0 / (delta / p.k + 1.0 / shell.h_air)
     pool = s.pool_kg(shell)
     T_s = s.T - Uc * (s.T - s.T_pool) * delta / p.k
-    dep = (phi > 0) & (T_s >= p.tack_K) & (pool > EMPTY_FRACTION * shell.charge_kg)
+    dep = (phi > 0) & (T_s >= p.tack_K) & (not s.pool_empty(shell))
     q, hl, To = np.asarray(heating.flux(t1), float), np.asarray(heating.loss(t1), float), float(heating.oven(t1))
     pool_heat_capacity = max(pool, 0.0) * p.c
     has_pool = pool_heat_capacity > 0

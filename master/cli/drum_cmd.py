@@ -3,7 +3,7 @@ from __future__ import annotations
 
 import argparse
 
-from robomould.master.cli.options import add_set_argument, parse_sets
+from robomould.master.cli.options import add_set_argument, add_threads_argument, parse_sets
 
 HELP = "simulate the GranuDrum cell at several speeds; DAOR from backlit images -> DIR/daor.csv and plots"
 DESCRIPTION = (
@@ -39,9 +39,8 @@ def add_cell_arguments(p: argparse.ArgumentParser, scenario: bool = True) -> Non
     g.add_argument("--max-spinup-s", type=float, default=20.0, help="longest spin-up before giving up steady state [s]")
     g.add_argument("--segments", type=int, default=96, help="triangles around the drum mesh")
     g.add_argument("--seed", type=int, default=1, help="random seed of the fill")
-    g.add_argument("--threads", type=int, default=None,
-                   help="numba threads per drum run (default: the cores this process may use, divided among "
-                        "the runs side by side)")
+    add_threads_argument(g, what="per drum run (default: the cores this process may use, divided among the runs "
+                                 "side by side)")
     w = p.add_argument_group("powder")
     if scenario:   # a parser that has its own --scenario (diagnose) leaves it out
         w.add_argument("--scenario", default=None, metavar="FILE", help="scenario TOML whose [powder] material is used")

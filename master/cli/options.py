@@ -24,10 +24,10 @@ def add_set_argument(p: argparse.ArgumentParser, example: str = SET_EXAMPLE, wha
                         "the keys, units and ranges)")
 
 
-def add_threads_argument(p: argparse.ArgumentParser, what: str = "per run") -> None:
-    p.add_argument("--threads", type=int, default=None, metavar="N",
-                   help=f"numba threads for the DEM kernels {what} (default: the cores this process may use, "
-                        "divided among the runs side by side)")
+def add_threads_argument(p, what: str = "per run (default: the cores this process may use, divided among the "
+                                         "runs side by side)") -> None:
+    """``--threads N`` (None when not given; check it with :func:`check_threads`)."""
+    p.add_argument("--threads", type=int, default=None, metavar="N", help=f"numba threads for the DEM kernels {what}")
 
 
 def check_threads(threads) -> None:

@@ -3,7 +3,7 @@ from __future__ import annotations
 
 from pathlib import Path
 
-from robomould.master.cli.options import add_set_argument, parse_sets  # noqa: F401 (parse_sets: scripts use it here)
+from robomould.master.cli.options import add_set_argument, add_threads_argument, check_threads, parse_sets
 
 HELP = "run the robot-powder co-simulation of a scenario (the main job)"
 DESCRIPTION = (
@@ -22,9 +22,8 @@ def add_arguments(p) -> None:
     p.add_argument("--resume", action="store_true", help="continue from the last checkpoint in --out")
     p.add_argument("--one-way", action="store_true", help="the robot ignores the powder wrench (comparison)")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
-    p.add_argument("--threads", type=int, default=None, metavar="N",
-                   help="numba threads for the DEM kernels (sets powder.threads; default: the scenario's, "
-                        "'auto' = every core this process may use)")
+    add_threads_argument(p, what="(sets powder.threads; default: the scenario's, 'auto' = measured over the cores "
+                                  "this process may use)")
 
 
 def run(args) -> int:
@@ -32,7 +31,6 @@ def run(args) -> int:
     from robomould.master.job.run import run_scenario
     from robomould.scenario.build import preflight
     from robomould.scenario.schema import Scenario
-    from robomould.master.cli.options import check_threads
     check_threads(args.threads)
     from robomould.dem.kernel_cache import start_warmup
     start_warmup()  # a cold kernel cache compiles on another core while the robot and FMUs are set up
