@@ -62,6 +62,7 @@ def default_bed(time_s: float, overrides: dict | None = None):
 
     ends = [at(k * h) for k in range(n + 1)]
     sim = make_powder_sim(sc, ends[0][:2])
+    sim.thread_tuner = None  # the bench sets the thread count of each timed run itself
     sim.place_walls(*ends[0])
     sim.time = 0.0
     trajs = [WallTrajectory.hermite(k * h, h, *ends[k], *ends[k + 1]) for k in range(n)]
