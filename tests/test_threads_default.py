@@ -64,11 +64,25 @@ def test_runner_takes_auto_from_a_scenario_and_refuses_zero():
 
 @pytest.mark.parametrize("argv, words", [(["run", "--threads", "0"], "--threads = 0"),
                                          (["run", "--threads", "2", "--set", "powder.threads=1"], "give one"),
-                                         (["drum", "--rpm", "10", "20", "--threads", "0"], "--threads = 0")])
+                                         (["drum", "--rpm", "10", "20", "--threads", "0"], "--threads = 0"),
+                                         (["sweep", "--vary", "motion.rocking_angle_deg=40,50", "--threads", "-1"],
+                                          "--threads = -1")])
 def test_cli_thread_options_are_checked(argv, words, capsys, tmp_path):
     rc = main(argv + ["--out", str(tmp_path / "o")])
     assert rc == 2
-    assert words in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert words in err and len(err.strip().splitlines()) == 1  # one line, no traceback
+    assert not (tmp_path / "o").exists()  # nothing written
+
+
+def test_the_powder_fmu_refuses_a_negative_thread_count_by_name():
+    from robomould.fmus.powder_dem import PowderDEM
+    from robomould.master.cosim.slave import FMUError, PythonSlave
+    s = PythonSlave(PowderDEM, "powder")
+    values = dict(start_values(Scenario(), "PowderDEM"), **{"powder.threads": -1})
+    with pytest.raises(FMUError) as e:
+        s.setup(0.0, values)
+    assert "powder.threads = -1" in str(e.value) and "'auto' or [1, 1024]" in str(e.value)
 
 
 @pytest.mark.parametrize("threads, tuned", [("auto", True), (1, False)])
