@@ -12,8 +12,10 @@ solid fraction ``packing``), settles the bed, then for each speed:
    means of both halves agree within ``z`` standard errors (or within an absolute tolerance,
    ``daor_tol_deg`` and ``ke_rtol``) for both series (:func:`is_stationary`).  Not steady within
    ``max_spinup_s``: the row is kept with ``steady = False`` and a warning;
-3. takes ``n_snapshots`` images ``snapshot_interval_s`` apart and analyses them with
-   :func:`dem.daor.daor` (same code as for photographs).
+3. takes ``n_snapshots`` images ``snapshot_interval_s`` apart (or, with ``snapshot_angle_deg``,
+   that much drum rotation apart: 1/6 x angle/rpm seconds, so every speed samples the same turn of
+   the bed -- in the slumping regime an avalanche recurs per angle turned, not per second) and
+   analyses them with :func:`dem.daor.daor` (same code as for photographs).
 
 ``protocol.ramp = 'updown'`` visits the speeds increasing then decreasing, half the snapshots on
 each pass, and pools them per speed (the instrument's hysteresis protocol).
@@ -81,6 +83,14 @@ class DrumProtocol:
     pixel_m: float = 0.2e-3
     central_fraction: float = 0.6
     ramp: str = "up"            # 'up' (speeds as given) or 'updown' (up then down, snapshots split)
+    snapshot_angle_deg: float | None = None   # images this much drum rotation apart (overrides the interval)
+
+    def image_interval_s(self, rpm: float) -> float:
+        """Time between two images at ``rpm``: ``snapshot_angle_deg`` of rotation (6 rpm deg/s), or
+        ``snapshot_interval_s``."""
+        if self.snapshot_angle_deg is None:
+            return float(self.snapshot_interval_s)
+        return float(self.snapshot_angle_deg) / (6.0 * float(rpm))
 
     def __post_init__(self):
         if int(self.n_snapshots) < 1:
@@ -97,6 +107,9 @@ class DrumProtocol:
             raise DemInputError(f"central_fraction = {self.central_fraction!r}: allowed (0, 1]")
         if self.ramp not in ("up", "updown"):
             raise DemInputError(f"ramp = {self.ramp!r}: allowed 'up' or 'updown'")
+        a = self.snapshot_angle_deg
+        if a is not None and not (isinstance(a, (int, float)) and math.isfinite(a) and 0 < a <= 360):
+            raise DemInputError(f"snapshot_angle_deg = {a!r}: allowed (0, 360] deg of drum rotation, or None")
 
 
 @dataclass
@@ -246,7 +259,7 @@ def run_drum(params, rpm=(4.0, 15.0, 35.0), cell: DrumCell = DrumCell(), protoco
             spin, steady = _spin_up(drum, v)
             imgs, snaps = [], []
             for k in range(nshot):
-                drum.turn(v, pr.snapshot_interval_s)
+                drum.turn(v, pr.image_interval_s(v))
                 img, view = drum.image()
                 imgs.append(img)
                 snaps.append(drum.sim.state.x.copy())

@@ -209,3 +209,19 @@ def test_keys_lists_units_ranges_defaults(capsys):
 def test_converge_bad_dask_options(tmp_path, capsys, argv, words):
     rc = main(["converge", "--out", str(tmp_path / "c")] + argv)
     _one_line_error(capsys, rc, *words)
+
+
+@pytest.mark.parametrize("cmd", ("drum", "calibrate"))
+@pytest.mark.parametrize("value", ("0", "-12", "400"))
+def test_interval_deg_out_of_range_is_one_line(tmp_path, capsys, measured, cmd, value):
+    rc = main(_base(cmd, tmp_path, measured) + ["--interval-deg", value])
+    _one_line_error(capsys, rc, f"--interval-deg = {float(value)}", "allowed (0, 360]")
+    assert not (tmp_path / "out").exists()
+
+
+def test_interval_deg_reaches_the_protocol():
+    from robomould.master.cli.drum_cmd import study_inputs
+    _, _, proto = study_inputs(build_parser().parse_args(["drum", "--interval-deg", "12"]))
+    assert proto.snapshot_angle_deg == 12.0 and proto.image_interval_s(20.0) == pytest.approx(0.1)
+    _, _, proto = study_inputs(build_parser().parse_args(["drum"]))
+    assert proto.snapshot_angle_deg is None and proto.image_interval_s(20.0) == 0.1

@@ -46,6 +46,8 @@ def test_particle_count_of_half_filled_granudrum():
     (lambda: DrumProtocol(window=1), "window"),
     (lambda: DrumProtocol(ramp="sideways"), "ramp"),
     (lambda: DrumProtocol(pixel_m=0), "pixel_m"),
+    (lambda: DrumProtocol(snapshot_angle_deg=0.0), r"snapshot_angle_deg = 0.0: allowed \(0, 360\]"),
+    (lambda: DrumProtocol(snapshot_angle_deg=400.0), "snapshot_angle_deg"),
     (lambda: run_drum(DemParams(), rpm=[-4]), "rpm"),
     (lambda: run_drum(DemParams(), rpm=[]), "rpm"),
     (lambda: run_drum(DemParams(), rpm=["fast"]), "rpm"),
@@ -55,6 +57,15 @@ def test_particle_count_of_half_filled_granudrum():
 def test_bad_drum_input(make, words):
     with pytest.raises(DemInputError, match=words):
         make()
+
+
+def test_images_by_drum_rotation_sample_the_same_turn_at_every_speed():
+    """With snapshot_angle_deg the image interval is angle / (6 rpm) s: 12 deg at 6.6 rpm is 0.303 s,
+    at 57.9 rpm 0.0345 s, i.e. the same 12 deg of drum rotation; without it the interval is fixed."""
+    p = DrumProtocol(snapshot_angle_deg=12.0, snapshot_interval_s=0.06)
+    for rpm in (6.6, 24.8, 57.9):
+        assert p.image_interval_s(rpm) * 2 * np.pi * rpm / 60 == pytest.approx(np.radians(12.0), rel=1e-12)
+    assert DrumProtocol(snapshot_interval_s=0.06).image_interval_s(6.6) == 0.06
 
 
 # ---------------------------------------------------------------- simulated trends (small drum)

@@ -30,6 +30,9 @@ def add_cell_arguments(p: argparse.ArgumentParser, scenario: bool = True) -> Non
     g.add_argument("--radius-mm", type=float, default=1.0, help="particle radius [mm]")
     g.add_argument("--snapshots", type=int, default=20, help="images per speed after steady state")
     g.add_argument("--interval-s", type=float, default=0.1, help="time between images [s]")
+    g.add_argument("--interval-deg", type=float, default=None,
+                   help="drum rotation between images [deg] instead of --interval-s (every speed then samples the "
+                        "same turn of the bed)")
     g.add_argument("--ramp", choices=("up", "updown"), default="up",
                    help="'updown': visit the speeds increasing then decreasing, half the images on each pass")
     g.add_argument("--pixel-mm", type=float, default=0.2, help="image pixel size [mm]")

@@ -145,13 +145,13 @@ def drum_scenario(path=None, sets: dict | None = None):
 
 # cell_and_protocol's options, named as the CLI's (mm, s): the drum and calibrate parsers carry them
 CELL_OPTIONS = ("diameter_mm", "width_mm", "mu_wall", "fill", "radius_mm", "segments", "snapshots", "interval_s",
-                "probe_interval_s", "window", "max_spinup_s", "pixel_mm", "central_fraction", "ramp", "threads")
+                "interval_deg", "probe_interval_s", "window", "max_spinup_s", "pixel_mm", "central_fraction", "ramp", "threads")
 
 
 def cell_and_protocol(*, diameter_mm: float, width_mm: float, mu_wall: float, fill: float, radius_mm: float,
                       segments: int, snapshots: int, interval_s: float, probe_interval_s: float, window: int,
                       max_spinup_s: float, pixel_mm: float, central_fraction: float, ramp: str,
-                      threads: int | None):
+                      threads: int | None, interval_deg: float | None = None):
     """(DrumCell, DrumProtocol) in SI from the options in mm and s; lengths, intervals and the
     thread count are checked here (a UserError naming the option), the rest by dem.drum."""
     from robomould.dem.drum import DrumCell, DrumProtocol
@@ -159,13 +159,15 @@ def cell_and_protocol(*, diameter_mm: float, width_mm: float, mu_wall: float, fi
                     ("pixel_mm", pixel_mm), ("interval_s", interval_s)):
         if not v > 0:
             raise UserError(f"--{name.replace('_', '-')} = {v}: must be > 0")
+    if interval_deg is not None and not 0 < interval_deg <= 360:
+        raise UserError(f"--interval-deg = {interval_deg}: allowed (0, 360] deg of drum rotation")
     if threads is not None and threads < 1:
         raise UserError(f"--threads = {threads}: must be >= 1")
     cell = DrumCell(diameter_m=1e-3 * diameter_mm, width_m=1e-3 * width_mm, mu_wall=mu_wall, fill_level=fill,
                     segments=segments)
     proto = DrumProtocol(n_snapshots=snapshots, snapshot_interval_s=interval_s, probe_interval_s=probe_interval_s,
                          window=window, max_spinup_s=max_spinup_s, pixel_m=1e-3 * pixel_mm,
-                         central_fraction=central_fraction, ramp=ramp)
+                         central_fraction=central_fraction, ramp=ramp, snapshot_angle_deg=interval_deg)
     return cell, proto
 
 
