@@ -11,8 +11,10 @@ the change, the truth inside the 95 % CI, hold-out RMS
 down, null false alarms (a mismatch flagged at all), cost.
 
 ``thickness_scorecard(cases, nulls, seed, work)`` returns the numbers (bench/detective.py may call it);
-``python bench/detective_thickness.py [--cases N] [--nulls N]`` prints them, the last line
-``detective_thickness_top1: X fpr: Y``.
+``python bench/detective_thickness.py [--cases N] [--nulls N] [--in-model N [--in-model-nulls M]]``
+prints them, the last line ``detective_thickness_top1: X fpr: Y`` (with ``in_model_top1: A
+in_model_fpr: B`` when in-model cases ran: motion and powder-friction errors in co-simulated parts,
+``in_model_scorecard``).
 """
 from __future__ import annotations
 
@@ -115,15 +117,112 @@ def thickness_scorecard(cases: int = 9, nulls: int = 10, seed: int = 0, work: st
     return res
 
 
+IN_MODEL = {"rocking_angle": ("motion.rocking_angle_deg", 0.08, 0.18),
+            "roll_speed": ("motion.roll_speed_rpm", 0.08, 0.18),
+            "motion_timing": ("motion.rotations_per_half_rock", 0.08, 0.18),
+            "powder_friction": ("powder.mu_pp", 0.15, 0.35)}
+
+
+def in_model_scorecard(cases: int = 8, nulls: int = 2, seed: int = 0, work: str | Path | None = None,
+                       max_resims: int = 8, verbose: bool = True) -> dict:
+    """Concealed in-model effects: each part is a co-simulation of the tiny scenario with one motion or
+    powder key changed (``IN_MODEL``: relative change drawn in the band, either sign, inside the
+    candidate's range) on another DEM seed than the nominal run, scanned as the thermal cases are; the
+    diagnosis gets a replicate run (a third seed) for the simulator's scatter and re-simulates (the
+    design runs are shared between cases through one output folder, as a resumed diagnosis shares them).
+    Nulls: the nominal scenario on further seeds.  Returns the scores and the cost."""
+    from robomould.master.job.run import run_scenario
+    warnings.simplefilter("ignore")
+    work = Path(work or tempfile.mkdtemp(prefix="thickness_inmodel_"))
+    rng = np.random.default_rng(seed + 77)
+    t0 = time.perf_counter()
+    base = Scenario.load(overrides=G.TINY)
+
+    def run(sc, name):
+        d = work / name
+        if not (d / "thickness.csv").is_file():
+            run_scenario(sc, d, progress=False, fmu_dir=work / "fmus")
+        return d
+    nominal = run(base, "nominal")
+    replicate = run(base.with_values({"powder.seed": base.powder.seed + 1}), "replicate")
+    t_run = time.perf_counter() - t0
+    kinds = list(IN_MODEL)
+    top1 = within = inside = down = n_ident = alarms = 0
+    walls, resims = [], 0
+    shared = work / "diagnosis"          # its resim/ folder holds the design runs every case re-uses
+    for i in range(cases + nulls):
+        null = i >= cases
+        effect = None if null else kinds[i % len(kinds)]
+        over = {"powder.seed": base.powder.seed + 10 + i}
+        truth = nom = None
+        if effect:
+            key, lo, hi = IN_MODEL[effect]
+            nom = float(base[key])
+            sign = 1.0 if rng.uniform() < 0.5 else -1.0
+            if key == "powder.mu_pp" and nom * (1 + hi) > 1.0:
+                sign = -1.0      # the candidate's range stops at mu = 1
+            truth = float(f"{nom * (1 + sign * rng.uniform(lo, hi)):.4g}")
+            over[key] = truth
+        part = run(base.with_values(over), f"part{i}")
+        scan = G.make_scan(part, work / f"scan{i}.csv", None, seed=3000 + i, offset_deg=float(rng.uniform(-6, 6)))
+        w = time.perf_counter()
+        d = diagnose_thickness(scan, nominal, out=shared, max_resims=max_resims, replicate=replicate,
+                               figures=False).data
+        walls.append(time.perf_counter() - w)
+        resims += d["cost"]["resimulations"]
+        top = d["findings"][0]["effect"] if d["findings"] else None
+        if null:
+            alarms += bool(d["mismatch"])
+            if verbose:
+                print(f"in-model null {i - cases}: {'FALSE ALARM ' + str(top) if d['mismatch'] else 'no finding'} "
+                      f"[{walls[-1]:.0f} s]", flush=True)
+            continue
+        ok = top == effect or any(effect in g and len(g) <= 2 for g in d["indistinguishable"])
+        c = next((x for x in d["candidates_tried"] if x["effect"] == effect), None)
+        change = abs(truth - nom)
+        ident = c is not None and 0.5 * (c["ci95"][1] - c["ci95"][0]) < 0.15 * change
+        n_ident += ident
+        within += ident and abs(c["value"] - truth) <= 0.15 * change
+        inside += c is not None and c["ci95"][0] <= truth <= c["ci95"][1]
+        down += c is not None and c["holdout_rms_after"] < c["holdout_rms_before"]
+        top1 += ok
+        if verbose:
+            fit = (f"fitted {c['value']:.4g} CI {[round(x, 4) for x in c['ci95']]}, hold-out "
+                   f"{c['holdout_rms_before']:.3g} -> {c['holdout_rms_after']:.3g}") if c else "not tried"
+            print(f"in-model case {i}: {effect} {key} {nom:.4g} -> {truth:.4g}: top {top} "
+                  f"{'ok' if ok else 'MISS'} {d['indistinguishable'] or ''}; {fit} "
+                  f"[{walls[-1]:.0f} s, {d['cost']['resimulations']} re-simulations]", flush=True)
+    res = {"cases": cases, "nulls": nulls, "top1": top1 / max(cases, 1), "identifiable": n_ident,
+           "within_15pct_of_identifiable": within / max(n_ident, 1), "ci_covers": inside / max(cases, 1),
+           "holdout_down": down / max(cases, 1), "null_false_alarms": alarms, "fpr": alarms / max(nulls, 1),
+           "runs_s": t_run, "diagnosis_s_mean": float(np.mean(walls)) if walls else 0.0, "resimulations": resims,
+           "total_s": time.perf_counter() - t0}
+    if verbose:
+        print(f"in-model top-1 {top1}/{cases}, identifiable {n_ident}, of them within 15 % {within}/{n_ident}, "
+              f"CI covers {inside}/{cases}, hold-out RMS down {down}/{cases}; nulls with a finding "
+              f"{alarms}/{nulls}; nominal + replicate {t_run:.0f} s, {resims} re-simulations in all, a diagnosis "
+              f"{res['diagnosis_s_mean']:.0f} s on average (part runs included in the total), total "
+              f"{res['total_s']:.0f} s")
+    return res
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, default=9)
     ap.add_argument("--nulls", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--run", default=None, help="an existing nominal run of tests/thickness_gen.TINY")
+    ap.add_argument("--in-model", type=int, default=0, metavar="N",
+                    help="also N concealed in-model cases (motion, powder friction; re-simulated)")
+    ap.add_argument("--in-model-nulls", type=int, default=2)
+    ap.add_argument("--work", default=None, help="folder for the runs (a rerun re-uses what is there)")
     a = ap.parse_args(argv)
     r = thickness_scorecard(a.cases, a.nulls, a.seed, run_dir=a.run)
-    print(f"detective_thickness_top1: {r['top1']:.3f} fpr: {r['fpr']:.3f}")
+    line = f"detective_thickness_top1: {r['top1']:.3f} fpr: {r['fpr']:.3f}"
+    if a.in_model:
+        m = in_model_scorecard(a.in_model, a.in_model_nulls, a.seed, work=a.work)
+        line += f" in_model_top1: {m['top1']:.3f} in_model_fpr: {m['fpr']:.3f}"
+    print(line)
 
 
 if __name__ == "__main__":
