@@ -11,22 +11,29 @@ noise at SNR 1, 2, 5 (effect RMS on the most affected joint over sigma; sigma pe
 the first's effect RMS (most affected joint).  Top-1 counts when the first finding is the truth or an indistinguishable set of at
 most two effects holding it.  Null recordings (no effect) give the false-positive rate.
 
-Drum kind (``--kind drum`` or ``both``): DAOR tables of a reduced cell at ``--drum-rpm``, made with
-rolling resistance or cohesion at random values (cohesion at Bond number 1.2-3) on seeds the
-diagnosis never uses, in a third of the cases by LIGGGHTS (bench/liggghts: epsd2 with the wall pair
-off, as this engine's relative-spin wall term differs from LIGGGHTS' absolute one; sjkr at both
-pairs, as this engine applies it), in every second case with a small sliding-friction error
-(mu_pp x (1 +- 3..8 %)) as a nuisance; ``--drum-nulls`` null tables (the nominal powder, other
-seeds).  Every diagnosis shares one simulation cache (the nominal and design runs are made once).
-Top-1 counts as for the robot.  Scored: top-1, identifiable fits within 15 %, hold-out RMS down
->= 20 %, null false alarms, cost (runs, wall time).
+Drum kind (``--kind drum`` or ``both``): DAOR tables of a reduced cell at ``--drum-rpm`` (15 images
+12 deg of drum rotation apart), made with rolling resistance (0.05-0.25) or cohesion (Bond number
+2-3: below 2 this cell's DAOR moves less than its seed scatter, above 3 the bed moves as clumps) at
+random values on seeds the diagnosis never uses, in a third of the cases by LIGGGHTS (bench/liggghts:
+epsd2 with the wall pair off, as this engine's relative-spin wall term differs from LIGGGHTS'
+absolute one; sjkr between particles only, as the engine's default wall has no cohesion: with
+LIGGGHTS' wall cohesion equal to the grains' the bed stuck to the wall and some images had no
+interface to fit), in every
+second case with a small sliding-friction error (mu_pp x (1 +- 3..8 %)) as a nuisance.  Our own
+tables carry our cohesive index, LIGGGHTS' stand for another code's table (DAOR and its spread only).
+``--drum-weak`` tables hold an effect below the detection range (rolling 0.01-0.03, Bond number
+1-1.6): scored as not misnamed (no finding, or the truth among those named).  ``--drum-nulls`` null
+tables (the nominal powder, other seeds).  Every diagnosis shares one simulation cache (the nominal
+and design runs are made once).  Top-1 counts as for the robot; "named alone" (no indistinguishable
+partner) is printed beside it.  Scored: top-1, identifiable fits within 15 %, hold-out RMS down
+>= 20 %, weak tables not misnamed, null false alarms, cost (runs, wall time).
 
 Thickness kind (``--kind thickness`` or ``all``): bench/detective_thickness.py's scorecard (concealed
 heater-zone, tack-temperature and mould-wall errors in noisy, misregistered scans of a tiny run; null
 scans).
 
 Usage: python bench/detective.py [--kind robot|drum|thickness|both|all] [--cases-per-effect N] [--nulls N]
-                                 [--duration S] [--rate HZ] [--drum-cases N] [--drum-nulls N] [--drum-rpm R ...]
+                                 [--duration S] [--rate HZ] [--drum-cases N] [--drum-weak N] [--drum-nulls N] [--drum-rpm R ...]
                                  [--thickness-cases N] [--thickness-nulls N]
 Last line: ``detective_top1: X fpr: Y drum_top1: A drum_fpr: B thickness_top1: C thickness_fpr: D``
 (robot: top-1 over the excitation cases at SNR >= 2; a kind not run prints nan).
@@ -67,6 +74,8 @@ def main(argv=None):
     ap.add_argument("--rockroll", type=int, default=1, help="rock-and-roll cases per effect")
     ap.add_argument("--drum-cases", type=int, default=9, help="drum tables with a concealed effect")
     ap.add_argument("--drum-nulls", type=int, default=10, help="drum null tables")
+    ap.add_argument("--drum-weak", type=int, default=4,
+                    help="drum tables with an effect below the cell's detection range (scored: not misnamed)")
     # the paper's 4, 15, 35 rpm in the 82 mm GranuDrum at the same Froude number in the 30 mm cell
     ap.add_argument("--drum-rpm", type=float, nargs="+", default=[6.6, 24.8, 57.9])
     ap.add_argument("--drum-cache", default=None, help="simulation cache folder (default: a temporary one)")
@@ -165,8 +174,10 @@ def drum_setup():
     from robomould.dem.drum import DrumCell, DrumProtocol
     sc = Scenario().with_values({"powder.youngs_modulus_pa": 1e6})
     cell = DrumCell(diameter_m=0.030, width_m=0.006, mu_wall=0.5, fill_level=0.5, segments=40)
-    proto = DrumProtocol(n_snapshots=8, snapshot_interval_s=0.06, probe_interval_s=0.04, window=5,
-                         daor_tol_deg=1.0, ke_rtol=0.1, max_spinup_s=3.0, pixel_m=0.25e-3)
+    # 15 images 12 deg of drum rotation apart (half a turn at every speed): at 6.6 rpm a fixed 0.06 s
+    # interval saw 0.5 s of a bed that slumps every few degrees, and its seeds scattered 1.9 deg
+    proto = DrumProtocol(n_snapshots=15, snapshot_interval_s=0.06, snapshot_angle_deg=12.0, probe_interval_s=0.04,
+                         window=5, daor_tol_deg=1.0, ke_rtol=0.1, max_spinup_s=3.0, pixel_m=0.25e-3)
     return sc, cell, proto
 
 
@@ -187,7 +198,7 @@ def liggghts_table(sc, cell, proto, rpm, values, seed, workdir):
                         poisson=p.poisson_ratio, restitution=p.restitution, mu_pp=p.mu_pp, mu_pw=cell.mu_wall,
                         mu_r=values.get("rolling_friction", 0.0), mu_r_wall=0.0,
                         ced=values.get("cohesion_energy_density", 0.0),
-                        ced_wall=values.get("cohesion_energy_density", 0.0), rpm=r, seed=seed, z_jitter_r=0.009,
+                        ced_wall=0.0, rpm=r, seed=seed, z_jitter_r=0.009,
                         n_settle=12000)
         while True:   # the deck's start lattice keeps more clearance than ours: a few spheres fewer may fit
             try:
@@ -196,7 +207,7 @@ def liggghts_table(sc, cell, proto, rpm, values, seed, workdir):
             except ValueError:
                 n -= 1
                 case = case.replace(n_particles=n)
-        every = max(1, int(round(proto.snapshot_interval_s / case.time_step)))
+        every = max(1, int(round(proto.image_interval_s(r) / case.time_step)))
         spin = every * int(math.ceil(max(1.2, 15.0 / r) / case.time_step / every))
         case = case.replace(n_settle=every * int(math.ceil(case.n_settle / every)))
         import tempfile
@@ -227,7 +238,9 @@ def drum_scorecard(a):
     work = Path(a.drum_cache or tempfile.mkdtemp(prefix="drumbench-"))
     cache = work / "cache"
     t0 = time.perf_counter()
-    top_ok = par_ok = par_n = rms_ok = rms_n = fp = 0
+    top_ok = alone_ok = found = par_ok = par_n = rms_ok = rms_n = fp = weak_ok = weak_n = 0
+    BOND_MAX = DRUM_CANDIDATES["cohesion"].BOND_MAX
+    hi_coh = DRUM_CANDIDATES["cohesion"].bounds(sc, 1e-3)[1]
     runs = cached = 0
     walls = []
     with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
@@ -235,41 +248,61 @@ def drum_scorecard(a):
         gen = DrumRuns(cache, sc.to_toml(), 1e-3, cell, proto, runner_kw=dict(client=client))
 
         def table(name, values, seed, by_liggghts):
+            # our own tables carry our cohesive index; LIGGGHTS' stand for another code's table: DAOR only
             if by_liggghts:
-                rows = liggghts_table(sc, cell, proto, rpm, values, seed, work)
+                rows = [r + (None,) for r in liggghts_table(sc, cell, proto, rpm, values, seed, work)]
             else:
-                rows = [(x["daor_deg"], x["daor_std_deg"]) for x in gen.get([(values, r, seed) for r in rpm])]
+                rows = [(x["daor_deg"], x["daor_std_deg"], x["cohesive_index"])
+                        for x in gen.get([(values, r, seed) for r in rpm])]
             p = work / f"{name}.csv"
-            p.write_text("rpm,daor_deg,daor_std_deg\n" + "".join(f"{r:g},{d!r},{s!r}\n" for r, (d, s) in zip(rpm, rows)))
+            ci = rows[0][2] is not None
+            p.write_text("rpm,daor_deg,daor_std_deg" + (",cohesive_index" if ci else "") + "\n" + "".join(
+                f"{r:g},{d!r},{sd!r}" + (f",{c!r}" if ci else "") + "\n" for r, (d, sd, c) in zip(rpm, rows)))
             return p
 
         def diag(p, name):
             nonlocal runs, cached
             t = time.perf_counter()
             v = diagnose_drum(p, sc, cell=cell, protocol=proto, radius_m=1e-3, out=work / name, cache=cache,
-                              client=client, replicates=3, design=4, seed=1)
+                              client=client, replicates=4, design=4, seed=1)
             walls.append(time.perf_counter() - t)
             runs += v.data["cost"]["simulations_run"]
             cached += v.data["cost"]["simulations_from_cache"]
             return v
+
+        def draw(e, weak):
+            """A concealed value: in the range where this cell shows it (measured: rolling resistance
+            0.05 raises DAOR by 3-4 deg at every speed; cohesion below Bond number 2 by < 2 deg, above
+            3 the bed moves as clumps), or below it for the weak cases."""
+            if e == "cohesion":
+                return float(rng.uniform(1.0, 1.6) if weak else rng.uniform(2.0, 3.0)) * hi_coh / BOND_MAX
+            return float(rng.uniform(0.01, 0.03) if weak else rng.uniform(0.05, 0.25))
         effects = ["rolling_resistance", "cohesion"]
-        for k in range(a.drum_cases):
+        for k in range(a.drum_cases + a.drum_weak):
+            weak = k >= a.drum_cases
             e = effects[k % 2]
             c = DRUM_CANDIDATES[e]
-            lo, hi = c.bounds(sc, 1e-3)
-            # cohesion: Bond number 1.2-3 (below ~1 cohesion hardly shows in a drum); rolling 0.06-0.25
-            val = float(rng.uniform(0.4, 1.0) * hi) if e == "cohesion" else float(rng.uniform(0.06, 0.25))
+            val = draw(e, weak)
             values = {c.param: val}
             if k % 2 == 1:
                 values["mu_pp"] = sc.powder.mu_pp * (1 + rng.choice([-1, 1]) * rng.uniform(0.03, 0.08))
             lig = have_liggghts and k % 3 == 2
-            v = diag(table(f"case{k}", values, 500 + k, lig), f"case{k}")
+            name = f"{'weak' if weak else 'case'}{k}"
+            v = diag(table(name, values, 500 + k, lig), name)
             d = v.data
             ok = counted(v, e)
-            top_ok += ok
+            named = {v.top} | {x for g in d["indistinguishable"] for x in g} if v.top else set()
+            good = ((not named) or e in named) if weak else ok
+            if weak:
+                weak_n += 1
+                weak_ok += good
+            else:
+                top_ok += ok
+                alone_ok += v.top == e and not d["indistinguishable"]
+                found += bool(d["mismatch"])
             f = next((f for f in d["findings"] if f["effect"] == e), None)
             note = ""
-            if f is not None:
+            if f is not None and not weak:
                 x = f["parameters"][c.key]
                 rms_n += 1
                 rms_ok += f["holdout_rms_after"] <= 0.8 * f["holdout_rms_before"]
@@ -278,9 +311,12 @@ def drum_scorecard(a):
                     par_ok += abs(x - val) <= 0.15 * val
                 note = (f"fit {x:.4g} (CI {f['ci95'][c.key][0]:.4g}..{f['ci95'][c.key][1]:.4g}), hold-out "
                         f"{f['holdout_rms_before']:.2f} -> {f['holdout_rms_after']:.2f}")
-            print(f"drum case {k + 1:2d} {e:18s} {'LIGGGHTS' if lig else 'robomould':9s} truth {val:.4g}"
-                  + (f" mu_pp {values['mu_pp']:.3f}" if "mu_pp" in values else "") + f" -> {v.top!s:18s} "
-                  f"{'ok' if ok else 'MISS'} {note} {d['indistinguishable'] or ''} ({walls[-1]:.0f} s)", flush=True)
+            extra = f" Bo {val * BOND_MAX / hi_coh:.2f}" if e == "cohesion" else ""
+            verdict = "ok" if good else "MISS"
+            print(f"drum {'weak' if weak else 'case'} {k + 1:2d} {e:18s} {'LIGGGHTS' if lig else 'robomould':9s} "
+                  f"truth {val:.4g}{extra}" + (f" mu_pp {values['mu_pp']:.3f}" if "mu_pp" in values else "")
+                  + f" -> {v.top!s:18s} {verdict} {note} {d['indistinguishable'] or ''} ({walls[-1]:.0f} s)",
+                  flush=True)
         for i in range(a.drum_nulls):
             v = diag(table(f"null{i}", {}, 900 + i, False), f"null{i}")
             fp += v.mismatch
@@ -288,9 +324,10 @@ def drum_scorecard(a):
                   f"({v.data['located']['words']})", flush=True)
     n = max(1, a.drum_cases)
     wall = time.perf_counter() - t0
-    print(f"\ndrum top-1: {top_ok}/{a.drum_cases}")
+    print(f"\ndrum top-1: {top_ok}/{a.drum_cases} (named alone: {alone_ok}, mismatch detected: {found})")
     print(f"drum identifiable parameters within 15 %: {par_ok}/{par_n}")
     print(f"drum hold-out RMS down >= 20 % (found cases): {rms_ok}/{rms_n}")
+    print(f"drum weak effects (below this cell's detection range) not misnamed: {weak_ok}/{weak_n}")
     print(f"drum null tables: {fp}/{a.drum_nulls} claimed a mismatch")
     print(f"drum cost: {runs} runs simulated, {cached} from the cache; {wall:.0f} s in all; one diagnosis "
           f"{np.median(walls):.0f} s median ({len(rpm)} speeds, {cell.diameter_m * 1e3:g} mm cell)")

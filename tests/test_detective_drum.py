@@ -77,6 +77,10 @@ def test_concealed_effect_named_and_fitted(effect, lab):
         assert lo <= TRUTH[effect] <= hi, (f, TRUTH[effect])
         assert f["holdout_rms_after"] < 0.8 * f["holdout_rms_before"]
         assert len(f["confirmed_deg"]) == len(SPEEDS)
+    # sequential design: the named candidate was run at its fitted value and refitted with that run
+    tried = next(t for t in d["candidates_tried"] if t["effects"] == [v.top])
+    assert 1 <= len(tried["refined_at"]) <= 2, tried
+    assert tried["design_points"] == KW["design"] + KW["replicates"] + len(tried["refined_at"])
     root = lab[0]
     improved = Scenario.load(root / effect / "improved.toml")
     assert (root / effect / "daor_vs_rpm.png").stat().st_size > 0
@@ -135,3 +139,26 @@ def test_bad_tables_are_one_line_errors(text, message, tmp_path):
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert message in r.stderr
+
+
+def _fit(effect, chi2, p):
+    from robomould.master.detective.drum import Fit
+    f = Fit((effect,), [effect], {}, {}, {}, 50.0, chi2, 3.0, 1.0, np.zeros((1, 3)), 6, aic=chi2 + 2, accepted=True)
+    f.extra["chi2_residual_p"] = p
+    return f
+
+
+def test_a_candidate_the_table_cannot_reject_is_named_beside_the_best():
+    """Within Delta AIC 2 always; up to 6 only while the other's own residual is within noise; a
+    candidate the residual rejects, or one 6 units behind, is not a partner."""
+    from robomould.master.detective.drum import PLAUSIBLE, choose
+    best = _fit("rolling_resistance", 1.0, 0.8)
+    near = _fit("cohesion", 2.9, 0.01)                  # 1.9 behind: indistinguishable even if rejected
+    plausible = _fit("cohesion", 1.0 + PLAUSIBLE - 0.1, 0.2)
+    rejected = _fit("cohesion", 4.0, 0.03)
+    far = _fit("cohesion", 1.0 + PLAUSIBLE + 0.1, 0.5)
+    assert choose([best, near])[1] == [["rolling_resistance", "cohesion"]]
+    assert choose([plausible, best])[1] == [["rolling_resistance", "cohesion"]]
+    for other in (rejected, far):
+        top, groups = choose([other, best])
+        assert top is best and groups == []

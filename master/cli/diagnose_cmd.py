@@ -50,6 +50,8 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g = p.add_argument_group("drum kind")
     g.add_argument("--replicates", type=int, default=3, help="seeds of the nominal powder (its run-to-run scatter)")
     g.add_argument("--design", type=int, default=5, help="design values per candidate, each run at every speed")
+    g.add_argument("--refine", type=int, default=2,
+                   help="rounds in which each promising candidate is run at its fitted value and refitted")
     g.add_argument("--cache", default=None, metavar="DIR",
                    help="drum simulations, content-addressed (default: OUT/../drum-cache); re-used by any diagnosis")
     g.add_argument("--measured-images", type=int, default=None,
@@ -98,7 +100,8 @@ def _drum(args) -> int:
             raise UserError(f"{flag} = {v}: must be >= {lo}")
     sc, cell, proto = study_inputs(args)
     v = diagnose_drum(args.recording, sc, cell=cell, protocol=proto, radius_m=1e-3 * args.radius_mm, out=args.out,
-                      cache=args.cache, replicates=args.replicates, design=args.design, seed=args.seed,
+                      cache=args.cache, replicates=args.replicates, design=args.design, refine=args.refine,
+                      seed=args.seed,
                       measured_images=args.measured_images, scheduler=args.scheduler, n_workers=args.workers,
                       threads=args.threads, figures=not args.no_figures, progress=lambda m: print(m, flush=True))
     d = v.data

@@ -18,13 +18,22 @@ Stages (docs/detective.md, "drum"):
 3. **Explain** -- per candidate (drum_candidates) a space-filling design of ``design`` values over
    its bounds (calibrate._design: seeded, so the runs are shared by every table) run at every
    speed, plus the nominal runs where the nominal value lies in the bounds; one GP per statistic
-   and speed (calibrate._Surrogate); the fit minimises the surrogate chi2, its 95 % CI is
+   and speed (calibrate._Surrogate); the fit minimises the surrogate chi2 with variance e_cs +
+   2 tau_c^2 (the table is one realisation of the flow; the surrogate, resting on one or two runs
+   where the fit lands, carries another run's scatter), its 95 % CI is
    1.96 sigma from the Gauss-Newton curvature (calibrate.curvature); leave-one-speed-out hold-out:
    the whitened RMS over the held-out speeds of (prediction from the other speeds' fit - measured)
-   against the nominal's.  A candidate is accepted when its chi2 drop exceeds chi2_1(0.95) and its
+   against the nominal's.  ``refine`` rounds (default 2) of sequential design: every candidate
+   whose chi2 drop is significant is run at its fitted value (the design's seed) and refitted with
+   that run added, so the surrogate is exact where the fit lands (a 1-D design of a few values
+   misses a steep response, e.g. cohesion near the clumping transition).  A candidate is accepted when its chi2 drop exceeds chi2_1(0.95) and its
    hold-out RMS falls by at least ``HOLDOUT_GAIN``; the accepted are ranked by chi2 (one parameter
-   each: no penalty needed); those within ``INDISTINGUISHABLE`` of the best are indistinguishable
-   and the separating measurement is named.  Pairs (two parameters, AIC) only with >= 5 speeds,
+   each: no penalty needed).  Another accepted candidate is **indistinguishable** from the best
+   when the table cannot reject it: within ``INDISTINGUISHABLE`` of the best (Delta AIC <= 2), or
+   within ``PLAUSIBLE`` (relative likelihood exp(-Delta/2) above 5 %) while its own residual is
+   within noise (chi2 p >= alpha) -- the surrogates are fitted to seeded runs, so a few chi2 units
+   between two candidates that both reproduce the table are not evidence; the separating
+   measurement is named.  Pairs (two parameters, AIC) only with >= 5 speeds,
    when the best single still leaves a residual beyond noise.
 4. **Show** -- a re-simulation at the fitted value (confirm), improved.toml (the scenario with the
    mould-valid keys: drum_candidates.mould_values, never the cell's wall friction), verdict.json,
@@ -47,13 +56,19 @@ from robomould.master.studies.calibrate import (Measured, _design, _minimise, _S
                                                 read_measured)
 from robomould.scenario.errors import UserError
 
-__all__ = ["diagnose_drum", "DrumVerdict", "STATISTICS", "HOLDOUT_GAIN", "INDISTINGUISHABLE"]
+__all__ = ["diagnose_drum", "DrumVerdict", "STATISTICS", "HOLDOUT_GAIN", "INDISTINGUISHABLE", "PLAUSIBLE"]
 
 ALPHA = 0.05
+CHI2_1_95 = 3.841458820694124   # chi2_1 quantile at 95 %
+#: refinement rounds: each candidate with a significant chi2 drop is run at its fitted value and refitted
+REFINE = 2
 #: accepted candidates must lower the leave-one-speed-out whitened RMS by at least this fraction
 HOLDOUT_GAIN = 0.1
 #: chi2 difference below which two fits are the same on this table (Delta AIC <= 2, one parameter each)
 INDISTINGUISHABLE = 2.0
+#: chi2 difference up to which a second candidate whose own residual is within noise stays plausible
+#: (relative likelihood exp(-6/2) = 5 %)
+PLAUSIBLE = 6.0
 STATISTICS = ("mean_daor", "spread", "cohesive_index")
 _WORDS = {"mean_daor": "mean DAOR", "spread": "image-to-image spread", "cohesive_index": "cohesive index"}
 
@@ -209,7 +224,11 @@ def _surrogate(table: Table, nom: Nominal, X, R, seed: int, floor_deg: float, K:
     N = np.ones_like(Sd)
     tau2 = np.repeat(nom.tau2, S)
     v = _variance(table, nom, floor_deg, K)
-    meas_var = (v - nom.tau2[:, None] * (1.0 + 1.0 / K)).ravel()    # the measurement's own part
+    # the measurement's own part, plus the surrogate's: each design value is one run, one realisation
+    # of the granular flow, and a GP over a few values rests on one or two of them where the fit
+    # lands -- its error there is of the order of one run's scatter, tau^2, beside the table's own
+    # tau^2 (which _Surrogate adds); without it the CIs came out narrower than the fits' errors
+    meas_var = (v - nom.tau2[:, None] * (1.0 + 1.0 / K)).ravel() + np.repeat(nom.tau2, S)
     m = Measured(np.tile(table.rpm, C), table.m.ravel())
     return _Surrogate(np.asarray(X), D, Sd, N, tau2, m, 0.0, 1, seed, meas_var=meas_var)
 
@@ -220,14 +239,15 @@ def _chi2_cols(sur, U, cols):
 
 
 def fit_effects(effects: tuple, table: Table, nom: Nominal, runs_for, scenario, radius_m: float, n_design: int,
-                seed: int, floor_deg: float, K: int) -> Fit:
-    """Fit the candidates ``effects`` together (module doc, stage 3)."""
+                seed: int, floor_deg: float, K: int, extra_points=()) -> Fit:
+    """Fit the candidates ``effects`` together (module doc, stage 3); ``extra_points``: values run
+    besides the shared design (the refinement rounds' fitted values)."""
     from scipy.stats import chi2 as chi2dist
     cands = [DRUM_CANDIDATES[e] for e in effects]
     names = [c.param for c in cands]
     bounds = {c.param: c.bounds(scenario, radius_m) for c in cands}
     d = len(names)
-    design = _design(names, bounds, n_design * d, seed + 17 * d)
+    design = _design(names, bounds, n_design * d, seed + 17 * d) + [dict(p) for p in extra_points]
     R = runs_for(design)                                    # [point][speed]
     X = [_to_unit(v, names, bounds) for v in design]
     nominal_v = {c.param: c.nominal(scenario) for c in cands}
@@ -269,16 +289,25 @@ def fit_effects(effects: tuple, table: Table, nom: Nominal, runs_for, scenario, 
     else:
         f.accepted = True
     f.extra["chi2_residual_p"] = float(chi2dist.sf(chi2_after, max(C * S - d, 1)))
+    f.extra["refined_at"] = [dict(p) for p in extra_points]
     return f
 
 
+def indistinguishable(best: Fit, other: Fit) -> bool:
+    """Whether the table cannot reject ``other`` in favour of ``best`` (module doc, stage 3)."""
+    if len(other.effects) != len(best.effects):
+        return False
+    delta = other.aic - best.aic
+    return delta <= INDISTINGUISHABLE or (delta <= PLAUSIBLE and other.extra["chi2_residual_p"] >= ALPHA)
+
+
 def choose(fits: list[Fit]) -> tuple[Fit | None, list[list[str]]]:
-    """The accepted fit of lowest AIC (chi2 + 2 d) and the groups indistinguishable from it."""
+    """The accepted fit of lowest AIC (chi2 + 2 d) and the group indistinguishable from it."""
     acc = sorted((f for f in fits if f.accepted), key=lambda f: f.aic)
     if not acc:
         return None, []
     best = acc[0]
-    same = [f for f in acc[1:] if len(f.effects) == len(best.effects) and f.aic - best.aic <= INDISTINGUISHABLE]
+    same = [f for f in acc[1:] if indistinguishable(best, f)]
     groups = [["+".join(best.effects)] + ["+".join(f.effects) for f in same]] if same else []
     return best, groups
 
@@ -319,7 +348,7 @@ def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius
                   cache=None, replicates: int = 3, design: int = 5, seed: int = 1, candidates=None,
                   measured_images: int | None = None, floor_deg: float = 0.25, client=None, scheduler=None,
                   n_workers: int | None = None, threads: int | None = None, figures: bool = True, progress=None,
-                  full_cell_run_s: float | None = None) -> DrumVerdict:
+                  full_cell_run_s: float | None = None, refine: int = REFINE) -> DrumVerdict:
     """Diagnose the DAOR table ``table_path`` against ``scenario``'s [powder] in the drum ``cell``
     (module doc).  ``cache``: the simulations' folder (default OUT/../drum-cache or runs/drum-cache).
     ``full_cell_run_s``: seconds of one single-speed run in the default cell, for the cost estimate."""
@@ -334,6 +363,8 @@ def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius
         raise UserError(f"--replicates = {replicates}: need >= 2 (the nominal run-to-run scatter)")
     if int(design) < 3:
         raise UserError(f"--design = {design}: need >= 3 points per candidate")
+    if not 0 <= int(refine) <= 10:
+        raise UserError(f"--refine = {refine}: allowed 0..10 rounds")
     names = list(candidates or DRUM_CANDIDATES)
     for n in names:
         if n not in DRUM_CANDIDATES:
@@ -364,9 +395,21 @@ def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius
         fits: list[Fit] = []
         best, groups, unexplained, confirm = None, [], None, None
         if mismatch:
-            for n in names:
-                say(f"explain: {n}")
-                fits.append(fit_effects((n,), table, nom, runs_for, sc, radius_m, design, seed, floor_deg, K))
+            extra = {n: [] for n in names}
+            for rnd in range(int(refine) + 1):
+                fits = []
+                for n in names:
+                    say(f"explain: {n}" + (f" (refinement {rnd})" if rnd else ""))
+                    fits.append(fit_effects((n,), table, nom, runs_for, sc, radius_m, design, seed, floor_deg, K,
+                                            extra_points=extra[n]))
+                if rnd == int(refine):
+                    break
+                # sequential design: run each candidate that lowers chi2 significantly at its fitted
+                # value and fit again with that run added (the surrogate is then exact where it matters)
+                for n, f in zip(names, fits):
+                    pt = {k: float(f"{v:.6g}") for k, v in f.best.items()}
+                    if f.chi2_before - f.chi2_after > CHI2_1_95 and pt not in extra[n]:
+                        extra[n].append(pt)
             best, groups = choose(fits)
             if S >= 5 and (best is None or best.extra["chi2_residual_p"] < ALPHA):
                 singles = [f.effects[0] for f in fits if f.accepted] or names
@@ -407,7 +450,8 @@ def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius
             "candidates_tried": [{"effects": list(f.effects), "best": f.best, "sigma": f.sigma,
                                   "chi2_before": f.chi2_before, "chi2_after": f.chi2_after, "aic": f.aic,
                                   "holdout_rms_before": f.holdout_before, "holdout_rms_after": f.holdout_after,
-                                  "accepted": f.accepted, "reason": f.reason, "design_points": f.n_points}
+                                  "accepted": f.accepted, "reason": f.reason, "design_points": f.n_points,
+                                  "refined_at": f.extra.get("refined_at", [])}
                                  for f in fits],
             "table": {"source": meas.source, "rpm": rpm, "daor_deg": [float(x) for x in meas.daor_deg],
                       "daor_std_deg": None if meas.daor_std_deg is None else [float(x) for x in meas.daor_std_deg],
