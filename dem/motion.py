@@ -115,6 +115,11 @@ def _quat(name, q):
     return q / nq
 
 
+def _unit(q):
+    """q / |q| as :func:`_quat` computes it, without its checks (``checked=False``)."""
+    return q / math.sqrt(float(q @ q))
+
+
 # ------------------------------------------------------------------ numba laws and kernels
 @njit(cache=True, inline="always")
 def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):
@@ -259,23 +264,32 @@ class WallTrajectory:
     def static(cls, p=(0, 0, 0), q=(1, 0, 0, 0), t0=0.0, h=np.inf):
         return cls.constant_acceleration(t0, h, p, q, (0, 0, 0), (0, 0, 0))
 
+    # ``checked=False`` (both constructors): the caller guarantees float64 arrays of the right
+    # shapes with finite values and unit quaternions within 1e-6 (an FMU whose inputs were
+    # range-checked before the step); the checks' cost (~2 us per argument, a communication step
+    # builds two trajectories) is skipped, the quaternions are still normalised as with them.
     @classmethod
-    def constant_acceleration(cls, t0, h, p0, q0, v0, w0, a=(0, 0, 0), alpha=(0, 0, 0)):
+    def constant_acceleration(cls, t0, h, p0, q0, v0, w0, a=(0, 0, 0), alpha=(0, 0, 0), *, checked: bool = True):
+        if not checked:
+            return cls("const_acc", t0, h, dict(p0=p0, q0=_unit(q0), v0=v0, w0=w0, a=a, alpha=alpha))
         d = dict(p0=_vec("p0", p0, 3), q0=_quat("q0", q0), v0=_vec("v0", v0, 3), w0=_vec("omega0", w0, 3),
                  a=_vec("a", a, 3), alpha=_vec("alpha", alpha, 3))
         return cls("const_acc", t0, h, d)
 
     @classmethod
-    def hermite(cls, t0, h, p0, q0, v0, w0, p1, q1, v1, w1):
+    def hermite(cls, t0, h, p0, q0, v0, w0, p1, q1, v1, w1, *, checked: bool = True):
         if not h > 0:
             raise DemInputError(f"hermite trajectory h = {h!r}: must be > 0")
-        q0 = _quat("q0", q0)
-        q1 = _quat("q1", q1)
-        w1 = _vec("omega1", w1, 3)
+        if checked:
+            q0, q1 = _quat("q0", q0), _quat("q1", q1)
+            w1 = _vec("omega1", w1, 3)
+            p0, v0, w0, p1, v1 = (_vec(n, x, 3) for n, x in (("p0", p0), ("v0", v0), ("omega0", w0), ("p1", p1),
+                                                              ("v1", v1)))
+        else:
+            q0, q1 = _unit(q0), _unit(q1)
         ends = np.empty(6)
         _hermite_ends(q0, q1, w1, ends)
-        d = dict(p0=_vec("p0", p0, 3), q0=q0, v0=_vec("v0", v0, 3), w0=_vec("omega0", w0, 3),
-                 p1=_vec("p1", p1, 3), q1=q1, v1=_vec("v1", v1, 3), w1=w1, th1=ends[:3], dth1=ends[3:])
+        d = dict(p0=p0, q0=q0, v0=v0, w0=w0, p1=p1, q1=q1, v1=v1, w1=w1, th1=ends[:3], dth1=ends[3:])
         return cls("hermite", t0, h, d)
 
     def hermite_ends_reference(self):

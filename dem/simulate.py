@@ -31,6 +31,7 @@ import time
 
 import numba
 import numpy as np
+from numba import njit
 
 from robomould.dem.errors import DemInputError
 from robomould.dem.kernels import N_CHUNKS, compute_forces, kick_drift, reduce_walls, run_steps
@@ -43,6 +44,99 @@ from robomould.dem import kernel_cache
 from robomould.dem.kernel_cache import ensure_cached
 
 __all__ = ["DemSim"]
+
+
+@njit(cache=True)
+def _block_sum(a, lo, n):
+    """sum(a[lo:lo + n]), n <= 128, as NumPy's pairwise summation sums a block: sequentially below
+    8 terms, else in eight running sums (every 8th term each) combined pairwise, then the rest."""
+    if n < 8:
+        res = 0.0
+        for i in range(lo, lo + n):
+            res += a[i]
+        return res
+    r0, r1, r2, r3 = a[lo], a[lo + 1], a[lo + 2], a[lo + 3]
+    r4, r5, r6, r7 = a[lo + 4], a[lo + 5], a[lo + 6], a[lo + 7]
+    i = lo + 8
+    end8 = lo + n - n % 8
+    while i < end8:
+        r0 += a[i]; r1 += a[i + 1]; r2 += a[i + 2]; r3 += a[i + 3]
+        r4 += a[i + 4]; r5 += a[i + 5]; r6 += a[i + 6]; r7 += a[i + 7]
+        i += 8
+    res = ((r0 + r1) + (r2 + r3)) + ((r4 + r5) + (r6 + r7))
+    while i < lo + n:
+        res += a[i]
+        i += 1
+    return res
+
+
+@njit(cache=True)
+def _pairwise_sum(a, n):
+    """sum(a[:n]) in NumPy's order for float64 (np.add.reduce's pairwise summation: a block of up
+    to 128 terms by :func:`_block_sum`, a longer run split in two at a multiple of 8 near its
+    middle and the halves' sums added), so the result is NumPy's to the last bit.  The recursion
+    is unrolled onto a small stack (numba's cache does not reload recursive functions)."""
+    if n <= 128:
+        return _block_sum(a, 0, n)
+    los = np.empty(64, np.int64)
+    ns = np.empty(64, np.int64)
+    stage = np.empty(64, np.int64)
+    left = np.empty(64)
+    top = 0
+    los[0], ns[0], stage[0] = 0, n, 0
+    ret = 0.0
+    while True:
+        lo, m = los[top], ns[top]
+        if m <= 128:
+            ret = _block_sum(a, lo, m)
+            top -= 1
+        else:
+            m2 = m // 2
+            m2 -= m2 % 8
+            if stage[top] == 0:  # first the left part
+                stage[top] = 1
+                top += 1
+                los[top], ns[top], stage[top] = lo, m2, 0
+                continue
+            if stage[top] == 1:  # the left part's sum is in ret: then the right part
+                left[top] = ret
+                stage[top] = 2
+                top += 1
+                los[top], ns[top], stage[top] = lo + m2, m - m2, 0
+                continue
+            ret = left[top] + ret  # both parts done
+            top -= 1
+        if top < 0:
+            return ret
+
+
+@njit(cache=True)
+def _end_corrections(wwork, half_dt, f_start, tw_start, f_end, pose_end):
+    """wwork[w] += half_dt (F_0 . tw_0 - F_N . tw_N): the window's work sum turned into the
+    trapezoid over the force times (DemSim.advance).  The same operations in the same order as
+    ``wwork + half_dt * (einsum('wd,wd->w', F_0, tw_0) - einsum(..., F_N, tw_N))`` (einsum sums
+    six products in two running sums, even and odd terms), so bit-identical to that NumPy."""
+    for w in range(wwork.shape[0]):
+        a0 = f_start[w, 0] * tw_start[w, 0] + f_start[w, 2] * tw_start[w, 2] + f_start[w, 4] * tw_start[w, 4]
+        a1 = f_start[w, 1] * tw_start[w, 1] + f_start[w, 3] * tw_start[w, 3] + f_start[w, 5] * tw_start[w, 5]
+        b0 = f_end[w, 0] * pose_end[w, 12] + f_end[w, 2] * pose_end[w, 14] + f_end[w, 4] * pose_end[w, 16]
+        b1 = f_end[w, 1] * pose_end[w, 13] + f_end[w, 3] * pose_end[w, 15] + f_end[w, 5] * pose_end[w, 17]
+        wwork[w] = wwork[w] + half_dt * ((a0 + a1) - (b0 + b1))
+
+
+@njit(cache=True)
+def _kinetic_energy(mass, v, inertia, omega, buf):
+    """sum_i m_i |v_i|^2 / 2 + I_i |omega_i|^2 / 2 [J] (spheres), the same operations in the
+    same order as DemState.kinetic_energy's NumPy (einsum's per-row (x^2 + z^2) + y^2, then
+    np.sum), so the value is bit-identical to it; ``buf`` (n,) is scratch.  Compiled: the NumPy
+    expression cost ~40 us per call, the step's end value is read every communication step."""
+    n = mass.shape[0]
+    for i in range(n):
+        buf[i] = mass[i] * ((v[i, 0] * v[i, 0] + v[i, 2] * v[i, 2]) + v[i, 1] * v[i, 1])
+    tr = 0.0 + _pairwise_sum(buf, n)
+    for i in range(n):
+        buf[i] = inertia[i] * ((omega[i, 0] * omega[i, 0] + omega[i, 2] * omega[i, 2]) + omega[i, 1] * omega[i, 1])
+    return 0.5 * tr + 0.5 * (0.0 + _pairwise_sum(buf, n))
 
 
 class DemSim:
@@ -78,6 +172,7 @@ class DemSim:
         self.wall_wrench_mean = np.zeros((nw, 6))
         self.wall_work_window = np.zeros(nw)
         self.n_rebuilds = 0
+        self._sub_index: dict[int, np.ndarray] = {}  # sub-step numbers 1..n of an advance, per n
         #: a dem.threads.ThreadTuner choosing numba's thread count for each advance (None: the
         #: caller's setting stands); results do not depend on it
         self.thread_tuner = None
@@ -200,6 +295,7 @@ class DemSim:
         self._ftouch = np.zeros((N_CHUNKS, self.n_faces + 1), dtype=np.int64)
         self._ncnt = np.zeros((N_CHUNKS, 2), dtype=np.int64)
         self._disp2 = np.zeros(n)
+        self._ke_buf = np.zeros(n)
         self._wrench_step = np.zeros((nw, 6))
         self._scratch()
 
@@ -260,6 +356,8 @@ class DemSim:
     def _poses_for(self, trajectory, times):
         nw = len(self.walls)
         k = len(times)
+        if nw == 1 and isinstance(trajectory, WallTrajectory):  # (the FMU's case: no copy)
+            return trajectory.pose_rows(times).reshape(k, 1, 18)
         out = np.zeros((k, nw, 18))
         if nw == 0:
             return out
@@ -298,15 +396,18 @@ class DemSim:
             dt = self.dt
             h = n * dt
         t0 = st.t
-        times = t0 + dt * np.arange(1, n + 1)
+        ks = self._sub_index.get(n)
+        if ks is None:
+            ks = self._sub_index[n] = np.arange(1, n + 1)
+        times = t0 + dt * ks
         poses = self._poses_for(trajectory, times)
         nw = len(self.walls)
         f_start = st.wall_wrench.copy()            # the wall wrench at t0 (the stored forces')
         tw_start = st.wall_pose[:nw, 12:18].copy()  # and the wall twist there
         skin2 = (0.5 * self.skin) ** 2
-        wsum = np.zeros_like(self._wrench_step)
+        wsum = np.zeros(self._wrench_step.shape)
         wins = np.zeros(3)
-        wwork = np.zeros(len(self.walls))
+        wwork = np.zeros(nw)
         g = self._g
         t_sub = time.perf_counter()
         wp = self._wp
@@ -338,9 +439,9 @@ class DemSim:
         # times t0 .. t0 + h, dt (F_0/2 + F_1 + ... + F_N/2), not dt (F_1 + ... + F_N)
         st.wall_wrench = f_end.copy()
         self.wall_wrench_mean = (wsum[:nw] + 0.5 * (f_start - f_end)) / n
-        wwork = wwork + 0.5 * dt * (np.einsum("wd,wd->w", f_start, tw_start)
-                                    - np.einsum("wd,wd->w", f_end, poses[-1][:, 12:18]))
-        self.n_contacts = (int(self._ncnt[:, 0].sum()), int(self._ncnt[:, 1].sum()))
+        _end_corrections(wwork, 0.5 * dt, f_start, tw_start, f_end, poses[-1])
+        npp, npw = self._ncnt.sum(axis=0).tolist()
+        self.n_contacts = (npp, npw)
         self.kinetic_energy_mean = float(wins[0] / n)
         self.n_contacts_mean = (float(wins[1] / n), float(wins[2] / n))
         self.wall_work_window = wwork
@@ -380,7 +481,12 @@ class DemSim:
 
     @property
     def kinetic_energy(self) -> float:
-        return self.state.kinetic_energy()
+        """Translational + rotational kinetic energy of the particles [J] (DemState.kinetic_energy,
+        compiled: :func:`_kinetic_energy`)."""
+        st = self.state
+        if self._ke_buf.shape[0] != st.n:
+            self._ke_buf = np.zeros(st.n)
+        return float(_kinetic_energy(st.mass, st.v, st.inertia, st.omega, self._ke_buf))
 
     @property
     def time(self) -> float:

@@ -48,6 +48,7 @@ restored state truncates the file to its rows, so a rolled-back step is written 
 from __future__ import annotations
 
 import dataclasses
+import math
 import os
 import warnings
 from pathlib import Path
@@ -166,6 +167,11 @@ class PowderDEM(RobomouldSlave):
         self.real("timing.dem_threads_mean", causality="local", unit="1",
                   description="numba threads of the DEM kernels, mean over the particle sub-steps (with "
                               "powder.threads = auto the measured faster count: dem/threads.py)")
+        # the sim's own counters, read when asked (by the master at the end of a run), not copied every step
+        for name, read in (("timing.dem_substeps_s", lambda sim: float(sim.wall_time_s["substeps"])),
+                           ("timing.dem_threads_mean", lambda sim: float(sim.mean_threads()))):
+            vr = next(vr for vr, v in self.vars.items() if v.name == name)
+            self.vars[vr].getter = (lambda read=read: 0.0 if self.sim is None else read(self.sim))
         self._ring = ring_names()
         for n, a in zip(self._ring, range(0, 360, 10)):
             self.real(n, causality="output", unit="1",
@@ -179,17 +185,26 @@ class PowderDEM(RobomouldSlave):
         self._tables: dict = {}
 
     # ------------------------------------------------------------------ inputs
+    #: the inputs in the order _inputs returns them: p (3), q (4), v, omega, a, alpha (3 each)
+    _INPUTS = tuple(f"mould.{name}.{c}" for name, comps in (
+        ("position", XYZ), ("quaternion", WXYZ), ("velocity", XYZ), ("angular_velocity", XYZ),
+        ("acceleration", XYZ), ("angular_acceleration", XYZ)) for c in comps)
+
     def _inputs(self):
-        p = self.vec("mould.position")
-        q = self.vec("mould.quaternion", WXYZ)
-        nq = float(np.linalg.norm(q))
-        if abs(nq - 1.0) > QUAT_TOL:
-            raise StepRefused(f"input mould.quaternion = {q.tolist()} has norm {nq:.6g}; a unit quaternion "
-                              f"(w,x,y,z) is required (norm within {QUAT_TOL} of 1)")
-        if abs(nq - 1.0) > 1e-9:  # (below, WallTrajectory's own normalisation is all it takes)
-            q = q / nq
-        return (p, q, self.vec("mould.velocity"), self.vec("mould.angular_velocity"),
-                self.vec("mould.acceleration"), self.vec("mould.angular_acceleration"))
+        """(p, q, v, omega, a, alpha) of the inputs (views of one array: one read per step); q
+        renormalised where its norm is off by more than 1e-9, refused beyond QUAT_TOL."""
+        val = self._val
+        u = np.array([val[n] for n in self._INPUTS], dtype=float)
+        q = u[3:7]
+        w, x, y, z = u[3:7].tolist()
+        if abs(w * w + x * x + y * y + z * z - 1.0) > 1e-12:  # (else |q| = 1 within 1e-12: nothing to do)
+            nq = float(np.linalg.norm(q))
+            if abs(nq - 1.0) > QUAT_TOL:
+                raise StepRefused(f"input mould.quaternion = {q.tolist()} has norm {nq:.6g}; a unit quaternion "
+                                  f"(w,x,y,z) is required (norm within {QUAT_TOL} of 1)")
+            if abs(nq - 1.0) > 1e-9:  # (below, WallTrajectory's own normalisation is all it takes)
+                q = q / nq
+        return u[0:3], q, u[7:10], u[10:13], u[13:16], u[16:19]
 
     # ------------------------------------------------------------------ setup
     def model_setup(self, t0):
@@ -236,42 +251,49 @@ class PowderDEM(RobomouldSlave):
 
     def _write_timing(self):
         wt = self.sim.wall_time_s
-        for key, name in (("compile", "compile"), ("fill", "fill"), ("settle", "settle"), ("substeps", "dem_substeps")):
+        for key, name in (("compile", "compile"), ("fill", "fill"), ("settle", "settle")):
             self[f"timing.{name}_s"] = float(wt[key])
 
-    def _write_outputs(self):
-        sim = self.sim
-        wm = sim.wrench_mean
-        self.set_vec("wrench.force", wm[:3])
-        self.set_vec("wrench.torque", wm[3:])
-        we = sim.wrench_end
-        self.set_vec("wrench_end.force", we[:3])
-        self.set_vec("wrench_end.torque", we[3:])
-        self["kinetic_energy"] = float(sim.kinetic_energy)  # (read back by _record: computed once a step)
-        self["contacts.particle_particle"] = int(sim.n_contacts[0])
-        self["contacts.particle_wall"] = int(sim.n_contacts[1])
-        self["kinetic_energy_mean"] = float(sim.kinetic_energy_mean)
-        self["contacts_mean.particle_particle"] = float(sim.n_contacts_mean[0])
-        self["contacts_mean.particle_wall"] = float(sim.n_contacts_mean[1])
-        self["particles"] = int(sim.state.n)
+    _WRENCH = tuple(f"{name}.{c}" for name in ("wrench.force", "wrench.torque", "wrench_end.force",
+                                                "wrench_end.torque") for c in XYZ)
+
+    def _write_outputs(self, wm=None, we=None):
+        """The output variables from the sim (``wm``, ``we``: its wrench_mean and wrench_end where
+        the caller has them already)."""
+        sim, val = self.sim, self._val
+        wm = sim.wrench_mean if wm is None else wm
+        we = sim.wrench_end if we is None else we
+        for name, x in zip(self._WRENCH, wm.tolist() + we.tolist()):
+            val[name] = x
+        val["kinetic_energy"] = float(sim.kinetic_energy)  # (read back by _record: computed once a step)
+        val["contacts.particle_particle"] = int(sim.n_contacts[0])
+        val["contacts.particle_wall"] = int(sim.n_contacts[1])
+        val["kinetic_energy_mean"] = float(sim.kinetic_energy_mean)
+        val["contacts_mean.particle_particle"] = float(sim.n_contacts_mean[0])
+        val["contacts_mean.particle_wall"] = float(sim.n_contacts_mean[1])
+        val["particles"] = int(sim.state.n)
 
     # ------------------------------------------------------------------ step
     def trajectory(self, t, h, inputs):
         """The wall's WallTrajectory over [t, t+h] for these inputs (see module doc)."""
+        # (the inputs were range- and NaN-checked by the base and q by _inputs, the wall's own state
+        # comes from such inputs: the trajectories skip their argument checks)
         from robomould.dem.motion import WallTrajectory, rotation_angle
         p, q, v, w, a, al = inputs
-        wp, wq, wv, ww = self._wall[:3], self._wall[3:7], self._wall[7:10], self._wall[10:13]
-        if self["interpolation"] == "hermite":
-            self["interpolation.position_offset"] = 0.0
-            self["interpolation.angle_offset"] = 0.0
-            return WallTrajectory.hermite(t, h, wp, wq, wv, ww, p, q, v, w)
-        ca = WallTrajectory.constant_acceleration(t, h, p, q, v, w, a, al)
-        self["interpolation.position_offset"] = float(np.linalg.norm(wp - p))
-        self["interpolation.angle_offset"] = float(rotation_angle(q, wq))
-        if np.array_equal(self._wall, np.concatenate([p, q, v, w])):
+        wall = self._wall
+        wp, wq, wv, ww = wall[:3], wall[3:7], wall[7:10], wall[10:13]
+        val = self._val
+        if val["interpolation"] == "hermite":
+            val["interpolation.position_offset"] = 0.0
+            val["interpolation.angle_offset"] = 0.0
+            return WallTrajectory.hermite(t, h, wp, wq, wv, ww, p, q, v, w, checked=False)
+        ca = WallTrajectory.constant_acceleration(t, h, p, q, v, w, a, al, checked=False)
+        val["interpolation.position_offset"] = float(np.linalg.norm(wp - p))
+        val["interpolation.angle_offset"] = float(rotation_angle(q, wq))
+        if (wall[:3] == p).all() and (wall[3:7] == q).all() and (wall[7:10] == v).all() and (wall[10:13] == w).all():
             return ca
-        p1, q1, v1, w1 = (x[0] for x in ca.sample(np.array([t + h])))
-        return WallTrajectory.hermite(t, h, wp, wq, wv, ww, p1, q1, v1, w1)
+        r = ca.rows(np.array([t + h]))[0]
+        return WallTrajectory.hermite(t, h, wp, wq, wv, ww, r[:3], r[3:7], r[7:10], r[10:13], checked=False)
 
     def _use_threads(self):
         # numba's thread count is per calling thread: set it where the kernels run (a host may
@@ -292,21 +314,22 @@ class PowderDEM(RobomouldSlave):
         traj = self.trajectory(t, h, inputs)
         sim.time = float(t)  # the master's tick time, never accumulated here
         sim.advance(h, traj)
-        wm = sim.wrench_mean
-        if not (np.all(np.isfinite(wm)) and np.all(np.isfinite(sim.state.x))):
+        wm, we = sim.wrench_mean, sim.wrench_end
+        # (a sum is finite only if every term is: one pass each, no temporary)
+        if not (math.isfinite(wm.sum()) and math.isfinite(sim.state.x.sum())):
             raise FloatingPointError(f"DEM state not finite after the step (wrench {wm.tolist()}); time step "
                                      f"{sim.dt:.3g} s too large for the contact stiffness or the wall motion?")
-        self._write_outputs()
-        self["interface_work"] -= sim.wall_work
-        if self["interpolation"] == "hermite":  # the path ends on the inputs: keep them exactly
+        self._write_outputs(wm, we)
+        val = self._val
+        val["interface_work"] -= sim.wall_work
+        if val["interpolation"] == "hermite":  # the path ends on the inputs: keep them exactly
             self._wall = np.concatenate(inputs[:4])
         else:
-            pe, qe, ve, we = (x[0] for x in traj.sample(np.array([t + h])))
-            self._wall = np.concatenate([pe, qe / np.linalg.norm(qe), ve, we])
+            wall = traj.rows(np.array([t + h]))[0].copy()
+            wall[3:7] /= np.linalg.norm(wall[3:7])
+            self._wall = wall
         sim.time = float(t + h)
-        self._record(t + h)
-        self["timing.dem_substeps_s"] = float(sim.wall_time_s["substeps"])
-        self["timing.dem_threads_mean"] = sim.mean_threads()
+        self._record(t + h, wm, we)
 
     # ------------------------------------------------------------------ ring output
     def _ring_value(self, name):
@@ -349,13 +372,13 @@ class PowderDEM(RobomouldSlave):
             return True
         return t_end - self._t0 >= (rows + 1) * interval * (1.0 - 1e-9)
 
-    def _record(self, t_end):
+    def _record(self, t_end, wm, we):
         """Count (the counts are state: they schedule the maps and snapshots) and write the rows of
-        the step that ended at t_end."""
-        if self["results.file"] and self._out is None:
+        the step that ended at t_end (``wm``, ``we``: the sim's wrench_mean and wrench_end)."""
+        if self._out is None and self["results.file"]:
             self._open_file()
         sim, st, pos = self.sim, self.sim.state, self._pos
-        rows = {"steps": {"time": t_end, "wrench_mean": sim.wrench_mean, "wrench_end": sim.wrench_end,
+        rows = {"steps": {"time": t_end, "wrench_mean": wm, "wrench_end": we,
                           "kinetic_energy": self["kinetic_energy"], "contacts": np.array(sim.n_contacts, dtype=np.int64),
                           "kinetic_energy_mean": sim.kinetic_energy_mean,
                           "contacts_mean": np.array(sim.n_contacts_mean), "interface_work": self["interface_work"],
