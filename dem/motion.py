@@ -254,6 +254,37 @@ def _rows_to_poses(rows, out):
         out[k, 9] = 2 * (x * z - w * y); out[k, 10] = 2 * (y * z + w * x); out[k, 11] = 1 - 2 * (x * x + y * y)
 
 
+@njit(cache=True)
+def _step_offsets(t0, dt, n, t_ref):
+    """(n,) offsets from t_ref of the sub-step times t0 + dt k, k = 1..n, as NumPy forms
+    ``(t0 + dt * np.arange(1, n + 1)) - t_ref`` (bit for bit)."""
+    s = np.empty(n)
+    for k in range(n):
+        s[k] = (t0 + dt * float(k + 1)) - t_ref
+    return s
+
+
+@njit(cache=True)
+def _const_acc_step_poses(t0, dt, n, t_ref, p0, q0, v0, w0, a, al):
+    """(n, 18) pose rows at the sub-step times t0 + dt k, k = 1..n, constant acceleration: one
+    compiled call for what rows + _rows_to_poses do."""
+    rows = np.empty((n, 13))
+    _const_acc_rows(_step_offsets(t0, dt, n, t_ref), p0, q0, v0, w0, a, al, rows)
+    out = np.empty((n, 18))
+    _rows_to_poses(rows, out)
+    return out
+
+
+@njit(cache=True)
+def _hermite_step_poses(t0, dt, n, t_ref, h, p0, q0, v0, w0, p1, v1, th1, dth1):
+    """As :func:`_const_acc_step_poses` for the cubic Hermite."""
+    rows = np.empty((n, 13))
+    _hermite_rows(_step_offsets(t0, dt, n, t_ref), h, p0, q0, v0, w0, p1, v1, th1, dth1, rows)
+    out = np.empty((n, 18))
+    _rows_to_poses(rows, out)
+    return out
+
+
 class WallTrajectory:
     """Pose and twist of one wall over [t0, t0 + h]; ``sample(times)`` -> (p, q, v, omega)."""
 
@@ -316,6 +347,16 @@ class WallTrajectory:
         out = np.empty((r.shape[0], 18))
         _rows_to_poses(r, out)
         return out
+
+    def step_poses(self, t0: float, dt: float, n: int) -> np.ndarray:
+        """:meth:`pose_rows` at the sub-step times t0 + dt k, k = 1..n (an advance's), bit for bit
+        as ``pose_rows(t0 + dt * np.arange(1, n + 1))``, in one compiled call (a communication
+        step pays ~1 us per NumPy call it makes, more after the DEM kernels have run)."""
+        d = self._d
+        if self.kind == "const_acc":
+            return _const_acc_step_poses(t0, dt, n, self.t0, d["p0"], d["q0"], d["v0"], d["w0"], d["a"], d["alpha"])
+        return _hermite_step_poses(t0, dt, n, self.t0, self.h, d["p0"], d["q0"], d["v0"], d["w0"], d["p1"], d["v1"],
+                                   d["th1"], d["dth1"])
 
     def sample(self, times):
         """Pose and twist at absolute times (k,): p (k,3), q (k,4), v (k,3), omega (k,3)."""

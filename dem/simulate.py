@@ -111,17 +111,34 @@ def _pairwise_sum(a, n):
 
 
 @njit(cache=True)
-def _end_corrections(wwork, half_dt, f_start, tw_start, f_end, pose_end):
-    """wwork[w] += half_dt (F_0 . tw_0 - F_N . tw_N): the window's work sum turned into the
-    trapezoid over the force times (DemSim.advance).  The same operations in the same order as
-    ``wwork + half_dt * (einsum('wd,wd->w', F_0, tw_0) - einsum(..., F_N, tw_N))`` (einsum sums
-    six products in two running sums, even and odd terms), so bit-identical to that NumPy."""
+def _close_window(n, half_dt, f_start, tw_start, f_end, wsum, wwork, pose_end, ncnt, wall_pose, wall_wrench,
+                  wrench_mean):
+    """The end of DemSim.advance's window over its n sub-steps, in one compiled call: per wall
+    (rows of f_start, the wrench F_0 at the window's start, tw_start its twist there)
+    wall_pose = pose_end, wall_wrench = F_N = f_end, wrench_mean = (sum_k F_k + (F_0 - F_N)/2) / n
+    (the trapezoid over the force times), wwork += half_dt (F_0 . tw_0 - F_N . tw_N) (the
+    window's work sum turned into the same trapezoid); returns the contact counts of the last
+    force pass (particle-particle, particle-wall: ncnt summed over chunks).  The operations and
+    their order are those of the NumPy it replaces (``(wsum + 0.5 * (F_0 - F_N)) / n`` and
+    ``wwork + half_dt * (einsum('wd,wd->w', F_0, tw_0) - einsum(..., F_N, tw_N))``: einsum sums six
+    products in two running sums, even and odd terms), so the results are bit-identical to it."""
     for w in range(wwork.shape[0]):
+        for d in range(18):
+            wall_pose[w, d] = pose_end[w, d]
+        for d in range(6):
+            wall_wrench[w, d] = f_end[w, d]
+            wrench_mean[w, d] = (wsum[w, d] + 0.5 * (f_start[w, d] - f_end[w, d])) / n
         a0 = f_start[w, 0] * tw_start[w, 0] + f_start[w, 2] * tw_start[w, 2] + f_start[w, 4] * tw_start[w, 4]
         a1 = f_start[w, 1] * tw_start[w, 1] + f_start[w, 3] * tw_start[w, 3] + f_start[w, 5] * tw_start[w, 5]
         b0 = f_end[w, 0] * pose_end[w, 12] + f_end[w, 2] * pose_end[w, 14] + f_end[w, 4] * pose_end[w, 16]
         b1 = f_end[w, 1] * pose_end[w, 13] + f_end[w, 3] * pose_end[w, 15] + f_end[w, 5] * pose_end[w, 17]
         wwork[w] = wwork[w] + half_dt * ((a0 + a1) - (b0 + b1))
+    npp = 0
+    npw = 0
+    for c in range(ncnt.shape[0]):
+        npp += ncnt[c, 0]
+        npw += ncnt[c, 1]
+    return npp, npw
 
 
 @njit(cache=True)
@@ -172,10 +189,12 @@ class DemSim:
         self.wall_wrench_mean = np.zeros((nw, 6))
         self.wall_work_window = np.zeros(nw)
         self.n_rebuilds = 0
-        self._sub_index: dict[int, np.ndarray] = {}  # sub-step numbers 1..n of an advance, per n
         #: a dem.threads.ThreadTuner choosing numba's thread count for each advance (None: the
         #: caller's setting stands); results do not depend on it
         self.thread_tuner = None
+        #: without a tuner: numba's thread count each advance runs on (None: the caller's setting
+        #: stands); set where the kernels run, since numba's count is per calling thread
+        self.threads: int | None = None
         #: particle sub-steps stepped at each thread count {threads: particle sub-steps}
         self.work_by_threads: dict[int, float] = {}
         self.n_contacts = (0, 0)
@@ -356,8 +375,6 @@ class DemSim:
     def _poses_for(self, trajectory, times):
         nw = len(self.walls)
         k = len(times)
-        if nw == 1 and isinstance(trajectory, WallTrajectory):  # (the FMU's case: no copy)
-            return trajectory.pose_rows(times).reshape(k, 1, 18)
         out = np.zeros((k, nw, 18))
         if nw == 0:
             return out
@@ -378,8 +395,8 @@ class DemSim:
         t_call = time.perf_counter()
         tuner = self.thread_tuner
         n_threads = numba.get_num_threads()  # (numba's count of the calling thread)
-        if tuner is not None:
-            wanted = tuner.threads()
+        wanted = self.threads if tuner is None else tuner.threads()
+        if wanted is not None:
             if wanted != n_threads:
                 numba.set_num_threads(wanted)
                 n_threads = wanted
@@ -396,12 +413,11 @@ class DemSim:
             dt = self.dt
             h = n * dt
         t0 = st.t
-        ks = self._sub_index.get(n)
-        if ks is None:
-            ks = self._sub_index[n] = np.arange(1, n + 1)
-        times = t0 + dt * ks
-        poses = self._poses_for(trajectory, times)
         nw = len(self.walls)
+        if nw == 1 and isinstance(trajectory, WallTrajectory):  # (the FMU's case: one compiled call)
+            poses = trajectory.step_poses(t0, dt, n).reshape(n, 1, 18)
+        else:
+            poses = self._poses_for(trajectory, t0 + dt * np.arange(1, n + 1))
         f_start = st.wall_wrench.copy()            # the wall wrench at t0 (the stored forces')
         tw_start = st.wall_pose[:nw, 12:18].copy()  # and the wall twist there
         skin2 = (0.5 * self.skin) ** 2
@@ -429,18 +445,17 @@ class DemSim:
                 self._rebuild()
                 check = False
         self.wall_time_s["substeps"] += time.perf_counter() - t_sub
-        st.wall_pose = poses[-1].copy()
         st.t = t0 + h
         st.step += n
         st.forces_valid = True
-        f_end = self._wrench_step[:nw]
         # velocity Verlet gives the particles the impulse of the force at t_k half before and half
         # after t_k: what the walls received within [t0, t0 + h] is the trapezoid over the force
-        # times t0 .. t0 + h, dt (F_0/2 + F_1 + ... + F_N/2), not dt (F_1 + ... + F_N)
-        st.wall_wrench = f_end.copy()
-        self.wall_wrench_mean = (wsum[:nw] + 0.5 * (f_start - f_end)) / n
-        _end_corrections(wwork, 0.5 * dt, f_start, tw_start, f_end, poses[-1])
-        npp, npw = self._ncnt.sum(axis=0).tolist()
+        # times t0 .. t0 + h, dt (F_0/2 + F_1 + ... + F_N/2), not dt (F_1 + ... + F_N): _close_window
+        st.wall_pose = np.empty((nw, 18))
+        st.wall_wrench = np.empty((nw, 6))
+        self.wall_wrench_mean = np.empty((nw, 6))
+        npp, npw = _close_window(n, 0.5 * dt, f_start, tw_start, self._wrench_step, wsum, wwork, poses[-1], self._ncnt,
+                                 st.wall_pose, st.wall_wrench, self.wall_wrench_mean)
         self.n_contacts = (npp, npw)
         self.kinetic_energy_mean = float(wins[0] / n)
         self.n_contacts_mean = (float(wins[1] / n), float(wins[2] / n))

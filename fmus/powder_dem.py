@@ -229,6 +229,8 @@ class PowderDEM(RobomouldSlave):
         except StepRefused as e:
             raise ValueError(f"initial inputs: {e}") from None
         self.sim = make_powder_sim(self.scenario, (p, q))
+        if self.sim.thread_tuner is None:  # each advance sets it where it runs (a host may step FMUs from worker threads)
+            self.sim.threads = self._threads
         st = self.sim.state
         self.sim.time = float(t0)
         self.sim.reset_face_maps()
@@ -297,7 +299,8 @@ class PowderDEM(RobomouldSlave):
 
     def _use_threads(self):
         # numba's thread count is per calling thread: set it where the kernels run (a host may
-        # step FMUs from worker threads); with "auto" the sim's ThreadTuner sets it in advance
+        # step FMUs from worker threads): here for the fill and settle of model_setup, then by
+        # every DemSim.advance (sim.threads, or with "auto" the sim's ThreadTuner)
         if self.sim is not None and self.sim.thread_tuner is not None:
             return
         import numba
@@ -308,7 +311,6 @@ class PowderDEM(RobomouldSlave):
             numba.set_num_threads(self._threads)
 
     def model_step(self, t, h):
-        self._use_threads()
         sim = self.sim
         inputs = self._inputs()
         traj = self.trajectory(t, h, inputs)

@@ -133,6 +133,9 @@ class Scheme:
                                 f"{c.approx!r}, allowed {', '.join(APPROXIMATIONS)}")
         self.linear = np.array([(c.approx or self.extrapolation) == "linear" for c in self.conns], dtype=bool)
         self._has_rate = np.array([c.rate is not None for c in self.conns], dtype=bool)
+        self._any_linear, self._any_rate = bool(self.linear.any()), bool(self._has_rate.any())
+        self._no_rate = np.zeros(len(self.conns))  # the rates of held inputs (read-only: shared by every step)
+        self._no_rate.flags.writeable = False
         self._mean = np.array([c.mean for c in self.conns], dtype=bool)
         self.exchange = Exchange(slaves, self.conns, EnergyMonitor.work_outputs(slaves, bonds))
         self.energy = EnergyMonitor(slaves, bonds, self.exchange)
@@ -191,9 +194,14 @@ class Scheme:
         midpoint, (h + hprev)/2 ahead (a point-value reading lags by h/2 and is first order);
         interpolating, y1 already is the mean over this very step and is given as it is.
         """
-        lin = self.linear if linear is None else np.broadcast_to(np.asarray(linear, dtype=bool), self.y0.shape)
-        if not lin.any():   # every connection holds its value: no slope to form
-            return Inputs(self.y0 if y1 is None else y1, np.zeros_like(self.y0), lin)
+        if linear is None:
+            if not self._any_linear:   # every connection holds its value: no slope to form
+                return Inputs(self.y0 if y1 is None else y1, self._no_rate, self.linear)
+            lin = self.linear
+        else:
+            lin = np.broadcast_to(np.asarray(linear, dtype=bool), self.y0.shape)
+            if not lin.any():
+                return Inputs(self.y0 if y1 is None else y1, np.zeros_like(self.y0), lin)
         mean = self._mean
         if y1 is None:
             spacing = np.where(mean, 0.5 * (self.hprev + self.hprev2), self.hprev)
@@ -227,7 +235,10 @@ class Scheme:
         self.exchange.write(name, u.value, u.rate)
         idx = self.exchange.inputs_of(name)
         if len(idx):
-            self.held_used[idx] = u.value[idx] + np.where(self._has_rate[idx], 0.5 * h * u.rate[idx], 0.0)
+            if self._any_rate:
+                self.held_used[idx] = u.value[idx] + np.where(self._has_rate[idx], 0.5 * h * u.rate[idx], 0.0)
+            else:  # (the same sum: no input follows a ramp)
+                self.held_used[idx] = u.value[idx] + 0.0
         t0 = _time.perf_counter()
         self.slaves[name].do_step(t, h)
         self.stats.slave_time_s[name] += _time.perf_counter() - t0

@@ -108,6 +108,10 @@ class Slave(ABC):
     def get_value(self, name: str) -> Any:
         return self.get([name])[0]
 
+    def get_values(self, names: Sequence[str]) -> list[Any]:
+        """The values of ``names`` of any one type (:meth:`get_value` each; FMUSlave: one call)."""
+        return [self.get_value(n) for n in names]
+
     @abstractmethod
     def get_state(self) -> Any: ...
 
@@ -201,6 +205,7 @@ class FMUSlave(Slave):
                               modelIdentifier=md.coSimulation.modelIdentifier, instanceName=name)
         self._callbacks = self._make_callbacks(logging_on)
         self._bufs: dict[tuple[str, ...], tuple[Any, Any, int, np.ndarray]] = {}
+        self._vbufs: dict[tuple[str, ...], tuple] = {}  # get_values' buffers (Integer / Boolean names)
         self._raw_get = self._raw_set = self._raw_step = None
         self._instantiated = False
         self._terminated = False
@@ -316,6 +321,26 @@ class FMUSlave(Slave):
         f = {"Real": self._fmu.getReal, "Integer": self._fmu.getInteger, "Enumeration": self._fmu.getInteger,
              "Boolean": self._fmu.getBoolean, "String": self._fmu.getString}[v.type]
         return self._call(lambda: f"get {name}", f, [v.vr])[0]
+
+    def get_values(self, names: Sequence[str]) -> list[Any]:
+        """One fmi2GetInteger / fmi2GetBoolean / fmi2GetReal for ``names`` of one type (an
+        observer's Integer observables every record: one call, not one per variable)."""
+        key = tuple(names)
+        hit = self._vbufs.get(key)
+        if hit is None:
+            types = {self.var(n).type for n in names}
+            kind = types.pop() if len(types) == 1 else None
+            if kind not in ("Integer", "Enumeration", "Boolean"):
+                return [self.get_value(n) for n in names]
+            from fmpy.fmi2 import fmi2Boolean, fmi2Integer, fmi2ValueReference
+            ctype = fmi2Boolean if kind == "Boolean" else fmi2Integer
+            vr = (fmi2ValueReference * len(names))(*[self.var(n).vr for n in names])
+            buf = (ctype * len(names))()
+            fn = self._fmu.fmi2GetBoolean if kind == "Boolean" else self._fmu.fmi2GetInteger
+            hit = self._vbufs[key] = (vr, buf, len(names), fn, kind == "Boolean")
+        vr, buf, n, fn, boolean = hit
+        self._call(lambda: f"get {', '.join(names)}", fn, self._fmu.component, vr, n, buf)
+        return [bool(x) for x in buf] if boolean else list(buf)
 
     def do_step(self, t: float, h: float) -> None:
         if self._raw_step is None:

@@ -357,7 +357,13 @@ class System:
         master_items = reals.pop("master", [])
         plans = [(slaves[s], tuple(v for _, v in items), np.array([i for i, _ in items], dtype=np.intp))
                  for s, items in reals.items() if items]
-        other_items = [(slaves[s], i, v) for s, items in others.items() for i, v in items]
+        # per slave one get of its Integer observables and one of its Boolean ones
+        other_items = []
+        for s, items in others.items():
+            for kind in ("Integer", "Enumeration", "Boolean"):
+                sel = [(i, v) for i, v in items if slaves[s].var(v).type == kind]
+                if sel:
+                    other_items.append((slaves[s], tuple(v for _, v in sel), [i for i, _ in sel]))
 
         def read(master_vals):
             out = np.empty(n)
@@ -365,7 +371,8 @@ class System:
                 out[i] = master_vals[f"master.{v}"]
             for sl, names, idx in plans:
                 out[idx] = sl.get(names)
-            for sl, i, v in other_items:
-                out[i] = float(sl.get_value(v))
+            for sl, names, idx in other_items:
+                for i, x in zip(idx, sl.get_values(names)):
+                    out[i] = float(x)
             return out
         return read
