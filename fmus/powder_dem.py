@@ -259,15 +259,15 @@ class PowderDEM(RobomouldSlave):
     _WRENCH = tuple(f"{name}.{c}" for name in ("wrench.force", "wrench.torque", "wrench_end.force",
                                                 "wrench_end.torque") for c in XYZ)
 
-    def _write_outputs(self, wm=None, we=None):
-        """The output variables from the sim (``wm``, ``we``: its wrench_mean and wrench_end where
-        the caller has them already)."""
+    def _write_outputs(self, wm=None, we=None, ke=None):
+        """The output variables from the sim (``wm``, ``we``, ``ke``: its wrench_mean, wrench_end and
+        kinetic_energy where the caller has them already)."""
         sim, val = self.sim, self._val
         wm = sim.wrench_mean if wm is None else wm
         we = sim.wrench_end if we is None else we
         for name, x in zip(self._WRENCH, wm.tolist() + we.tolist()):
             val[name] = x
-        val["kinetic_energy"] = float(sim.kinetic_energy)  # (read back by _record: computed once a step)
+        val["kinetic_energy"] = float(sim.kinetic_energy if ke is None else ke)  # (read back by _record)
         val["contacts.particle_particle"] = int(sim.n_contacts[0])
         val["contacts.particle_wall"] = int(sim.n_contacts[1])
         val["kinetic_energy_mean"] = float(sim.kinetic_energy_mean)
@@ -290,7 +290,8 @@ class PowderDEM(RobomouldSlave):
             val["interpolation.angle_offset"] = 0.0
             return WallTrajectory.hermite(t, h, wp, wq, wv, ww, p, q, v, w, checked=False)
         ca = WallTrajectory.constant_acceleration(t, h, p, q, v, w, a, al, checked=False)
-        val["interpolation.position_offset"] = float(np.linalg.norm(wp - p))
+        d = wp - p
+        val["interpolation.position_offset"] = math.sqrt(d.dot(d))  # (np.linalg.norm's formula)
         val["interpolation.angle_offset"] = float(rotation_angle(q, wq))
         if (wall[:3] == p).all() and (wall[3:7] == q).all() and (wall[7:10] == v).all() and (wall[10:13] == w).all():
             return ca
@@ -316,19 +317,23 @@ class PowderDEM(RobomouldSlave):
         traj = self.trajectory(t, h, inputs)
         sim.time = float(t)  # the master's tick time, never accumulated here
         sim.advance(h, traj)
-        wm, we = sim.wrench_mean, sim.wrench_end
-        # (a sum is finite only if every term is: one pass each, no temporary)
-        if not (math.isfinite(wm.sum()) and math.isfinite(sim.state.x.sum())):
-            raise FloatingPointError(f"DEM state not finite after the step (wrench {wm.tolist()}); time step "
-                                     f"{sim.dt:.3g} s too large for the contact stiffness or the wall motion?")
-        self._write_outputs(wm, we)
+        wm, we, ke = sim.wrench_mean, sim.wrench_end, sim.kinetic_energy
+        # a non-finite force reaches the velocities at the step's last half kick, and the positions
+        # move only by finite velocities: the wrench and the kinetic energy at the end tell (a sum
+        # is finite only if every term is)
+        if not (math.isfinite(wm.sum()) and math.isfinite(ke)):
+            raise FloatingPointError(f"DEM state not finite after the step (wrench {wm.tolist()}, kinetic energy "
+                                     f"{ke!r} J); time step {sim.dt:.3g} s too large for the contact stiffness or "
+                                     "the wall motion?")
+        self._write_outputs(wm, we, ke)
         val = self._val
         val["interface_work"] -= sim.wall_work
         if val["interpolation"] == "hermite":  # the path ends on the inputs: keep them exactly
             self._wall = np.concatenate(inputs[:4])
         else:
             wall = traj.rows(np.array([t + h]))[0].copy()
-            wall[3:7] /= np.linalg.norm(wall[3:7])
+            q = wall[3:7]
+            q /= math.sqrt(q.dot(q))  # (np.linalg.norm's own formula, without its ~5 us of checks)
             self._wall = wall
         sim.time = float(t + h)
         self._record(t + h, wm, we)
