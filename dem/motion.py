@@ -285,6 +285,22 @@ def _hermite_step_poses(t0, dt, n, t_ref, h, p0, q0, v0, w0, p1, v1, th1, dth1):
     return out
 
 
+@njit(cache=True)
+def _const_acc_row_at(s, p0, q0, v0, w0, a, al):
+    """(13,) row (p, q, v, omega) at s after the start, constant acceleration (_const_acc_rows)."""
+    out = np.empty((1, 13))
+    _const_acc_rows(np.full(1, s), p0, q0, v0, w0, a, al, out)
+    return out[0]
+
+
+@njit(cache=True)
+def _hermite_row_at(s, h, p0, q0, v0, w0, p1, v1, th1, dth1):
+    """(13,) row at s after the start, cubic Hermite (_hermite_rows)."""
+    out = np.empty((1, 13))
+    _hermite_rows(np.full(1, s), h, p0, q0, v0, w0, p1, v1, th1, dth1, out)
+    return out[0]
+
+
 class WallTrajectory:
     """Pose and twist of one wall over [t0, t0 + h]; ``sample(times)`` -> (p, q, v, omega)."""
 
@@ -347,6 +363,15 @@ class WallTrajectory:
         out = np.empty((r.shape[0], 18))
         _rows_to_poses(r, out)
         return out
+
+    def row_at(self, t: float) -> np.ndarray:
+        """``rows([t])[0]`` (a new (13,) array, bit for bit) in one compiled call: the FMU samples
+        the step's end twice per communication step."""
+        d = self._d
+        s = float(t) - self.t0
+        if self.kind == "const_acc":
+            return _const_acc_row_at(s, d["p0"], d["q0"], d["v0"], d["w0"], d["a"], d["alpha"])
+        return _hermite_row_at(s, self.h, d["p0"], d["q0"], d["v0"], d["w0"], d["p1"], d["v1"], d["th1"], d["dth1"])
 
     def step_poses(self, t0: float, dt: float, n: int) -> np.ndarray:
         """:meth:`pose_rows` at the sub-step times t0 + dt k, k = 1..n (an advance's), bit for bit

@@ -130,6 +130,7 @@ class RobomouldSlave(Fmi2Slave):
             _return_module_dict_reference(type(self).__module__)
         self.meta: dict[str, VarMeta] = {}
         self._val: dict[str, Any] = {}
+        self._plain_getters: dict[str, Any] = {}
         self._failure: _Failure | None = None
         self._initialized = False
         self._terminated = False
@@ -187,6 +188,7 @@ class RobomouldSlave(Fmi2Slave):
         self.meta[name] = VarMeta(name, kind, causality, variability, unit, description, lo, hi,
                                   tuple(depends_on), start)
         getter = (lambda n=name: self._val[n])
+        self._plain_getters[name] = getter  # (get_real reads these variables' values directly)
         setter = None if variability == "constant" else (lambda v, n=name: self._set_value(n, v))
         var = var_cls(name, causality=_CAUS[causality], variability=_VARI[variability],
                       initial=_INIT[initial] if initial else None, description=description,
@@ -256,12 +258,33 @@ class RobomouldSlave(Fmi2Slave):
         if self._failure is not None and not self._initialized:
             self._refuse(call, self._earlier_failure())
 
+    def _get_plan(self, vrs) -> tuple[list[str], list[tuple[int, Real]]]:
+        """How to read these value references: the names of those whose getter is the one
+        :meth:`_declare` made (their value is read from the value table directly) and the
+        (position, variable) of those whose getter the model replaced (called at every read).  Made
+        once per reference list: a model replaces getters in its ``__init__``, before any read."""
+        key = tuple(vrs)
+        plans = self.__dict__.get("_get_plans")
+        if plans is None or plans[0] != len(self.vars):  # rebuilt if a variable was registered since
+            plans = self._get_plans = (len(self.vars), {})
+        plan = plans[1].get(key)
+        if plan is None:
+            reals, plain = self._real_vars(), self._plain_getters
+            vs = [reals[vr] for vr in key]
+            plan = plans[1][key] = ([v.name for v in vs],
+                                    [(i, v) for i, v in enumerate(vs) if v.getter is not plain.get(v.name)])
+        return plan
+
     def get_real(self, vrs):
         if self._failure is not None:
             self._readable("fmi2GetReal")
-        reals = self._real_vars()
         try:
-            return [float(reals[vr].getter()) for vr in vrs]
+            names, called = self._get_plan(vrs)
+            val = self._val
+            out = [val[n] for n in names]
+            for i, v in called:
+                out[i] = v.getter()
+            return [float(x) for x in out]
         except FmiRefusal:
             raise
         except Exception as e:

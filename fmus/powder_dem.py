@@ -295,7 +295,7 @@ class PowderDEM(RobomouldSlave):
         val["interpolation.angle_offset"] = float(rotation_angle(q, wq))
         if (wall[:3] == p).all() and (wall[3:7] == q).all() and (wall[7:10] == v).all() and (wall[10:13] == w).all():
             return ca
-        r = ca.rows(np.array([t + h]))[0]
+        r = ca.row_at(t + h)
         return WallTrajectory.hermite(t, h, wp, wq, wv, ww, r[:3], r[3:7], r[7:10], r[10:13], checked=False)
 
     def _use_threads(self):
@@ -331,7 +331,7 @@ class PowderDEM(RobomouldSlave):
         if val["interpolation"] == "hermite":  # the path ends on the inputs: keep them exactly
             self._wall = np.concatenate(inputs[:4])
         else:
-            wall = traj.rows(np.array([t + h]))[0].copy()
+            wall = traj.row_at(t + h)
             q = wall[3:7]
             q /= math.sqrt(q.dot(q))  # (np.linalg.norm's own formula, without its ~5 us of checks)
             self._wall = wall
