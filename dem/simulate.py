@@ -142,6 +142,20 @@ def _close_window(n, half_dt, f_start, tw_start, f_end, wsum, wwork, pose_end, n
 
 
 @njit(cache=True)
+def _step_outputs(wall_wrench_mean, wall_wrench, mass, v, inertia, omega, buf):
+    """(wrench_mean (6,), wrench_end (6,), kinetic_energy) of DemSim in one compiled call: the
+    sums over the walls in NumPy's order for an axis-0 reduction (0 + row 0 + row 1 ...) and
+    :func:`_kinetic_energy`, bit for bit the values of the three properties."""
+    wm = np.zeros(6)
+    we = np.zeros(6)
+    for w in range(wall_wrench_mean.shape[0]):
+        for d in range(6):
+            wm[d] += wall_wrench_mean[w, d]
+            we[d] += wall_wrench[w, d]
+    return wm, we, _kinetic_energy(mass, v, inertia, omega, buf)
+
+
+@njit(cache=True)
 def _kinetic_energy(mass, v, inertia, omega, buf):
     """sum_i m_i |v_i|^2 / 2 + I_i |omega_i|^2 / 2 [J] (spheres), the same operations in the
     same order as DemState.kinetic_energy's NumPy (einsum's per-row (x^2 + z^2) + y^2, then
@@ -487,6 +501,16 @@ class DemSim:
     def wrench_mean(self) -> np.ndarray:
         """(6,) wrench averaged over the sub-steps of the last advance."""
         return self.wall_wrench_mean.sum(axis=0) if len(self.walls) else np.zeros(6)
+
+    def step_outputs(self) -> tuple[np.ndarray, np.ndarray, float]:
+        """(:attr:`wrench_mean`, :attr:`wrench_end`, :attr:`kinetic_energy`) in one compiled call
+        (a coupling step reads all three)."""
+        st = self.state
+        if self._ke_buf.shape[0] != st.n:
+            self._ke_buf = np.zeros(st.n)
+        wm, we, ke = _step_outputs(self.wall_wrench_mean, st.wall_wrench, st.mass, st.v, st.inertia, st.omega,
+                                   self._ke_buf)
+        return wm, we, float(ke)
 
     @property
     def wall_work(self) -> float:

@@ -38,6 +38,8 @@ def _motion() -> None:
     for tr in (ca, herm):
         tr.pose_rows(np.array([1e-4, 2e-4]))
         tr.sample([1e-3])
+        tr.step_poses(0.0, 1e-4, 2)  # (the advance's and the powder FMU's per-step calls)
+        tr.row_at(1e-3)
     rotation_angle(np.array([1.0, 0, 0, 0]), np.array([0.0, 1, 0, 0]))
 
 
@@ -65,6 +67,8 @@ def exercise_steps() -> None:
                                                 (0, 0, 3.0))
     sim.advance(n_steps=20, trajectory=traj)
     sim.advance(h=10.5 * sim.dt, trajectory=None)
+    sim.step_outputs()
+    _ = sim.kinetic_energy
 
 
 def exercise_lists() -> None:

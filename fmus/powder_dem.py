@@ -55,6 +55,7 @@ from pathlib import Path
 
 import numpy as np
 
+from robomould.dem.motion import WallTrajectory, rotation_angle  # (per step: not imported inside it)
 from robomould.dem.state import DemState
 from robomould.fmus.base import RobomouldSlave, StepRefused
 from robomould.fmus.params import declare_params, scenario_from_values, translate_error
@@ -265,8 +266,7 @@ class PowderDEM(RobomouldSlave):
         sim, val = self.sim, self._val
         wm = sim.wrench_mean if wm is None else wm
         we = sim.wrench_end if we is None else we
-        for name, x in zip(self._WRENCH, wm.tolist() + we.tolist()):
-            val[name] = x
+        val.update(zip(self._WRENCH, wm.tolist() + we.tolist()))
         val["kinetic_energy"] = float(sim.kinetic_energy if ke is None else ke)  # (read back by _record)
         val["contacts.particle_particle"] = int(sim.n_contacts[0])
         val["contacts.particle_wall"] = int(sim.n_contacts[1])
@@ -280,7 +280,6 @@ class PowderDEM(RobomouldSlave):
         """The wall's WallTrajectory over [t, t+h] for these inputs (see module doc)."""
         # (the inputs were range- and NaN-checked by the base and q by _inputs, the wall's own state
         # comes from such inputs: the trajectories skip their argument checks)
-        from robomould.dem.motion import WallTrajectory, rotation_angle
         p, q, v, w, a, al = inputs
         wall = self._wall
         wp, wq, wv, ww = wall[:3], wall[3:7], wall[7:10], wall[10:13]
@@ -317,7 +316,7 @@ class PowderDEM(RobomouldSlave):
         traj = self.trajectory(t, h, inputs)
         sim.time = float(t)  # the master's tick time, never accumulated here
         sim.advance(h, traj)
-        wm, we, ke = sim.wrench_mean, sim.wrench_end, sim.kinetic_energy
+        wm, we, ke = sim.step_outputs()
         # a non-finite force reaches the velocities at the step's last half kick, and the positions
         # move only by finite velocities: the wrench and the kinetic energy at the end tell (a sum
         # is finite only if every term is)

@@ -12,7 +12,7 @@ import numpy as np
 import pytest
 
 from robomould.dem.motion import WallTrajectory
-from robomould.dem.simulate import _close_window, _kinetic_energy, _pairwise_sum
+from robomould.dem.simulate import _close_window, _kinetic_energy, _pairwise_sum, _step_outputs
 from robomould.dem.state import DemState
 
 
@@ -78,6 +78,23 @@ def test_close_window_is_the_numpy_it_replaced_to_the_bit():
         assert np.array_equal(wwork, ref_work) and np.array_equal(mean, ref_mean)
         assert np.array_equal(wall_pose, pose) and np.array_equal(wall_wrench, fn)
         assert counts == tuple(ncnt.sum(axis=0).tolist())
+
+
+def test_step_outputs_are_the_three_properties_to_the_bit():
+    """DemSim.step_outputs (the powder FMU's one call per step) gives wrench_mean, wrench_end
+    (NumPy's sum over the walls, the sign of a zero included) and kinetic_energy exactly."""
+    rng = np.random.default_rng(15)
+    for i in range(300):
+        nw, n = int(rng.integers(0, 4)), int(rng.integers(0, 300))
+        mean, end = rng.normal(size=(nw, 6)), rng.normal(size=(nw, 6))
+        if nw:
+            mean[0, 0], end[0, 1] = -0.0, -0.0  # a sum over walls starts from +0
+        st = DemState.from_particles(rng.normal(size=(n, 3)), rng.uniform(1e-3, 1e-2, n), 950.0)
+        st.v, st.omega = rng.normal(size=(n, 3)), rng.normal(size=(n, 3))
+        wm, we, ke = _step_outputs(mean, end, st.mass, st.v, st.inertia, st.omega, np.empty(n))
+        for got, ref in ((wm, mean.sum(axis=0) if nw else np.zeros(6)), (we, end.sum(axis=0) if nw else np.zeros(6))):
+            assert np.array_equal(got, ref) and np.array_equal(np.signbit(got), np.signbit(ref))
+        assert ke == st.kinetic_energy()
 
 
 @pytest.mark.skipif(numba.config.NUMBA_NUM_THREADS < 2, reason="needs two numba threads to tell counts apart")
