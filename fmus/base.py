@@ -231,7 +231,8 @@ class RobomouldSlave(Fmi2Slave):
     # ------------------------------------------------------------------ FMI value calls
     # pythonfmu's get_real/set_real look every variable up and type-check it per call; ours
     # resolve the Real variables once (a Dask worker or a co-simulation calls them every step).
-    # The variable objects, not their getters, are kept: a model may replace a getter later.
+    # The variable objects, not their getters, are kept: a getter the model replaced (in its
+    # __init__, before any read: _get_plan sorts the variables once) is called as it is at each read.
     def _real_vars(self) -> dict[int, Real]:
         cached = self.__dict__.get("_reals")
         if cached is None or cached[0] != len(self.vars):  # rebuilt if a variable was registered since
