@@ -115,6 +115,11 @@ def _quat(name, q):
     return q / nq
 
 
+def _unit(q):
+    """q / |q| as :func:`_quat` computes it, without its checks (``checked=False``)."""
+    return q / math.sqrt(float(q @ q))
+
+
 # ------------------------------------------------------------------ numba laws and kernels
 @njit(cache=True, inline="always")
 def _qmul(a0, a1, a2, a3, b0, b1, b2, b3):
@@ -249,6 +254,53 @@ def _rows_to_poses(rows, out):
         out[k, 9] = 2 * (x * z - w * y); out[k, 10] = 2 * (y * z + w * x); out[k, 11] = 1 - 2 * (x * x + y * y)
 
 
+@njit(cache=True)
+def _step_offsets(t0, dt, n, t_ref):
+    """(n,) offsets from t_ref of the sub-step times t0 + dt k, k = 1..n, as NumPy forms
+    ``(t0 + dt * np.arange(1, n + 1)) - t_ref`` (bit for bit)."""
+    s = np.empty(n)
+    for k in range(n):
+        s[k] = (t0 + dt * float(k + 1)) - t_ref
+    return s
+
+
+@njit(cache=True)
+def _const_acc_step_poses(t0, dt, n, t_ref, p0, q0, v0, w0, a, al):
+    """(n, 18) pose rows at the sub-step times t0 + dt k, k = 1..n, constant acceleration: one
+    compiled call for what rows + _rows_to_poses do."""
+    rows = np.empty((n, 13))
+    _const_acc_rows(_step_offsets(t0, dt, n, t_ref), p0, q0, v0, w0, a, al, rows)
+    out = np.empty((n, 18))
+    _rows_to_poses(rows, out)
+    return out
+
+
+@njit(cache=True)
+def _hermite_step_poses(t0, dt, n, t_ref, h, p0, q0, v0, w0, p1, v1, th1, dth1):
+    """As :func:`_const_acc_step_poses` for the cubic Hermite."""
+    rows = np.empty((n, 13))
+    _hermite_rows(_step_offsets(t0, dt, n, t_ref), h, p0, q0, v0, w0, p1, v1, th1, dth1, rows)
+    out = np.empty((n, 18))
+    _rows_to_poses(rows, out)
+    return out
+
+
+@njit(cache=True)
+def _const_acc_row_at(s, p0, q0, v0, w0, a, al):
+    """(13,) row (p, q, v, omega) at s after the start, constant acceleration (_const_acc_rows)."""
+    out = np.empty((1, 13))
+    _const_acc_rows(np.full(1, s), p0, q0, v0, w0, a, al, out)
+    return out[0]
+
+
+@njit(cache=True)
+def _hermite_row_at(s, h, p0, q0, v0, w0, p1, v1, th1, dth1):
+    """(13,) row at s after the start, cubic Hermite (_hermite_rows)."""
+    out = np.empty((1, 13))
+    _hermite_rows(np.full(1, s), h, p0, q0, v0, w0, p1, v1, th1, dth1, out)
+    return out[0]
+
+
 class WallTrajectory:
     """Pose and twist of one wall over [t0, t0 + h]; ``sample(times)`` -> (p, q, v, omega)."""
 
@@ -259,23 +311,32 @@ class WallTrajectory:
     def static(cls, p=(0, 0, 0), q=(1, 0, 0, 0), t0=0.0, h=np.inf):
         return cls.constant_acceleration(t0, h, p, q, (0, 0, 0), (0, 0, 0))
 
+    # ``checked=False`` (both constructors): the caller guarantees float64 arrays of the right
+    # shapes with finite values and unit quaternions within 1e-6 (an FMU whose inputs were
+    # range-checked before the step); the checks' cost (~2 us per argument, a communication step
+    # builds two trajectories) is skipped, the quaternions are still normalised as with them.
     @classmethod
-    def constant_acceleration(cls, t0, h, p0, q0, v0, w0, a=(0, 0, 0), alpha=(0, 0, 0)):
+    def constant_acceleration(cls, t0, h, p0, q0, v0, w0, a=(0, 0, 0), alpha=(0, 0, 0), *, checked: bool = True):
+        if not checked:
+            return cls("const_acc", t0, h, dict(p0=p0, q0=_unit(q0), v0=v0, w0=w0, a=a, alpha=alpha))
         d = dict(p0=_vec("p0", p0, 3), q0=_quat("q0", q0), v0=_vec("v0", v0, 3), w0=_vec("omega0", w0, 3),
                  a=_vec("a", a, 3), alpha=_vec("alpha", alpha, 3))
         return cls("const_acc", t0, h, d)
 
     @classmethod
-    def hermite(cls, t0, h, p0, q0, v0, w0, p1, q1, v1, w1):
+    def hermite(cls, t0, h, p0, q0, v0, w0, p1, q1, v1, w1, *, checked: bool = True):
         if not h > 0:
             raise DemInputError(f"hermite trajectory h = {h!r}: must be > 0")
-        q0 = _quat("q0", q0)
-        q1 = _quat("q1", q1)
-        w1 = _vec("omega1", w1, 3)
+        if checked:
+            q0, q1 = _quat("q0", q0), _quat("q1", q1)
+            w1 = _vec("omega1", w1, 3)
+            p0, v0, w0, p1, v1 = (_vec(n, x, 3) for n, x in (("p0", p0), ("v0", v0), ("omega0", w0), ("p1", p1),
+                                                              ("v1", v1)))
+        else:
+            q0, q1 = _unit(q0), _unit(q1)
         ends = np.empty(6)
         _hermite_ends(q0, q1, w1, ends)
-        d = dict(p0=_vec("p0", p0, 3), q0=q0, v0=_vec("v0", v0, 3), w0=_vec("omega0", w0, 3),
-                 p1=_vec("p1", p1, 3), q1=q1, v1=_vec("v1", v1, 3), w1=w1, th1=ends[:3], dth1=ends[3:])
+        d = dict(p0=p0, q0=q0, v0=v0, w0=w0, p1=p1, q1=q1, v1=v1, w1=w1, th1=ends[:3], dth1=ends[3:])
         return cls("hermite", t0, h, d)
 
     def hermite_ends_reference(self):
@@ -302,6 +363,25 @@ class WallTrajectory:
         out = np.empty((r.shape[0], 18))
         _rows_to_poses(r, out)
         return out
+
+    def row_at(self, t: float) -> np.ndarray:
+        """``rows([t])[0]`` (a new (13,) array, bit for bit) in one compiled call: the FMU samples
+        the step's end twice per communication step."""
+        d = self._d
+        s = float(t) - self.t0
+        if self.kind == "const_acc":
+            return _const_acc_row_at(s, d["p0"], d["q0"], d["v0"], d["w0"], d["a"], d["alpha"])
+        return _hermite_row_at(s, self.h, d["p0"], d["q0"], d["v0"], d["w0"], d["p1"], d["v1"], d["th1"], d["dth1"])
+
+    def step_poses(self, t0: float, dt: float, n: int) -> np.ndarray:
+        """:meth:`pose_rows` at the sub-step times t0 + dt k, k = 1..n (an advance's), bit for bit
+        as ``pose_rows(t0 + dt * np.arange(1, n + 1))``, in one compiled call (a communication
+        step pays ~1 us per NumPy call it makes, more after the DEM kernels have run)."""
+        d = self._d
+        if self.kind == "const_acc":
+            return _const_acc_step_poses(t0, dt, n, self.t0, d["p0"], d["q0"], d["v0"], d["w0"], d["a"], d["alpha"])
+        return _hermite_step_poses(t0, dt, n, self.t0, self.h, d["p0"], d["q0"], d["v0"], d["w0"], d["p1"], d["v1"],
+                                   d["th1"], d["dth1"])
 
     def sample(self, times):
         """Pose and twist at absolute times (k,): p (k,3), q (k,4), v (k,3), omega (k,3)."""
