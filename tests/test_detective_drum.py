@@ -59,11 +59,10 @@ def _diagnose(lab, table, name):
     return diagnose_drum(table, SC, out=root / name, cache=root / "cache", client=client, **KW)
 
 
-@pytest.mark.parametrize("effect", ["rolling_resistance", pytest.param("cohesion", marks=[pytest.mark.slow, pytest.mark.xfail(
-    strict=True, reason="known limit: in this 30 mm cell at 12 and 30 rpm cohesion at Bond number ~2.5 raises DAOR "
-                        "by the same ~5 deg at both speeds (no low-speed excess, no larger spread), so rolling "
-                        "resistance fits it better (chi2 1.5 vs 10.8) and is named; docs/detective.md, Limits")])])
+@pytest.mark.parametrize("effect", ["rolling_resistance", pytest.param("cohesion", marks=pytest.mark.slow)])
 def test_concealed_effect_named_and_fitted(effect, lab):
+    """Named first, or in a pair the table cannot separate (cohesion at Bond number ~2.5 raises DAOR by
+    about the same ~5 deg at 12 and 30 rpm as rolling resistance does: docs/detective.md, Limits)."""
     c = DRUM_CANDIDATES[effect]
     v = _diagnose(lab, _table(lab, effect, {c.param: TRUTH[effect]}), effect)
     d = v.data
