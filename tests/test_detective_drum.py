@@ -133,11 +133,27 @@ def test_bond_number_rule_follows_the_engine_contact_laws():
 def test_bad_tables_are_one_line_errors(text, message, tmp_path):
     p = tmp_path / "t.csv"
     p.write_text(text)
-    r = subprocess.run([sys.executable, "-m", "robomould.master.cli.main", "diagnose", "drum", str(p), "--out",
+    _one_line(tmp_path, [str(p)], message)
+
+
+def _one_line(tmp_path, args, message):
+    r = subprocess.run([sys.executable, "-m", "robomould.master.cli.main", "diagnose", "drum", *args, "--out",
                         str(tmp_path / "o")], capture_output=True, text=True)
     assert r.returncode == 2, r.stderr
     assert "Traceback" not in r.stderr and len(r.stderr.strip().splitlines()) == 1, r.stderr
     assert message in r.stderr
+    assert not (tmp_path / "o").exists()
+
+
+@pytest.mark.parametrize("args, message", [
+    (["--refine", "-1"], "--refine = -1: allowed 0..10 rounds"),
+    (["--refine", "11"], "--refine = 11: allowed 0..10 rounds"),
+    (["--interval-deg", "0"], "--interval-deg = 0.0: allowed (0, 360]"),
+])
+def test_bad_diagnosis_options_are_one_line_errors(args, message, tmp_path):
+    p = tmp_path / "t.csv"
+    p.write_text("rpm,daor_deg\n10,35\n30,36\n")
+    _one_line(tmp_path, [str(p), *args], message)
 
 
 def _fit(effect, chi2, p):
