@@ -200,8 +200,10 @@ def preflight(scenario: Scenario) -> None:
     import warnings
     with warnings.catch_warnings():
         warnings.simplefilter("ignore")  # the run itself reports the payload warnings
-        make_model(scenario, warn=False)
-    make_motion(scenario)
+        model = make_model(scenario, warn=False)
+    # the motion against this robot's joint position and speed limits (the robot FMU checks it again,
+    # but only inside its initialisation, where a refusal surfaces as an FMU error)
+    make_motion(scenario).check(model)
     dem_params(scenario)
     from robomould.scenario.thermal import thermal_preflight
     thermal_preflight(scenario, mould_mesh(scenario))  # heater zones against the mesh, the lumped wall

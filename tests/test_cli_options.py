@@ -112,12 +112,12 @@ def test_run_set_reaches_the_scenario(tmp_path, monkeypatch, capsys):
         return out
     monkeypatch.setattr("robomould.master.job.run.run_scenario", fake_run_scenario)
     rc = main(["run", "--out", str(tmp_path / "r"), "--set", "motion.rocking_angle_deg=70", "--set",
-               "robot.home_pose_deg=[0,10,0,0,0,0]", "--set", "cosim.algorithm=gauss_seidel_robot_first"])
+               "robot.home_pose_deg=[10,0,0,0,0,0]", "--set", "cosim.algorithm=gauss_seidel_robot_first"])
     assert rc == 0, capsys.readouterr().err
     sc = seen["sc"]
-    assert sc.motion.rocking_angle_deg == 70.0 and sc.robot.home_pose_deg == [0, 10, 0, 0, 0, 0]
+    assert sc.motion.rocking_angle_deg == 70.0 and sc.robot.home_pose_deg == [10, 0, 0, 0, 0, 0]
     assert sc.cosim.algorithm == "gauss_seidel_robot_first"
-    assert sc == Scenario().with_values({"motion.rocking_angle_deg": 70.0, "robot.home_pose_deg": [0, 10, 0, 0, 0, 0],
+    assert sc == Scenario().with_values({"motion.rocking_angle_deg": 70.0, "robot.home_pose_deg": [10, 0, 0, 0, 0, 0],
                                          "cosim.algorithm": "gauss_seidel_robot_first"})
 
 
@@ -225,3 +225,11 @@ def test_interval_deg_reaches_the_protocol():
     assert proto.snapshot_angle_deg == 12.0 and proto.image_interval_s(20.0) == pytest.approx(0.1)
     _, _, proto = study_inputs(build_parser().parse_args(["drum"]))
     assert proto.snapshot_angle_deg is None and proto.image_interval_s(20.0) == 0.1
+
+
+def test_run_refuses_a_motion_beyond_the_joint_limits_before_any_fmu(tmp_path, capsys):
+    """2.4 turns per half-rock swing J6 to +-432 deg: refused in the pre-flight, by name, not inside the
+    robot FMU's initialisation."""
+    rc = main(["run", "--out", str(tmp_path / "out"), "--set", "motion.rotations_per_half_rock=2.4"])
+    _one_line_error(capsys, rc, "motion.rotations_per_half_rock = 2.4", "J6", "position limit -360.0 deg")
+    assert not (tmp_path / "out").exists()

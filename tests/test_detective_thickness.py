@@ -202,6 +202,33 @@ def test_in_model_candidate_fitted_on_precomputed_maps_and_resumed(nominal, tmp_
     assert Forward  # the forward model's module is part of the public surface
 
 
+def test_in_model_design_stays_inside_what_the_robot_can_do():
+    """The default scenario turns 2 times per half-rock, J6 swinging to its +-360 deg limit: motion
+    timing's +20 % (2.4) would be refused by the robot, so its range stops at 2.0; the lower end and
+    the other keys keep their +-20 %."""
+    from types import SimpleNamespace
+
+    from robomould.master.detective.thickness_candidates import THICKNESS_CANDIDATES
+    run = SimpleNamespace(sc=Scenario())
+    (p,) = THICKNESS_CANDIDATES["motion_timing"].variants(run, None)
+    assert (p.lo, p.hi, p.nominal) == (pytest.approx(1.6), 2.0, 2.0)
+    (r,) = THICKNESS_CANDIDATES["rocking_angle"].variants(run, None)
+    assert (r.lo, r.hi) == (pytest.approx(40.0), pytest.approx(60.0))
+
+
+def test_a_refused_resimulation_skips_its_candidate_and_says_why(nominal, tmp_path):
+    from robomould.master.detective.thickness import diagnose_thickness
+    from robomould.scenario.errors import UserError
+
+    def refuse(sc, out):
+        raise UserError("motion.rocking_angle_deg = 12: refused by the test")
+    scan = make_scan(nominal, tmp_path / "scan.csv", {"thermal.tack_degC": 125.0}, seed=3)
+    d = diagnose_thickness(scan, nominal, out=tmp_path / "d", figures=False,
+                           candidates=["rocking_angle", "tack_temperature"], resim_fn=refuse).data
+    assert d["not_applicable"]["rocking_angle"].startswith("re-simulation failed: motion.rocking_angle_deg = 12")
+    assert [c["effect"] for c in d["candidates_tried"]] == ["tack_temperature"]
+
+
 @pytest.mark.slow
 def test_rocking_angle_concealed_in_a_real_resimulation(nominal, tmp_path):
     """The in-model path with the DEM: a part made at 11.5 deg rocking (the run: 10 deg), diagnosed with

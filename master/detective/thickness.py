@@ -529,8 +529,13 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
                                        if max_resims else "in-model candidates off (--max-resims 0)")
                         continue
                     resim_budget -= need
-                    maps = [fwd.faces(run.sc) if v == prm.nominal else
-                            fwd.resim(run.sc.with_values(prm.overrides(v)), f"{prm.label}={v:.6g}") for v in design]
+                    try:
+                        maps = [fwd.faces(run.sc) if v == prm.nominal else
+                                fwd.resim(run.sc.with_values(prm.overrides(v)), f"{prm.label}={v:.6g}")
+                                for v in design]
+                    except ValueError as e:   # UserError, FMUError: a variant the co-simulation refuses, said so
+                        skipped[nm] = f"re-simulation failed: {str(e).splitlines()[0][:300]}"
+                        continue
                     Y = np.array([sampler(m) for m in maps])
                     fits.append(fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0))
                     continue

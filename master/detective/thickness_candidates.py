@@ -297,7 +297,32 @@ class _InModel(ThicknessCandidate):
     def variants(self, run, located):
         v0 = float(run.sc[self.key])
         lo, hi = max(v0 * (1 - self.rel), self.lo_abs), min(v0 * (1 + self.rel), self.hi_abs)
+        lo, hi = _feasible(run.sc, self.key, v0, lo), _feasible(run.sc, self.key, v0, hi)
+        if lo == hi:
+            return []
         return [Param1(self.name, "", self.key, lo, hi, v0, lambda v, k=self.key: {k: float(v)}, dem=True)]
+
+
+def _feasible(sc, key: str, v0: float, end: float, iters: int = 12) -> float:
+    """``end`` if the scenario with ``key = end`` passes the pre-flight checks (joint position and
+    speed limits of the motion, ...), else the feasible value nearest to it between the run's own
+    ``v0`` and ``end`` (bisection): a design value the robot cannot perform is never re-simulated
+    (the default scenario's 2 turns per half-rock +20 % would swing J6 beyond +-360 deg)."""
+    from robomould.scenario.build import preflight
+
+    def ok(v):
+        try:
+            preflight(sc.with_values({key: float(f"{v:.6g}")}))
+            return True
+        except ValueError:   # ScenarioError, RobotInputError, DemInputError: the value is refused
+            return False
+    if ok(end):
+        return end
+    good, bad = v0, end
+    for _ in range(iters):
+        mid = 0.5 * (good + bad)
+        good, bad = (mid, bad) if ok(mid) else (good, mid)
+    return float(f"{good:.6g}")
 
 
 @thickness_candidate
