@@ -59,7 +59,6 @@ from robomould.scenario.errors import UserError
 __all__ = ["diagnose_drum", "DrumVerdict", "STATISTICS", "HOLDOUT_GAIN", "INDISTINGUISHABLE", "PLAUSIBLE"]
 
 ALPHA = 0.05
-CHI2_1_95 = 3.841458820694124   # chi2_1 quantile at 95 %
 #: refinement rounds: each candidate with a significant chi2 drop is run at its fitted value and refitted
 REFINE = 2
 #: accepted candidates must lower the leave-one-speed-out whitened RMS by at least this fraction
@@ -288,6 +287,7 @@ def fit_effects(effects: tuple, table: Table, nom: Nominal, runs_for, scenario, 
         f.reason = f"hold-out RMS {hb:.3g} -> {ha:.3g}: less than {100 * HOLDOUT_GAIN:g} % better"
     else:
         f.accepted = True
+    f.extra["significant"] = bool(drop > need)    # the chi2 drop alone (refinement's criterion)
     f.extra["chi2_residual_p"] = float(chi2dist.sf(chi2_after, max(C * S - d, 1)))
     f.extra["refined_at"] = [dict(p) for p in extra_points]
     return f
@@ -396,20 +396,27 @@ def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius
         best, groups, unexplained, confirm = None, [], None, None
         if mismatch:
             extra = {n: [] for n in names}
-            for rnd in range(int(refine) + 1):
-                fits = []
-                for n in names:
-                    say(f"explain: {n}" + (f" (refinement {rnd})" if rnd else ""))
-                    fits.append(fit_effects((n,), table, nom, runs_for, sc, radius_m, design, seed, floor_deg, K,
-                                            extra_points=extra[n]))
-                if rnd == int(refine):
-                    break
+
+            def fit_one(n, rnd=0):
+                say(f"explain: {n}" + (f" (refinement {rnd})" if rnd else ""))
+                return fit_effects((n,), table, nom, runs_for, sc, radius_m, design, seed, floor_deg, K,
+                                   extra_points=extra[n])
+            by_name = {n: fit_one(n) for n in names}
+            for rnd in range(1, int(refine) + 1):
                 # sequential design: run each candidate that lowers chi2 significantly at its fitted
-                # value and fit again with that run added (the surrogate is then exact where it matters)
-                for n, f in zip(names, fits):
+                # value and fit it again with that run added (the surrogate is then exact where it
+                # matters); a candidate given no new point keeps its fit
+                grown = []
+                for n, f in by_name.items():
                     pt = {k: float(f"{v:.6g}") for k, v in f.best.items()}
-                    if f.chi2_before - f.chi2_after > CHI2_1_95 and pt not in extra[n]:
+                    if f.extra["significant"] and pt not in extra[n]:
                         extra[n].append(pt)
+                        grown.append(n)
+                if not grown:
+                    break
+                for n in grown:
+                    by_name[n] = fit_one(n, rnd)
+            fits = [by_name[n] for n in names]
             best, groups = choose(fits)
             if S >= 5 and (best is None or best.extra["chi2_residual_p"] < ALPHA):
                 singles = [f.effects[0] for f in fits if f.accepted] or names
