@@ -506,11 +506,15 @@ class DemSim:
         """(:attr:`wrench_mean`, :attr:`wrench_end`, :attr:`kinetic_energy`) in one compiled call
         (a coupling step reads all three)."""
         st = self.state
-        if self._ke_buf.shape[0] != st.n:
-            self._ke_buf = np.zeros(st.n)
         wm, we, ke = _step_outputs(self.wall_wrench_mean, st.wall_wrench, st.mass, st.v, st.inertia, st.omega,
-                                   self._ke_buf)
+                                   self._ke_scratch())
         return wm, we, float(ke)
+
+    def _ke_scratch(self) -> np.ndarray:
+        """The (n,) scratch of :func:`_kinetic_energy`, sized to the current particle count."""
+        if self._ke_buf.shape[0] != self.state.n:
+            self._ke_buf = np.zeros(self.state.n)
+        return self._ke_buf
 
     @property
     def wall_work(self) -> float:
@@ -523,9 +527,7 @@ class DemSim:
         """Translational + rotational kinetic energy of the particles [J] (DemState.kinetic_energy,
         compiled: :func:`_kinetic_energy`)."""
         st = self.state
-        if self._ke_buf.shape[0] != st.n:
-            self._ke_buf = np.zeros(st.n)
-        return float(_kinetic_energy(st.mass, st.v, st.inertia, st.omega, self._ke_buf))
+        return float(_kinetic_energy(st.mass, st.v, st.inertia, st.omega, self._ke_scratch()))
 
     @property
     def time(self) -> float:
