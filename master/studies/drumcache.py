@@ -47,7 +47,8 @@ class DrumRuns:
 
     ``get(requests)`` with requests ``(values, rpm, seed)`` returns one result dict per request (in
     the order given), computing only the missing ones, in parallel; ``ran`` / ``reused`` count the
-    runs computed / taken from the cache, ``wall_s`` the workers' seconds of the computed ones.
+    runs computed / taken from the cache, ``wall_s`` the workers' seconds of the computed ones,
+    ``cpu_s`` their CPU seconds.
     """
 
     def __init__(self, cache_dir, base_toml: str, radius_m: float, cell, protocol, *, runner=None,
@@ -62,6 +63,7 @@ class DrumRuns:
         self.say = progress or (lambda msg: None)
         self.ran = self.reused = 0
         self.wall_s = 0.0
+        self.cpu_s = 0.0     # the computed runs' CPU seconds (their wall_s grows with the machine's load)
         self.failed: list[str] = []
 
     # ------------------------------------------------------------------ keys
@@ -97,6 +99,10 @@ class DrumRuns:
         tmp.replace(self._path(k))
 
     # ------------------------------------------------------------------ runs
+    def runner(self):
+        """The runner (started on first use); another cell's DrumRuns may share it (runner=...)."""
+        return self._get_runner()
+
     def _get_runner(self):
         if self._runner is None:
             from robomould.master.studies.runner import Runner
@@ -127,13 +133,14 @@ class DrumRuns:
                            key=f"robomould-drumrun-{k}-{time.time_ns()}")
             for k, res in run.completed():
                 if res.get("ok"):
-                    val = dict(res["value"], wall_s=float(res["wall_s"]))
+                    val = dict(res["value"], wall_s=float(res["wall_s"]), cpu_s=float(res.get("cpu_s", "nan")))
                     q = next(q for kk, q in todo if kk == k)
                     val.update(values=q[0], rpm=q[1], seed=q[2])
                     self._store(k, val)
                     out[k] = val
                     self.ran += 1
                     self.wall_s += float(res["wall_s"])
+                    self.cpu_s += float(res.get("cpu_s", 0.0))
                     self.say(f"  drum run {', '.join(f'{a}={b:.4g}' for a, b in q[0].items()) or 'nominal'} "
                              f"{q[1]:g} rpm seed {q[2]}: DAOR {val['daor_deg']:.2f} +- {val['daor_std_deg']:.2f} deg "
                              f"({val['wall_s']:.1f} s)")

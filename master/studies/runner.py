@@ -76,14 +76,16 @@ def resolve(fn: Callable | str) -> Callable:
 def call_in_worker(fn: Callable | str, args: tuple = (), kwargs: dict | None = None, threads: int = 1) -> dict:
     """Run ``fn(*args, **kwargs)`` with ``threads`` numba threads (see the module doc); never raises
     except for KeyboardInterrupt / SystemExit."""
-    t0 = time.perf_counter()
+    t0, c0 = time.perf_counter(), time.process_time()
     info: dict[str, Any] = {"host": platform.node(), "pid": os.getpid()}
     try:
         drop_fmu_resource_paths()
         set_threads(threads)
         value = resolve(fn)(*args, **(kwargs or {}))
         import numba
-        return {"ok": True, "value": value, "wall_s": time.perf_counter() - t0,
+        # cpu_s: the worker process's CPU time over the task (one task per worker process at a
+        # time): the cost of the work itself, whatever else the machine was running
+        return {"ok": True, "value": value, "wall_s": time.perf_counter() - t0, "cpu_s": time.process_time() - c0,
                 "numba_threads": numba.get_num_threads(), **info}
     except BaseException as e:  # a task's failure must not take the worker or the study down
         if isinstance(e, (KeyboardInterrupt, SystemExit)):
