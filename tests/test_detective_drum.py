@@ -101,6 +101,78 @@ def test_null_table_gives_no_finding_and_reuses_the_cache(lab):
     assert not (lab[0] / "null" / "improved.toml").exists()
 
 
+# the table's cell of the screening test: larger than CELL, at speeds of the same Froude numbers as
+# SPEEDS there (so the screen re-uses the module's nominal and design runs in CELL)
+BIG = DrumCell(diameter_m=0.034, width_m=0.006, mu_wall=0.5, fill_level=0.5, segments=44)
+BIG_SPEEDS = [11.272, 28.1801]
+
+
+def test_screening_speeds_keep_the_froude_number():
+    from robomould.master.detective.drum import screen_speeds
+    rpm = screen_speeds(BIG_SPEEDS, BIG, CELL)
+    assert rpm == [12.0, 30.0]
+    for a, b in zip(BIG_SPEEDS, rpm):      # Fr = omega^2 R / g
+        assert (2 * math.pi * a / 60) ** 2 * BIG.diameter_m / 2 == pytest.approx(
+            (2 * math.pi * b / 60) ** 2 * CELL.diameter_m / 2, rel=1e-5)
+
+
+def test_the_final_cells_design_brackets_the_screens_fit_inside_the_bounds():
+    from robomould.master.detective.drum import Fit, _around
+    for v, centre in ((0.12, 0.12), (0.0, 0.06), (0.3, 0.24)):   # rolling_friction bounds (0, 0.3)
+        f = Fit(("rolling_resistance",), ["rolling_friction"], {"rolling_friction": (0.0, 0.3)},
+                {"rolling_friction": v}, {}, 0, 0, 0, 0, np.zeros((1, 1)), 0)
+        vals = [p["rolling_friction"] for p in _around(f, 0.2)]
+        assert vals == pytest.approx([centre - 0.06, centre, centre + 0.06])
+        assert 0.0 <= vals[0] and vals[-1] <= 0.3
+
+
+def test_a_screening_cell_names_the_effect_and_the_table_cell_fits_it(lab):
+    """A table made in the larger cell with rolling resistance: every candidate is screened in the
+    smaller cell on the table's departures from the larger cell's nominal; only the kept ones are
+    run in the larger cell, around the screen's fit, and fitted there; the fit brings the larger
+    cell's re-simulated DAOR towards the table.  (Cohesion is left out to keep it CI-sized: the
+    route, not the rolling/cohesion ambiguity, is under test.)"""
+    root, client = lab
+    c = DRUM_CANDIDATES["rolling_resistance"]
+    truth = TRUTH["rolling_resistance"]
+    gen = DrumRuns(root / "cache", SC.to_toml(), 1e-3, BIG, PROTO, runner_kw=dict(client=client))
+    rows = gen.get([({c.param: truth}, r, 101) for r in BIG_SPEEDS])
+    table = root / "big.csv"
+    table.write_text("rpm,daor_deg,daor_std_deg\n" + "".join(f"{r:g},{x['daor_deg']!r},{x['daor_std_deg']!r}\n"
+                                                             for r, x in zip(BIG_SPEEDS, rows)))
+    names = ["rolling_resistance", "sliding_friction"]
+    v = diagnose_drum(table, SC, out=root / "screened", cache=root / "cache", client=client, screen_cell=CELL,
+                      candidates=names, **dict(KW, cell=BIG))
+    d = v.data
+    validate(d)
+    scr = d["screening"]
+    assert d["mismatch"] and scr["rpm"] == SPEEDS and scr["cell"]["diameter_m"] == CELL.diameter_m
+    assert [t["effects"][0] for t in scr["candidates_tried"]] == names
+    assert scr["kept"] == ["rolling_resistance"], scr["candidates_tried"]   # friction cannot lift spheres
+    # the screen saw the table's departures from this cell's nominal, carried onto its own nominal
+    np.testing.assert_allclose(np.subtract(scr["table_daor_deg"], scr["nominal_daor_deg"]),
+                               np.subtract(d["table"]["daor_deg"], d["nominal"]["daor_deg"]), rtol=0, atol=1e-9)
+    # the table's cell fitted only the kept candidate: 3 values around the screen's fit, the
+    # nominal replicates and one refinement run at its own fit
+    (t,) = d["candidates_tried"]
+    assert t["effects"] == ["rolling_resistance"] and len(t["refined_at"]) == 1
+    assert t["design_points"] == 3 + KW["replicates"] + 1
+    assert v.top == "rolling_resistance", t
+    f = d["findings"][0]
+    assert f["holdout_rms_after"] < 0.8 * f["holdout_rms_before"]
+    nominal_rms = np.sqrt(np.mean(np.subtract(d["nominal"]["daor_deg"], d["table"]["daor_deg"]) ** 2))
+    assert np.sqrt(np.mean(np.square(f["confirmed_residual_deg"]))) < 0.6 * nominal_rms, (f, nominal_rms)
+    cost = d["cost"]
+    assert cost["simulations"] == cost["screening"]["simulations"] + cost["final_cell"]["simulations"]
+    # the table's cell ran the nominal, 3 design values, 1 refinement value and the confirmation --
+    # nothing else (its look-ups: the design again in the refit)
+    S = len(BIG_SPEEDS)
+    assert cost["final_cell"]["simulations_run"] == S * (KW["replicates"] + 3 + 1 + 1)
+    assert cost["final_cell"]["simulations"] == S * (KW["replicates"] + 3 + (3 + 1) + 1)
+    assert cost["final_cell"]["worker_cpu_s"] > 0
+    assert "Screened first in a 30 mm x 6 mm cell" in (root / "screened" / "report.md").read_text()
+
+
 def test_bond_number_rule_follows_the_engine_contact_laws():
     """Bo = F_coh / W at the overlap where the engine's Hertz force equals one sphere's weight,
     with the engine's own sjkr area: equal to bond_number(); the carried cohesion keeps it."""
@@ -149,6 +221,9 @@ def _one_line(tmp_path, args, message):
     (["--refine", "-1"], "--refine = -1: allowed 0..10 rounds"),
     (["--refine", "11"], "--refine = 11: allowed 0..10 rounds"),
     (["--interval-deg", "0"], "--interval-deg = 0.0: allowed (0, 360]"),
+    (["--screen-cell", "90,6"], "--screen-cell = '90,6': diameter allowed (0, 82) mm"),
+    (["--screen-cell", "30"], "--screen-cell = '30': give DIAMETER_MM,WIDTH_MM"),
+    (["--screen-cell", "30,25"], "width (0, 20] mm"),
 ])
 def test_bad_diagnosis_options_are_one_line_errors(args, message, tmp_path):
     p = tmp_path / "t.csv"
@@ -177,3 +252,21 @@ def test_a_candidate_the_table_cannot_reject_is_named_beside_the_best():
     for other in (rejected, far):
         top, groups = choose([other, best])
         assert top is best and groups == []
+
+
+def test_the_ci_uses_students_t_at_the_nominal_seeds_degrees_of_freedom():
+    """tau^2 is estimated from S (K - 1) degrees of freedom: the 95 % half-width is t_0.975(dof) sigma,
+    wider than 1.96 sigma for few seeds and tending to it for many."""
+    from scipy.stats import t as student
+
+    from robomould.master.detective.drum import Fit, _finding
+    c = DRUM_CANDIDATES["rolling_resistance"]
+    halves = []
+    for dof in (4, 9, 1000):
+        f = Fit(("rolling_resistance",), [c.param], {c.param: (0.0, 0.3)}, {c.param: 0.1}, {c.param: 0.004},
+                30.0, 3.0, 2.0, 0.8, np.zeros((1, 2)), 8, aic=5.0, accepted=True)
+        f.extra["dof"] = dof
+        lo, hi = _finding(f, "rolling_resistance", None, SC, 1e-3, None)["ci95"][c.key]
+        halves.append((hi - lo) / 2)
+        assert (hi - lo) / 2 == pytest.approx(student.ppf(0.975, dof) * 0.004, rel=1e-12)
+    assert halves[0] > halves[1] > halves[2] > 1.96 * 0.004 * 0.999

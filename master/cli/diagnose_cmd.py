@@ -58,6 +58,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="images behind each measured DAOR (default: --snapshots)")
     g.add_argument("--workers", type=int, default=None, help="LocalCluster workers (default: one per core)")
     g.add_argument("--scheduler", default=None, metavar="ADDRESS", help="existing Dask scheduler tcp://HOST:PORT")
+    g.add_argument("--screen-cell", default=None, metavar="D_MM,W_MM",
+                   help="screen every candidate in this smaller drum first (same Froude numbers), then run only the "
+                        "kept ones around the screen's fit in the cell of the table (docs/detective.md, Screening)")
     add_cell_arguments(p, scenario=False)
 
 
@@ -99,15 +102,20 @@ def _drum(args) -> int:
         if v is not None and v < lo:
             raise UserError(f"{flag} = {v}: must be >= {lo}")
     sc, cell, proto = study_inputs(args)
+    screen = _screen_cell(args.screen_cell, cell) if args.screen_cell is not None else None
     v = diagnose_drum(args.recording, sc, cell=cell, protocol=proto, radius_m=1e-3 * args.radius_mm, out=args.out,
                       cache=args.cache, replicates=args.replicates, design=args.design, refine=args.refine,
                       seed=args.seed,
                       measured_images=args.measured_images, scheduler=args.scheduler, n_workers=args.workers,
-                      threads=args.threads, figures=not args.no_figures, progress=lambda m: print(m, flush=True))
+                      threads=args.threads, figures=not args.no_figures, progress=lambda m: print(m, flush=True),
+                      screen_cell=screen)
     d = v.data
     c = d["cost"]
     cost = (f"cost: {c['simulations']} drum runs ({c['simulations_run']} run, {c['simulations_from_cache']} from the "
-            f"cache), {c['wall_s']:.0f} s wall")
+            f"cache), {c['wall_s']:.0f} s wall, {c['worker_cpu_s']:.0f} CPU s in the runs")
+    if "screening" in c:
+        cost += (f" (screening cell {c['screening']['simulations']} runs, this cell {c['final_cell']['simulations']}; "
+                 f"worker seconds {c['screening']['worker_s']:.0f} / {c['final_cell']['worker_s']:.0f})")
     if not d["mismatch"]:
         print(f"robomould diagnose drum: no mismatch beyond the nominal powder's scatter; {cost} -> {args.out}/verdict.json")
         return 0
@@ -115,6 +123,26 @@ def _drum(args) -> int:
     _print_findings(d, "these speeds", "separating_measurement")
     print(f"  {cost} -> {args.out}/verdict.json, report.md")
     return 0
+
+
+def _screen_cell(text: str, cell):
+    """--screen-cell D_MM,W_MM: the table's cell at another diameter and width (the same wall friction,
+    fill and mesh), smaller than it."""
+    from dataclasses import replace
+
+    from robomould.dem.errors import DemInputError
+    parts = text.split(",")
+    try:
+        d_mm, w_mm = (float(x) for x in parts)
+    except ValueError:
+        raise UserError(f"--screen-cell = {text!r}: give DIAMETER_MM,WIDTH_MM, e.g. 30,6") from None
+    if not (0 < d_mm < 1e3 * cell.diameter_m and 0 < w_mm <= 1e3 * cell.width_m):
+        raise UserError(f"--screen-cell = {text!r}: diameter allowed (0, {1e3 * cell.diameter_m:g}) mm and width "
+                        f"(0, {1e3 * cell.width_m:g}] mm (smaller than the table's cell, --diameter-mm/--width-mm)")
+    try:
+        return replace(cell, diameter_m=1e-3 * d_mm, width_m=1e-3 * w_mm)
+    except DemInputError as e:
+        raise UserError(f"--screen-cell = {text!r}: {e}") from None
 
 
 def _thickness(args) -> int:

@@ -20,8 +20,9 @@ Stages (docs/detective.md, "drum"):
    speed, plus the nominal runs where the nominal value lies in the bounds; one GP per statistic
    and speed (calibrate._Surrogate); the fit minimises the surrogate chi2 with variance e_cs +
    2 tau_c^2 (the table is one realisation of the flow; the surrogate, resting on one or two runs
-   where the fit lands, carries another run's scatter), its 95 % CI is
-   1.96 sigma from the Gauss-Newton curvature (calibrate.curvature); leave-one-speed-out hold-out:
+   where the fit lands, carries another run's scatter), its 95 % CI is t_0.975(S (K - 1)) sigma
+   (tau^2 is estimated from K seeds, not known) from the Gauss-Newton curvature (calibrate.curvature);
+   leave-one-speed-out hold-out:
    the whitened RMS over the held-out speeds of (prediction from the other speeds' fit - measured)
    against the nominal's.  ``refine`` rounds (default 2) of sequential design: every candidate
    whose chi2 drop is significant is run at its fitted value (the design's seed) and refitted with
@@ -238,15 +239,18 @@ def _chi2_cols(sur, U, cols):
 
 
 def fit_effects(effects: tuple, table: Table, nom: Nominal, runs_for, scenario, radius_m: float, n_design: int,
-                seed: int, floor_deg: float, K: int, extra_points=()) -> Fit:
+                seed: int, floor_deg: float, K: int, extra_points=(), points=None) -> Fit:
     """Fit the candidates ``effects`` together (module doc, stage 3); ``extra_points``: values run
-    besides the shared design (the refinement rounds' fitted values)."""
+    besides the design (the refinement rounds' fitted values); ``points``: the design's values
+    instead of the shared space-filling one (the confirmation in the final cell: values around the
+    screening's fit)."""
     from scipy.stats import chi2 as chi2dist
     cands = [DRUM_CANDIDATES[e] for e in effects]
     names = [c.param for c in cands]
     bounds = {c.param: c.bounds(scenario, radius_m) for c in cands}
     d = len(names)
-    design = _design(names, bounds, n_design * d, seed + 17 * d) + [dict(p) for p in extra_points]
+    design = [dict(p) for p in points] if points is not None else _design(names, bounds, n_design * d, seed + 17 * d)
+    design += [dict(p) for p in extra_points]
     R = runs_for(design)                                    # [point][speed]
     X = [_to_unit(v, names, bounds) for v in design]
     nominal_v = {c.param: c.nominal(scenario) for c in cands}
@@ -290,6 +294,7 @@ def fit_effects(effects: tuple, table: Table, nom: Nominal, runs_for, scenario, 
     f.extra["significant"] = bool(drop > need)    # the chi2 drop alone (refinement's criterion)
     f.extra["chi2_residual_p"] = float(chi2dist.sf(chi2_after, max(C * S - d, 1)))
     f.extra["refined_at"] = [dict(p) for p in extra_points]
+    f.extra["dof"] = int(nom.dof)
     return f
 
 
@@ -323,9 +328,12 @@ class DrumVerdict(VerdictView):
 def _finding(fit: Fit, e: str, table: Table, scenario, radius_m: float, confirm) -> dict:
     from robomould.master.detective.explain import IDENTIFIABLE
     c = DRUM_CANDIDATES[e]
+    from scipy.stats import t as student
     v, s = fit.best[c.param], fit.sigma[c.param]
     lo, hi = fit.bounds[c.param]
-    half = 1.96 * s
+    # the chi2's variances rest on tau^2 estimated from the nominal seeds (S (K - 1) degrees of
+    # freedom), not known: Student's t quantile, not the normal's 1.96 (2.26 at 9 dof, 2.45 at 6)
+    half = float(student.ppf(0.975, fit.extra["dof"])) * s
     ci = [max(lo, v - half), min(hi, v + half)] if math.isfinite(half) else [lo, hi]
     mould, how = c.mould_values(v, radius_m, scenario)
     out = {"effect": e, "parameters": {c.key: v}, "ci95": {c.key: [float(x) for x in ci]},
@@ -344,14 +352,134 @@ def _finding(fit: Fit, e: str, table: Table, scenario, radius_m: float, confirm)
     return out
 
 
+def _explain(names, table: Table, nom: Nominal, runs_for, sc, radius_m: float, design: int, seed: int,
+             floor_deg: float, K: int, refine: int, say, points_for=None) -> list[Fit]:
+    """Stage 3 for every candidate of ``names``: a fit on the design (``points_for(name)``, or the
+    shared space-filling one), then ``refine`` rounds of sequential design (module doc)."""
+    extra = {n: [] for n in names}
+
+    def fit_one(n, rnd=0):
+        say(f"explain: {n}" + (f" (refinement {rnd})" if rnd else ""))
+        return fit_effects((n,), table, nom, runs_for, sc, radius_m, design, seed, floor_deg, K,
+                           extra_points=extra[n], points=points_for(n) if points_for else None)
+    by_name = {n: fit_one(n) for n in names}
+    for rnd in range(1, int(refine) + 1):
+        # sequential design: run each candidate that lowers chi2 significantly at its fitted
+        # value and fit it again with that run added (the surrogate is then exact where it
+        # matters); a candidate given no new point keeps its fit
+        grown = []
+        for n, f in by_name.items():
+            pt = {k: float(f"{v:.6g}") for k, v in f.best.items()}
+            if f.extra["significant"] and pt not in extra[n]:
+                extra[n].append(pt)
+                grown.append(n)
+        if not grown:
+            break
+        for n in grown:
+            by_name[n] = fit_one(n, rnd)
+    return [by_name[n] for n in names]
+
+
+#: the confirmation design in the final cell: the screening's fit and this far either side of it,
+#: as a fraction of the candidate's search range (the final cell's value may lie off the screen's)
+CONFIRM_HALF_WIDTH = 0.2
+#: at most this many of the screen's candidates are confirmed in the final cell
+SCREEN_KEEP = 2
+#: refinement rounds in the final cell (the screen refined already; one run at the final cell's fit
+#: makes its surrogate exact there)
+FINAL_REFINE = 1
+
+
+def screen_speeds(rpm, cell, screen_cell) -> list[float]:
+    """The screening cell's speeds: the same Froude numbers, Fr = omega^2 R / g, so
+    rpm_screen = rpm sqrt(D / D_screen) (6 significant digits: one speed, one cache entry)."""
+    f = math.sqrt(float(cell.diameter_m) / float(screen_cell.diameter_m))
+    return [float(f"{float(r) * f:.6g}") for r in rpm]
+
+
+def _around(fit: Fit, half: float) -> list[dict]:
+    """Three design values ``half`` of the search range apart, centred on the fit -- or as near it as
+    the bounds allow (a fit at a bound gets its two neighbours inside)."""
+    (n, v), = fit.best.items()
+    lo, hi = fit.bounds[n]
+    h = half * (hi - lo)
+    c = min(hi - h, max(lo + h, v))
+    return [{n: float(f"{c + k * h:.6g}")} for k in (-1, 0, 1)]
+
+
+def _screen(table: Table, nom: Nominal, names, screen_cell, cell, protocol, sc, radius_m: float, cache_dir,
+            runner, K: int, seed: int, design: int, refine: int, floor_deg: float, say):
+    """The screening pass (docs/detective.md, "Screening"): every candidate fitted in the smaller
+    ``screen_cell`` at the same Froude numbers, on the measured table's departures from the final
+    cell's nominal carried onto the screen's nominal (mean DAOR additively, spread and cohesive
+    index as ratios: the statistics' own scales).  The two cells' absolute angles differ (side
+    walls, size), their responses to a missing effect less so.  Returns (record, the candidates the
+    final cell confirms: the screen's best and those it cannot reject, at most SCREEN_KEEP; failing
+    any accepted, those whose chi2 drop is significant)."""
+    from robomould.master.studies.drumcache import DrumRuns
+    rpm_s = screen_speeds(table.rpm, cell, screen_cell)
+    S = len(rpm_s)
+    sims = DrumRuns(cache_dir, sc.to_toml(), radius_m, screen_cell, protocol, progress=say, runner=runner)
+    try:
+        def runs_for(points, seeds=None):
+            seeds = seeds or [seed] * len(points)
+            flat = sims.get([(p, r, sd) for p, sd in zip(points, seeds) for r in rpm_s])
+            return [flat[i * S:(i + 1) * S] for i in range(len(points))]
+        say(f"screening cell {1e3 * screen_cell.diameter_m:g} mm x {1e3 * screen_cell.width_m:g} mm at "
+            f"{', '.join(f'{r:g}' for r in rpm_s)} rpm: nominal powder, {K} seeds")
+        nruns = runs_for([{}] * K, [seed + k for k in range(K)])
+        if any(r is None for rs in nruns for r in rs):
+            raise UserError("diagnose drum: a nominal run in the screening cell failed: " + "; ".join(sims.failed)[:400])
+        shell = Table(Measured(np.array(rpm_s), table.m[0]), table.stats, table.m, table.images)
+        nom_s = _nominal(shell, nruns)
+        m_s = nom_s.x0 + (table.m - nom.x0)
+        meas = table.measured
+        ms = Measured(np.array(rpm_s), m_s[0],
+                      np.exp(m_s[table.stats.index("spread")]) if "spread" in table.stats else None,
+                      np.exp(m_s[table.stats.index("cohesive_index")]) if "cohesive_index" in table.stats else None,
+                      source=f"{meas.source} (carried to the screening cell)")
+        table_s = Table(ms, table.stats, m_s, table.images)
+        fits = _explain(names, table_s, nom_s, runs_for, sc, radius_m, design, seed, floor_deg, K, refine, say)
+        best, groups = choose(fits)
+        if best is not None:
+            keep = [best.effects[0]] + [g for g in (groups[0][1:] if groups else [])]
+        else:
+            keep = [f.effects[0] for f in sorted(fits, key=lambda f: f.chi2_after) if f.extra["significant"]]
+        keep = keep[:SCREEN_KEEP]
+    finally:
+        sims.close()
+    record = {"cell": asdict(screen_cell), "protocol": asdict(protocol), "rpm": rpm_s, "table_daor_deg": [float(x) for x in m_s[0]],
+              "nominal_daor_deg": [float(x) for x in nom_s.x0[0]], "kept": keep,
+              "candidates_tried": [_tried(f) for f in fits],
+              "cost": {"simulations": int(sims.ran + sims.reused), "simulations_run": int(sims.ran),
+                       "simulations_from_cache": int(sims.reused), "worker_s": float(sims.wall_s),
+                       "worker_cpu_s": float(sims.cpu_s)},
+              "fits": {f.effects[0]: f for f in fits}}
+    say("screening kept: " + (", ".join(keep) if keep else "none"))
+    return record, keep
+
+
+def _tried(f: Fit) -> dict:
+    return {"effects": list(f.effects), "best": f.best, "sigma": f.sigma,
+            "chi2_before": f.chi2_before, "chi2_after": f.chi2_after, "aic": f.aic,
+            "holdout_rms_before": f.holdout_before, "holdout_rms_after": f.holdout_after,
+            "accepted": f.accepted, "reason": f.reason, "design_points": f.n_points,
+            "refined_at": f.extra.get("refined_at", [])}
+
+
 def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius_m: float = 1e-3, out=None,
                   cache=None, replicates: int = 3, design: int = 5, seed: int = 1, candidates=None,
                   measured_images: int | None = None, floor_deg: float = 0.25, client=None, scheduler=None,
                   n_workers: int | None = None, threads: int | None = None, figures: bool = True, progress=None,
-                  full_cell_run_s: float | None = None, refine: int = REFINE) -> DrumVerdict:
+                  full_cell_run_s: float | None = None, refine: int = REFINE, screen_cell=None,
+                  screen_protocol=None) -> DrumVerdict:
     """Diagnose the DAOR table ``table_path`` against ``scenario``'s [powder] in the drum ``cell``
     (module doc).  ``cache``: the simulations' folder (default OUT/../drum-cache or runs/drum-cache).
-    ``full_cell_run_s``: seconds of one single-speed run in the default cell, for the cost estimate."""
+    ``full_cell_run_s``: seconds of one single-speed run in the default cell, for the cost estimate.
+    ``screen_cell``: a smaller DrumCell in which every candidate is screened first (``_screen``); the
+    cell of the table then only runs the nominal powder and the kept candidates around the screen's
+    fit (``_around``) with at most FINAL_REFINE refinement rounds, and no pairs; ``screen_protocol``:
+    the screen's own protocol (default ``protocol``)."""
     from robomould.dem.drum import DrumCell, DrumProtocol
     from robomould.master.studies.drumcache import DrumRuns
     from robomould.scenario.schema import Scenario
@@ -393,32 +521,18 @@ def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius
         z0 = (table.m - nom.x0) / np.sqrt(v)
         say(f"located: {located['words']}")
         fits: list[Fit] = []
-        best, groups, unexplained, confirm = None, [], None, None
+        best, groups, unexplained, confirm, screening = None, [], None, None, None
         if mismatch:
-            extra = {n: [] for n in names}
-
-            def fit_one(n, rnd=0):
-                say(f"explain: {n}" + (f" (refinement {rnd})" if rnd else ""))
-                return fit_effects((n,), table, nom, runs_for, sc, radius_m, design, seed, floor_deg, K,
-                                   extra_points=extra[n])
-            by_name = {n: fit_one(n) for n in names}
-            for rnd in range(1, int(refine) + 1):
-                # sequential design: run each candidate that lowers chi2 significantly at its fitted
-                # value and fit it again with that run added (the surrogate is then exact where it
-                # matters); a candidate given no new point keeps its fit
-                grown = []
-                for n, f in by_name.items():
-                    pt = {k: float(f"{v:.6g}") for k, v in f.best.items()}
-                    if f.extra["significant"] and pt not in extra[n]:
-                        extra[n].append(pt)
-                        grown.append(n)
-                if not grown:
-                    break
-                for n in grown:
-                    by_name[n] = fit_one(n, rnd)
-            fits = [by_name[n] for n in names]
+            if screen_cell is not None:
+                screening, kept = _screen(table, nom, names, screen_cell, cell, screen_protocol or protocol, sc,
+                                          radius_m, cache_dir, sims.runner(), K, seed, design, refine, floor_deg, say)
+                say(f"final cell: {', '.join(kept) or 'no candidate'} around the screening's fit")
+                fits = _explain(kept, table, nom, runs_for, sc, radius_m, design, seed, floor_deg, K,
+                                min(int(refine), FINAL_REFINE), say, points_for=lambda n: _around(screening["fits"][n], CONFIRM_HALF_WIDTH))
+            else:
+                fits = _explain(names, table, nom, runs_for, sc, radius_m, design, seed, floor_deg, K, refine, say)
             best, groups = choose(fits)
-            if S >= 5 and (best is None or best.extra["chi2_residual_p"] < ALPHA):
+            if screen_cell is None and S >= 5 and (best is None or best.extra["chi2_residual_p"] < ALPHA):
                 singles = [f.effects[0] for f in fits if f.accepted] or names
                 for pair in itertools.combinations(singles, 2):
                     say(f"explain: {' + '.join(pair)}")
@@ -426,6 +540,9 @@ def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius
                 best, groups = choose(fits)
             if best is None:
                 unexplained = f"unexplained by {', '.join(names)}, located at: {located['words']}"
+                if screening is not None:
+                    unexplained += (f" (the screening cell kept {', '.join(screening['kept'])}" if screening["kept"]
+                                    else " (the screening cell found no candidate") + ")"
             else:
                 confirm = runs_for([best.best])[0]
                 if best.extra["chi2_residual_p"] < ALPHA:
@@ -443,8 +560,15 @@ def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius
     per_run = sims.wall_s / sims.ran if sims.ran else float("nan")
     n_needed = sims.ran + sims.reused
     cost = {"simulations": int(n_needed), "simulations_run": int(sims.ran), "simulations_from_cache": int(sims.reused),
-            "wall_s": float(wall), "worker_s": float(sims.wall_s), "per_run_s": float(per_run),
-            "cache": str(cache_dir)}
+            "wall_s": float(wall), "worker_s": float(sims.wall_s), "worker_cpu_s": float(sims.cpu_s),
+            "per_run_s": float(per_run), "cache": str(cache_dir)}
+    if screening is not None:
+        sc_cost = screening["cost"]
+        cost["screening"] = sc_cost
+        keys = ("simulations", "simulations_run", "simulations_from_cache", "worker_s", "worker_cpu_s")
+        cost["final_cell"] = {k: cost[k] for k in keys}
+        for k in keys:
+            cost[k] += sc_cost[k]
     if full_cell_run_s:
         cost["full_cell_estimate_h_2_cores"] = float(n_needed * full_cell_run_s / 2 / 3600)
     data = {"schema_version": "1.0", "kind": "drum", "mismatch": bool(mismatch), "located": located,
@@ -454,12 +578,7 @@ def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius
             # with a finding: the leave-one-speed-out RMS before / after it
             "holdout_rms_nominal": best.holdout_before if best else float(np.sqrt(np.mean(z0 ** 2))),
             "holdout_rms_final": best.holdout_after if best else float(np.sqrt(np.mean(z0 ** 2))),
-            "candidates_tried": [{"effects": list(f.effects), "best": f.best, "sigma": f.sigma,
-                                  "chi2_before": f.chi2_before, "chi2_after": f.chi2_after, "aic": f.aic,
-                                  "holdout_rms_before": f.holdout_before, "holdout_rms_after": f.holdout_after,
-                                  "accepted": f.accepted, "reason": f.reason, "design_points": f.n_points,
-                                  "refined_at": f.extra.get("refined_at", [])}
-                                 for f in fits],
+            "candidates_tried": [_tried(f) for f in fits],
             "table": {"source": meas.source, "rpm": rpm, "daor_deg": [float(x) for x in meas.daor_deg],
                       "daor_std_deg": None if meas.daor_std_deg is None else [float(x) for x in meas.daor_std_deg],
                       "cohesive_index": None if meas.cohesive_index is None else
@@ -470,6 +589,8 @@ def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius
             "model": {"powder": {k: v for k, v in sc.powder.as_dict().items()}, "radius_m": float(radius_m),
                       "cell": asdict(cell), "protocol": asdict(protocol)},
             "cost": cost}
+    if screening is not None:
+        data["screening"] = {k: v for k, v in screening.items() if k != "fits"}
     verdict = DrumVerdict(data, fits, best)
     if out is not None:
         write_drum_outputs(verdict, Path(out), sc, figures=figures)
@@ -538,13 +659,16 @@ def report_text(d: dict, figs) -> str:
                     f"{r:g} rpm {c:.2f} deg ({e:+.2f})" for r, c, e in
                     zip(d["table"]["rpm"], f["confirmed_deg"], f["confirmed_residual_deg"]) if c is not None))
         L.append("")
+    scr = d.get("screening")
+    if scr:
+        L += [f"Screened first in a {1e3 * scr['cell']['diameter_m']:g} mm x {1e3 * scr['cell']['width_m']:g} mm "
+              f"cell at {', '.join(f'{r:g}' for r in scr['rpm'])} rpm (the same Froude numbers); the table's "
+              f"departures from the nominal carried there: {', '.join(f'{x:.2f}' for x in scr['table_daor_deg'])} "
+              f"deg against its nominal {', '.join(f'{x:.2f}' for x in scr['nominal_daor_deg'])} deg.  Kept for "
+              f"this cell: {', '.join(scr['kept']) or 'none'}.", ""]
+        L += _tried_rows(scr["candidates_tried"]) + [""]
     if d["candidates_tried"]:
-        L += ["| candidate | fit | chi2 | hold-out RMS | accepted |", "|---|---|---|---|---|"]
-        for c in d["candidates_tried"]:
-            L.append(f"| {'+'.join(c['effects'])} | {', '.join(f'{k} {v:.4g}' for k, v in c['best'].items())} | "
-                     f"{c['chi2_before']:.3g} -> {c['chi2_after']:.3g} | {c['holdout_rms_before']:.3g} -> "
-                     f"{c['holdout_rms_after']:.3g} | {'yes' if c['accepted'] else 'no: ' + c['reason']} |")
-        L.append("")
+        L += _tried_rows(d["candidates_tried"]) + [""]
     for g, h in zip(d["indistinguishable"], d["separating_measurement"]):
         L.append(f"Indistinguishable on these speeds: {' / '.join(g)}; to separate them: {h}.")
     if d["unexplained"]:
@@ -554,3 +678,12 @@ def report_text(d: dict, figs) -> str:
               f"the cache), {c['wall_s']:.0f} s wall.", ""]
     L += [f"![{f}]({f})" for f in figs]
     return "\n".join(L) + "\n"
+
+
+def _tried_rows(tried) -> list[str]:
+    L = ["| candidate | fit | chi2 | hold-out RMS | accepted |", "|---|---|---|---|---|"]
+    for c in tried:
+        L.append(f"| {'+'.join(c['effects'])} | {', '.join(f'{k} {v:.4g}' for k, v in c['best'].items())} | "
+                 f"{c['chi2_before']:.3g} -> {c['chi2_after']:.3g} | {c['holdout_rms_before']:.3g} -> "
+                 f"{c['holdout_rms_after']:.3g} | {'yes' if c['accepted'] else 'no: ' + c['reason']} |")
+    return L
