@@ -42,6 +42,7 @@ from __future__ import annotations
 
 import argparse
 import math
+import os
 import sys
 import time
 from pathlib import Path
@@ -81,7 +82,22 @@ def main(argv=None):
     ap.add_argument("--drum-cache", default=None, help="simulation cache folder (default: a temporary one)")
     ap.add_argument("--thickness-cases", type=int, default=9, help="thickness scans with a concealed thermal effect")
     ap.add_argument("--thickness-nulls", type=int, default=10, help="thickness null scans")
+    ap.add_argument("--drum-signatures", action="store_true",
+                    help="instead of the scorecards: what the reduced cell shows of each effect (the table of "
+                         "docs/detective.md, Limits): DAOR change, spread and cohesive-index ratios per speed")
+    ap.add_argument("--drum-full-cell", action="store_true",
+                    help="instead of the scorecards: one LIGGGHTS table with rolling resistance in the 82 mm cell, "
+                         "diagnosed through a screening pass in the bench's reduced cell (prints the cost)")
+    ap.add_argument("--full-rpm", type=float, nargs="+", default=[4.0, 15.0, 35.0])
+    ap.add_argument("--full-mu-r", type=float, default=0.15, help="LIGGGHTS' epsd2 rolling resistance of the table")
+    ap.add_argument("--full-work", default=None, help="folder of the full-cell case (table, caches, verdict)")
     a = ap.parse_args(argv)
+    if a.drum_full_cell:
+        drum_full_cell(a)
+        return
+    if a.drum_signatures:
+        drum_signatures(a)
+        return
     robot = drum = thick = (float("nan"), float("nan"))
     if a.kind in ("robot", "both", "all"):
         robot = robot_scorecard(a)
@@ -332,6 +348,98 @@ def drum_scorecard(a):
     print(f"drum cost: {runs} runs simulated, {cached} from the cache; {wall:.0f} s in all; one diagnosis "
           f"{np.median(walls):.0f} s median ({len(rpm)} speeds, {cell.diameter_m * 1e3:g} mm cell)")
     return top_ok / n, fp / max(1, a.drum_nulls)
+
+
+def drum_signatures(a, seeds=(1, 2), nominal_seeds=(1, 2, 3, 4)):
+    """Each effect at a few values in the bench's reduced cell, ``seeds`` per value, against the
+    nominal powder's ``nominal_seeds``: mean DAOR change (deg), spread and cohesive index as ratios
+    to the nominal's, per speed.  Runs go through the drum cache (--drum-cache), shared with the
+    scorecard's (the same cell, protocol and seeds)."""
+    import tempfile
+
+    from distributed import Client, LocalCluster
+
+    from robomould.master.detective.drum_candidates import DRUM_CANDIDATES
+    from robomould.master.studies.drumcache import DrumRuns
+    sc, cell, proto = drum_setup()
+    rpm = [float(r) for r in a.drum_rpm]
+    coh = DRUM_CANDIDATES["cohesion"]
+    k_per_bo = coh.bounds(sc, 1e-3)[1] / coh.BOND_MAX
+    rows = [(f"rolling {x:g}", {"rolling_friction": x}) for x in (0.05, 0.08, 0.15, 0.22)]
+    rows += [(f"cohesion Bo {b:g}", {"cohesion_energy_density": b * k_per_bo}) for b in (1.5, 2.0, 2.25, 3.0, 4.0)]
+    rows += [(f"mu_pp {x:g} (nominal {sc.powder.mu_pp:g})", {"mu_pp": x}) for x in (0.5, 1.0)]
+    cache = Path(a.drum_cache or tempfile.mkdtemp(prefix="drumsig-")) / "cache"
+    t0 = time.perf_counter()
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      env={"NUMBA_NUM_THREADS": "1"}) as cl, Client(cl) as client:
+        g = DrumRuns(cache, sc.to_toml(), 1e-3, cell, proto, runner_kw=dict(client=client))
+        nom = g.get([({}, r, s) for s in nominal_seeds for r in rpm])
+        res = g.get([(v, r, s) for _, v in rows for s in seeds for r in rpm])
+    S, K = len(rpm), len(nominal_seeds)
+
+    def stat(runs, key, fn=np.mean):
+        return [fn([x[key] for x in runs[s::S] if x is not None]) if any(x is not None for x in runs[s::S])
+                else float("nan") for s in range(S)]
+    d0, sp0, ci0 = stat(nom, "daor_deg"), stat(nom, "daor_std_deg"), stat(nom, "cohesive_index")
+    sd0 = stat(nom, "daor_deg", lambda v: float(np.std(v, ddof=1)))
+    print(f"reduced cell {1e3 * cell.diameter_m:g} mm x {1e3 * cell.width_m:g} mm, {proto.n_snapshots} images "
+          f"{proto.snapshot_angle_deg:g} deg apart, {len(seeds)} seeds per value against {K} nominal seeds")
+    print("| powder | " + " | ".join(f"{r:g} rpm" for r in rpm) + " |")
+    print("|---|" + "---|" * S)
+    print("| nominal DAOR (seed sd) | " + " | ".join(f"{x:.1f} ({y:.2f})" for x, y in zip(d0, sd0)) + " |")
+    n = len(seeds) * S
+    for i, (name, _) in enumerate(rows):
+        runs = res[i * n:(i + 1) * n]
+        d, sp, ci = stat(runs, "daor_deg"), stat(runs, "daor_std_deg"), stat(runs, "cohesive_index")
+        print(f"| {name} | " + " | ".join(f"{x - x0:+.1f}, x{y / y0:.2f}, x{z / z0:.2f}" for x, x0, y, y0, z, z0
+                                           in zip(d, d0, sp, sp0, ci, ci0)) + " |")
+    print(f"signature runs: {g.ran} simulated, {g.reused} from the cache, {time.perf_counter() - t0:.0f} s")
+
+
+def drum_full_cell(a):
+    """The route for a table from the instrument's own cell (docs/detective.md, Screening): a LIGGGHTS
+    table with rolling resistance in the 82 mm x 20 mm GranuDrum cell at the paper's speeds, the
+    claimed powder without it; every candidate screened in the reduced cell at the same Froude
+    numbers, the kept ones fitted in the 82 mm cell.  Prints the verdict and the cost."""
+    import json
+    import tempfile
+
+    from distributed import Client, LocalCluster
+
+    from robomould.dem.drum import DrumCell, DrumProtocol
+    from robomould.master.detective.drum import diagnose_drum
+    sc, small, small_proto = drum_setup()
+    full = DrumCell(mu_wall=small.mu_wall)            # 82 mm x 20 mm, the same drum wall friction
+    proto = DrumProtocol()                            # 20 images 0.1 s apart, as `robomould drum`
+    rpm = [float(r) for r in a.full_rpm]
+    work = Path(a.full_work or tempfile.mkdtemp(prefix="drumfull-"))
+    work.mkdir(parents=True, exist_ok=True)
+    table = work / "table.csv"
+    if not table.exists():                            # the table is made once; a rerun reuses it
+        t = time.perf_counter()
+        rows = liggghts_table(sc, full, proto, rpm, {"rolling_friction": a.full_mu_r}, 7, work)
+        table.write_text("rpm,daor_deg,daor_std_deg\n" + "".join(f"{r:g},{d!r},{sd!r}\n"
+                                                                 for r, (d, sd) in zip(rpm, rows)))
+        print(f"LIGGGHTS table (epsd2 mu_r {a.full_mu_r:g}, 82 mm cell): "
+              + ", ".join(f"{r:g} rpm {d:.2f} +- {sd:.2f}" for r, (d, sd) in zip(rpm, rows))
+              + f" deg ({time.perf_counter() - t:.0f} s)", flush=True)
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      env={"NUMBA_NUM_THREADS": "1"}) as cl, Client(cl) as client:
+        v = diagnose_drum(table, sc, cell=full, protocol=proto, screen_cell=small, screen_protocol=small_proto,
+                          radius_m=1e-3, out=work / "verdict", cache=work / "cache", client=client, replicates=3,
+                          design=5, seed=1, progress=lambda m: print(m, flush=True))
+    d = v.data
+    print(json.dumps({"located": d["located"]["words"], "screening_kept": d["screening"]["kept"] if "screening" in d
+                      else None, "findings": [{"effect": f["effect"], "parameters": f["parameters"], "ci95": f["ci95"],
+                                               "confirmed_residual_deg": f.get("confirmed_residual_deg"),
+                                               "holdout": [f["holdout_rms_before"], f["holdout_rms_after"]]}
+                                              for f in d["findings"]],
+                      "indistinguishable": d["indistinguishable"], "cost": d["cost"]}, indent=1, default=str))
+    c = d["cost"]
+    print(f"load average at the end: {os.getloadavg()[0]:.2f} (other work shares the cores: the CPU seconds are "
+          f"the runs' own cost)")
+    print(f"full_cell_diagnosis_h: {c['wall_s'] / 3600:.2f} wall, {c['worker_cpu_s'] / 2 / 3600:.2f} "
+          f"= the runs' CPU over 2 cores")
 
 
 def _params(f, e, p, v=None, model=None):
