@@ -326,9 +326,10 @@ class DrumVerdict(VerdictView):
 
 
 def _finding(fit: Fit, e: str, table: Table, scenario, radius_m: float, confirm) -> dict:
+    from scipy.stats import t as student
+
     from robomould.master.detective.explain import IDENTIFIABLE
     c = DRUM_CANDIDATES[e]
-    from scipy.stats import t as student
     v, s = fit.best[c.param], fit.sigma[c.param]
     lo, hi = fit.bounds[c.param]
     # the chi2's variances rest on tau^2 estimated from the nominal seeds (S (K - 1) degrees of
@@ -429,7 +430,8 @@ def _screen(table: Table, nom: Nominal, names, screen_cell, cell, protocol, sc, 
             f"{', '.join(f'{r:g}' for r in rpm_s)} rpm: nominal powder, {K} seeds")
         nruns = runs_for([{}] * K, [seed + k for k in range(K)])
         if any(r is None for rs in nruns for r in rs):
-            raise UserError("diagnose drum: a nominal run in the screening cell failed: " + "; ".join(sims.failed)[:400])
+            raise UserError("diagnose drum: a nominal run in the screening cell failed: "
+                            + "; ".join(sims.failed)[:400])
         shell = Table(Measured(np.array(rpm_s), table.m[0]), table.stats, table.m, table.images)
         nom_s = _nominal(shell, nruns)
         m_s = nom_s.x0 + (table.m - nom.x0)
@@ -448,8 +450,9 @@ def _screen(table: Table, nom: Nominal, names, screen_cell, cell, protocol, sc, 
         keep = keep[:SCREEN_KEEP]
     finally:
         sims.close()
-    record = {"cell": asdict(screen_cell), "protocol": asdict(protocol), "rpm": rpm_s, "table_daor_deg": [float(x) for x in m_s[0]],
-              "nominal_daor_deg": [float(x) for x in nom_s.x0[0]], "kept": keep,
+    record = {"cell": asdict(screen_cell), "protocol": asdict(protocol), "rpm": rpm_s,
+              "table_daor_deg": [float(x) for x in m_s[0]], "nominal_daor_deg": [float(x) for x in nom_s.x0[0]],
+              "kept": keep,
               "candidates_tried": [_tried(f) for f in fits],
               "cost": {"simulations": int(sims.ran + sims.reused), "simulations_run": int(sims.ran),
                        "simulations_from_cache": int(sims.reused), "worker_s": float(sims.wall_s),
@@ -528,7 +531,8 @@ def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius
                                           radius_m, cache_dir, sims.runner(), K, seed, design, refine, floor_deg, say)
                 say(f"final cell: {', '.join(kept) or 'no candidate'} around the screening's fit")
                 fits = _explain(kept, table, nom, runs_for, sc, radius_m, design, seed, floor_deg, K,
-                                min(int(refine), FINAL_REFINE), say, points_for=lambda n: _around(screening["fits"][n], CONFIRM_HALF_WIDTH))
+                                min(int(refine), FINAL_REFINE), say,
+                                points_for=lambda n: _around(screening["fits"][n], CONFIRM_HALF_WIDTH))
             else:
                 fits = _explain(names, table, nom, runs_for, sc, radius_m, design, seed, floor_deg, K, refine, say)
             best, groups = choose(fits)
