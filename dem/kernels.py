@@ -40,7 +40,7 @@ def _find(tris, a, b, t):
 def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whist, wreg, wd2, wq,
                    poses, verts, tri_v, tri_n, tri_wall, tri_mu, tri_edges, edge_tris, edge_owner,
                    vert_owner, vt_start, vt_idx, const, dt, bounds, span, fbuf, tbuf, wbuf, fimp, fflag, ftouch,
-                   ncnt):
+                   ncnt, ptouch, pstamp, npass):
     """Contact forces at the current positions/velocities into the chunk buffers.
 
     Chunk c (particles bounds[c]..bounds[c+1]-1) writes rows bounds[c]..span[c] of its buffers
@@ -52,7 +52,12 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
     force (N) per face; fflag: 1 where a face has a compressive contact; ftouch (N_CHUNKS, nf+1):
     count, then the faces with fflag set (only those are reset at the next call: fimp/fflag
     must be zero elsewhere, as allocated); ncnt: (pp, pw) counts.
-    History arrays phist/whist are updated (shear, rolling); non-touching entries reset to 0.
+    History arrays phist/whist are updated (shear, rolling); non-touching wall entries reset to
+    0.  A pair entry's reset is lazy: pstamp[k] is the number of the last force pass (npass)
+    that found pair k touching; a touching pair whose stamp is older than npass - 1 had been
+    apart, and starts from zero history; the entries apart keep their old values until
+    :func:`reset_apart` writes the zeros (so the history read outside is as if reset at once).
+    ptouch (N_CHUNKS, longest row): scratch, the touching entries of one row.
     """
     n = x.shape[0]
     nch = bounds.shape[0] - 1
@@ -76,66 +81,88 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
         ntouch = 0
         npp = 0
         npw = 0
+        tk = ptouch[c]
         for i in range(bounds[c], bounds[c + 1]):
             ri = radius[i]
             mi = mass[i]
-            # ---------------- particle-particle (half list)
+            xi0 = x[i, 0]; xi1 = x[i, 1]; xi2 = x[i, 2]
+            # row i's sums in registers, starting from what earlier rows gave it as their partner
+            # j (no other row writes row i meanwhile: the list is a half list, j > i): the same
+            # additions in the same order as accumulating in the buffer
+            fi0 = fb[i, 0]; fi1 = fb[i, 1]; fi2 = fb[i, 2]
+            ti0 = tb[i, 0]; ti1 = tb[i, 1]; ti2 = tb[i, 2]
+            vi0 = v[i, 0]; vi1 = v[i, 1]; vi2 = v[i, 2]
+            oi0 = om[i, 0]; oi1 = om[i, 1]; oi2 = om[i, 2]
+            # ---------------- particle-particle (half list): pass 1, the touching candidates
+            # (about half of them) into tk with no branch on the outcome, which is not
+            # predictable (a mispredicted branch per candidate cost ~30 % of the force pass);
+            # nothing is written for a candidate apart: its history is reset lazily (pstamp)
+            nt = 0
             for k in range(pstart[i], pstart[i + 1]):
                 j = pj[k]
-                d0 = x[i, 0] - x[j, 0]
-                d1 = x[i, 1] - x[j, 1]
-                d2 = x[i, 2] - x[j, 2]
+                d0 = xi0 - x[j, 0]
+                d1 = xi1 - x[j, 1]
+                d2 = xi2 - x[j, 2]
+                rs = ri + radius[j]
+                apart = d0 * d0 + d1 * d1 + d2 * d2 >= rs * rs
+                tk[nt] = k
+                nt += 1 - apart
+            npp += nt
+            # pass 2: the contacts
+            for q in range(nt):
+                k = tk[q]
+                j = pj[k]
+                d0 = xi0 - x[j, 0]
+                d1 = xi1 - x[j, 1]
+                d2 = xi2 - x[j, 2]
                 rj = radius[j]
                 rs = ri + rj
                 r2 = d0 * d0 + d1 * d1 + d2 * d2
-                if r2 >= rs * rs:
-                    for h in range(6):
-                        phist[k, h] = 0.0
-                    continue
-                npp += 1
                 r = math.sqrt(r2)
                 delta = rs - r
                 e0 = d0 / r; e1 = d1 / r; e2 = d2 / r
-                vr0 = v[i, 0] - v[j, 0]; vr1 = v[i, 1] - v[j, 1]; vr2 = v[i, 2] - v[j, 2]
+                vr0 = vi0 - v[j, 0]; vr1 = vi1 - v[j, 1]; vr2 = vi2 - v[j, 2]
                 vn = vr0 * e0 + vr1 * e1 + vr2 * e2
                 cri = ri - 0.5 * delta
                 crj = rj - 0.5 * delta
-                w0 = cri * om[i, 0] + crj * om[j, 0]
-                w1 = cri * om[i, 1] + crj * om[j, 1]
-                w2 = cri * om[i, 2] + crj * om[j, 2]
+                w0 = cri * oi0 + crj * om[j, 0]
+                w1 = cri * oi1 + crj * om[j, 1]
+                w2 = cri * oi2 + crj * om[j, 2]
                 vt0 = vr0 - vn * e0 - (w1 * e2 - w2 * e1)
                 vt1 = vr1 - vn * e1 - (w2 * e0 - w0 * e2)
                 vt2 = vr2 - vn * e2 - (w0 * e1 - w1 * e0)
                 reff = ri * rj / rs
                 mj = mass[j]
                 meff = mi * mj / (mi + mj)
+                if pstamp[k] < npass - 1:  # apart at some pass since its last contact: reset
+                    for h in range(6):
+                        phist[k, h] = 0.0
+                pstamp[k] = npass
                 fcoh = 0.0
                 if kcoh > 0.0:
                     fcoh = kcoh * sjkr_area_pp(r, ri, rj)
                 fn, ft0, ft1, ft2, kt = hertz_history(delta, vn, vt0, vt1, vt2, e0, e1, e2, phist, k, reff, meff,
                                                       ypp, gpp, bpp, mupp, limit, fcoh, dt)
                 f0 = fn * e0 + ft0; f1 = fn * e1 + ft1; f2 = fn * e2 + ft2
-                fb[i, 0] += f0; fb[i, 1] += f1; fb[i, 2] += f2
+                fi0 += f0; fi1 += f1; fi2 += f2
                 fb[j, 0] -= f0; fb[j, 1] -= f1; fb[j, 2] -= f2
                 c0 = e1 * ft2 - e2 * ft1
                 c1 = e2 * ft0 - e0 * ft2
                 c2 = e0 * ft1 - e1 * ft0
-                tb[i, 0] -= cri * c0; tb[i, 1] -= cri * c1; tb[i, 2] -= cri * c2
+                ti0 -= cri * c0; ti1 -= cri * c1; ti2 -= cri * c2
                 tb[j, 0] -= crj * c0; tb[j, 1] -= crj * c1; tb[j, 2] -= crj * c2
                 if roll:
-                    m0, m1, m2 = epsd2_torque(om[i, 0] - om[j, 0], om[i, 1] - om[j, 1], om[i, 2] - om[j, 2],
+                    m0, m1, m2 = epsd2_torque(oi0 - om[j, 0], oi1 - om[j, 1], oi2 - om[j, 2],
                                               e0, e1, e2, phist, k, kt, reff, mur, fn, dt)
-                    tb[i, 0] -= m0; tb[i, 1] -= m1; tb[i, 2] -= m2
+                    ti0 -= m0; ti1 -= m1; ti2 -= m2
                     tb[j, 0] += m0; tb[j, 1] += m1; tb[j, 2] += m2
             # ---------------- particle-wall: pass 1, closest points and regions
             a = wstart[i]
             b = wstart[i + 1]
-            if a == b:
-                continue
             for k in range(a, b):
                 t = wtri[k]
                 w = tri_wall[t]
-                dx = x[i, 0] - poses[w, 0]; dy = x[i, 1] - poses[w, 1]; dz = x[i, 2] - poses[w, 2]
+                dx = xi0 - poses[w, 0]; dy = xi1 - poses[w, 1]; dz = xi2 - poses[w, 2]
                 m0 = poses[w, 3] * dx + poses[w, 6] * dy + poses[w, 9] * dz
                 m1 = poses[w, 4] * dx + poses[w, 7] * dy + poses[w, 10] * dz
                 m2 = poses[w, 5] * dx + poses[w, 8] * dy + poses[w, 11] * dz
@@ -199,7 +226,7 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
                     continue
                 npw += 1
                 w = tri_wall[t]
-                dx = x[i, 0] - poses[w, 0]; dy = x[i, 1] - poses[w, 1]; dz = x[i, 2] - poses[w, 2]
+                dx = xi0 - poses[w, 0]; dy = xi1 - poses[w, 1]; dz = xi2 - poses[w, 2]
                 m0 = poses[w, 3] * dx + poses[w, 6] * dy + poses[w, 9] * dz
                 m1 = poses[w, 4] * dx + poses[w, 7] * dy + poses[w, 10] * dz
                 m2 = poses[w, 5] * dx + poses[w, 8] * dy + poses[w, 11] * dz
@@ -221,10 +248,10 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
                 vw1 = poses[w, 13] + ow2 * rc0 - ow0 * rc2
                 vw2 = poses[w, 14] + ow0 * rc1 - ow1 * rc0
                 delta = ri - dist
-                vr0 = v[i, 0] - vw0; vr1 = v[i, 1] - vw1; vr2 = v[i, 2] - vw2
+                vr0 = vi0 - vw0; vr1 = vi1 - vw1; vr2 = vi2 - vw2
                 vn = vr0 * e0 + vr1 * e1 + vr2 * e2
                 cri = ri - 0.5 * delta
-                w0 = cri * om[i, 0]; w1 = cri * om[i, 1]; w2 = cri * om[i, 2]
+                w0 = cri * oi0; w1 = cri * oi1; w2 = cri * oi2
                 vt0 = vr0 - vn * e0 - (w1 * e2 - w2 * e1)
                 vt1 = vr1 - vn * e1 - (w2 * e0 - w0 * e2)
                 vt2 = vr2 - vn * e2 - (w0 * e1 - w1 * e0)
@@ -234,16 +261,16 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
                 fn, ft0, ft1, ft2, kt = hertz_history(delta, vn, vt0, vt1, vt2, e0, e1, e2, whist, k, ri, mi,
                                                       ypw, gpw, bpw, tri_mu[t], limit, fcoh, dt)
                 f0 = fn * e0 + ft0; f1 = fn * e1 + ft1; f2 = fn * e2 + ft2
-                fb[i, 0] += f0; fb[i, 1] += f1; fb[i, 2] += f2
+                fi0 += f0; fi1 += f1; fi2 += f2
                 c0 = e1 * ft2 - e2 * ft1
                 c1 = e2 * ft0 - e0 * ft2
                 c2 = e0 * ft1 - e1 * ft0
-                tb[i, 0] -= cri * c0; tb[i, 1] -= cri * c1; tb[i, 2] -= cri * c2
+                ti0 -= cri * c0; ti1 -= cri * c1; ti2 -= cri * c2
                 mr0 = 0.0; mr1 = 0.0; mr2 = 0.0
                 if roll:
-                    mr0, mr1, mr2 = epsd2_torque(om[i, 0] - ow0, om[i, 1] - ow1, om[i, 2] - ow2, e0, e1, e2,
+                    mr0, mr1, mr2 = epsd2_torque(oi0 - ow0, oi1 - ow1, oi2 - ow2, e0, e1, e2,
                                                  whist, k, kt, ri, mur, fn, dt)
-                    tb[i, 0] -= mr0; tb[i, 1] -= mr1; tb[i, 2] -= mr2
+                    ti0 -= mr0; ti1 -= mr1; ti2 -= mr2
                 # the wall receives -F at the contact point, and the rolling couple +M_r
                 wbuf[c, w, 0] -= f0; wbuf[c, w, 1] -= f1; wbuf[c, w, 2] -= f2
                 wbuf[c, w, 3] += -(rc1 * f2 - rc2 * f1) + mr0
@@ -255,9 +282,22 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
                         fflag[c, t] = 1
                         ntouch += 1
                         ftouch[c, ntouch] = t
+            fb[i, 0] = fi0; fb[i, 1] = fi1; fb[i, 2] = fi2
+            tb[i, 0] = ti0; tb[i, 1] = ti1; tb[i, 2] = ti2
         ncnt[c, 0] = npp
         ncnt[c, 1] = npw
         ftouch[c, 0] = ntouch
+
+
+@njit(cache=True)
+def reset_apart(phist, pstamp, npass):
+    """The lazy history resets of :func:`compute_forces` written out: every pair entry not found
+    touching by force pass ``npass`` (the last one) gets zero history.  After it, phist is what
+    resetting every apart pair at once gives, bit for bit."""
+    for k in range(pstamp.shape[0]):
+        if pstamp[k] < npass:
+            for h in range(6):
+                phist[k, h] = 0.0
 
 
 @njit(cache=True, parallel=True)
@@ -375,9 +415,9 @@ def reduce_walls_touched(wbuf, fimp, fflag, ftouch, dt, face_impulse, face_time,
 @njit(cache=True, fastmath=FAST)
 def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass, inertia, pstart, pj, phist, wstart, wtri,
               whist, wreg, wd2, wq, verts, tri_v, tri_n, tri_wall, tri_mu, tri_edges, edge_tris, edge_owner,
-              vert_owner, vt_start, vt_idx, const, dt, bounds, span, fbuf, tbuf, wbuf, fimp, fflag, ftouch, ncnt, gvec,
-              x_ref,
-              poses_ref, disp2, skin2, face_impulse, face_time, wrench_step, wsum, wins, wwork):
+              vert_owner, vt_start, vt_idx, const, dt, bounds, span, fbuf, tbuf, wbuf, fimp, fflag, ftouch, ncnt, ptouch,
+              pstamp, npass, gvec, x_ref, poses_ref, disp2, skin2, face_impulse, face_time, wrench_step, wsum, wins,
+              wwork):
     """Sub-steps k0, k0+1, ... of one advance (poses (n_sub, n_walls, 18) at every sub-step time),
     each: forces at poses[k], wall reduction, wsum += wrench, kick/drift to the next sub-step
     (the last one only half-kicks).  All in compiled code: no Python per step.
@@ -392,9 +432,12 @@ def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass,
     since the last build, disp2 from the preceding kick_drift) and returns k; returns n_sub
     when done.  ``check_first`` False skips that check at k0 (the lists were just rebuilt).
     ``first_kick``: begin with the advance's first half kick and drift (with the stored forces,
-    displacements against poses[0]) -- compiled here, not a call from Python per advance."""
+    displacements against poses[0]) -- compiled here, not a call from Python per advance.
+    pstamp, npass (1,): compute_forces' lazy history resets, their pass counter carried from one
+    call to the next; every return writes the resets out (:func:`reset_apart`)."""
     n_sub = poses.shape[0]
     n = x.shape[0]
+    ipass = npass[0]  # force passes since the pair list's build (compute_forces' lazy history resets)
     if first_kick:
         kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, 0.5 * dt, dt, x_ref, poses[0], poses_ref, disp2,
                    False, 0.0)
@@ -406,10 +449,13 @@ def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass,
                 if disp2[i] > d2:
                     d2 = disp2[i]
             if d2 > skin2:
+                npass[0] = ipass
+                reset_apart(phist, pstamp, ipass - 1)
                 return k
         compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whist, wreg, wd2, wq, pk, verts,
                        tri_v, tri_n, tri_wall, tri_mu, tri_edges, edge_tris, edge_owner, vert_owner, vt_start,
-                       vt_idx, const, dt, bounds, span, fbuf, tbuf, wbuf, fimp, fflag, ftouch, ncnt)
+                       vt_idx, const, dt, bounds, span, fbuf, tbuf, wbuf, fimp, fflag, ftouch, ncnt, ptouch, pstamp, ipass)
+        ipass += 1
         reduce_walls_touched(wbuf, fimp, fflag, ftouch, dt, face_impulse, face_time, wrench_step)
         for w in range(wsum.shape[0]):
             for d in range(6):
@@ -433,4 +479,6 @@ def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass,
         wins[0] += ke
         wins[1] += npp
         wins[2] += npw
+    npass[0] = ipass
+    reset_apart(phist, pstamp, ipass - 1)
     return n_sub
