@@ -48,10 +48,12 @@ def _pair_scan(i, x, radius, skin, cell, dims, cstart, order, out, k0, cap):
                 if xx < 0 or xx >= dims[0]:
                     continue
                 cc = (z * dims[1] + y) * dims[0] + xx
-                for q in range(cstart[cc], cstart[cc + 1]):
+                # a cell lists its particles in increasing index: walk it down to the first j <= i
+                # (the rows are sorted after the scan, so the order found does not matter)
+                for q in range(cstart[cc + 1] - 1, cstart[cc] - 1, -1):
                     j = order[q]
                     if j <= i:
-                        continue
+                        break
                     rc = radius[i] + radius[j] + skin
                     d0 = x[i, 0] - x[j, 0]
                     d1 = x[i, 1] - x[j, 1]
@@ -66,7 +68,7 @@ def _pair_scan(i, x, radius, skin, cell, dims, cstart, order, out, k0, cap):
 @njit(cache=True)
 def _cell_grid(x, radius, skin):
     """Serial part of the pair search: cells of size 2 r_max + skin over the particles' box,
-    particle cell index, cell CSR (cstart, order)."""
+    particle cell index, cell CSR (cstart, order; each cell's particles in increasing index)."""
     n = x.shape[0]
     rmax = radius.max()
     cs = 2.0 * rmax + skin
