@@ -40,7 +40,7 @@ def _find(tris, a, b, t):
 def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whist, wreg, wd2, wq,
                    poses, verts, tri_v, tri_n, tri_wall, tri_mu, tri_edges, edge_tris, edge_owner,
                    vert_owner, vt_start, vt_idx, const, dt, bounds, span, fbuf, tbuf, wbuf, fimp, fflag, ftouch,
-                   ncnt, ptouch, pstamp, npass):
+                   ncnt, ptouch, pstamp, wstamp, npass):
     """Contact forces at the current positions/velocities into the chunk buffers.
 
     Chunk c (particles bounds[c]..bounds[c+1]-1) writes rows bounds[c]..span[c] of its buffers
@@ -52,12 +52,12 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
     force (N) per face; fflag: 1 where a face has a compressive contact; ftouch (N_CHUNKS, nf+1):
     count, then the faces with fflag set (only those are reset at the next call: fimp/fflag
     must be zero elsewhere, as allocated); ncnt: (pp, pw) counts.
-    History arrays phist/whist are updated (shear, rolling); non-touching wall entries reset to
-    0.  A pair entry's reset is lazy: pstamp[k] is the number of the last force pass (npass)
-    that found pair k touching; a touching pair whose stamp is older than npass - 1 had been
-    apart, and starts from zero history; the entries apart keep their old values until
+    History arrays phist/whist are updated (shear, rolling); entries not in contact reset to 0,
+    lazily: pstamp[k] (wstamp[k]) is the number of the last force pass (npass) that found pair
+    (wall entry) k in contact; one in contact whose stamp is older than npass - 1 had been apart,
+    and starts from zero history; the entries apart keep their old values until
     :func:`reset_apart` writes the zeros (so the history read outside is as if reset at once).
-    ptouch (N_CHUNKS, longest row): scratch, the touching entries of one row.
+    ptouch (N_CHUNKS, longest pair or wall row): scratch, the touching entries of one row.
     """
     n = x.shape[0]
     nch = bounds.shape[0] - 1
@@ -159,6 +159,7 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
             # ---------------- particle-wall: pass 1, closest points and regions
             a = wstart[i]
             b = wstart[i + 1]
+            nt = 0
             for k in range(a, b):
                 t = wtri[k]
                 w = tri_wall[t]
@@ -182,14 +183,15 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
                                                          verts[vb, 0], verts[vb, 1], verts[vb, 2],
                                                          verts[vc, 0], verts[vc, 1], verts[vc, 2])
                 wreg[k] = reg
-                wd2[k] = (m0 - qx) ** 2 + (m1 - qy) ** 2 + (m2 - qz) ** 2
+                dd = (m0 - qx) ** 2 + (m1 - qy) ** 2 + (m2 - qz) ** 2
+                wd2[k] = dd
                 wq[k, 0] = qx; wq[k, 1] = qy; wq[k, 2] = qz
-            # pass 2: one contact per closest feature, forces
-            for k in range(a, b):
-                if wd2[k] >= ri * ri:
-                    for h in range(6):
-                        whist[k, h] = 0.0
-                    continue
+                tk[nt] = k  # touching candidates gathered as in the pair pass (a plane skipped is apart)
+                nt += 1 - (dd >= ri * ri)
+            # pass 2: one contact per closest feature, forces; the history of a candidate apart or
+            # not owning its feature is reset lazily (wstamp), as the pairs' is
+            for q in range(nt):
+                k = tk[q]
                 t = wtri[k]
                 reg = wreg[k]
                 ok = True
@@ -221,10 +223,12 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
                                     ok = False
                                     break
                 if not ok:
-                    for h in range(6):
-                        whist[k, h] = 0.0
                     continue
                 npw += 1
+                if wstamp[k] < npass - 1:
+                    for h in range(6):
+                        whist[k, h] = 0.0
+                wstamp[k] = npass
                 w = tri_wall[t]
                 dx = xi0 - poses[w, 0]; dy = xi1 - poses[w, 1]; dz = xi2 - poses[w, 2]
                 m0 = poses[w, 3] * dx + poses[w, 6] * dy + poses[w, 9] * dz
@@ -290,14 +294,14 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
 
 
 @njit(cache=True)
-def reset_apart(phist, pstamp, npass):
-    """The lazy history resets of :func:`compute_forces` written out: every pair entry not found
-    touching by force pass ``npass`` (the last one) gets zero history.  After it, phist is what
-    resetting every apart pair at once gives, bit for bit."""
-    for k in range(pstamp.shape[0]):
-        if pstamp[k] < npass:
+def reset_apart(hist, stamp, npass):
+    """The lazy history resets of :func:`compute_forces` written out: every entry (pair or wall)
+    not found in contact by force pass ``npass`` (the last one) gets zero history.  After it, the
+    history is what resetting every entry apart at once gives, bit for bit."""
+    for k in range(stamp.shape[0]):
+        if stamp[k] < npass:
             for h in range(6):
-                phist[k, h] = 0.0
+                hist[k, h] = 0.0
 
 
 @njit(cache=True, parallel=True)
@@ -415,9 +419,9 @@ def reduce_walls_touched(wbuf, fimp, fflag, ftouch, dt, face_impulse, face_time,
 @njit(cache=True, fastmath=FAST)
 def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass, inertia, pstart, pj, phist, wstart, wtri,
               whist, wreg, wd2, wq, verts, tri_v, tri_n, tri_wall, tri_mu, tri_edges, edge_tris, edge_owner,
-              vert_owner, vt_start, vt_idx, const, dt, bounds, span, fbuf, tbuf, wbuf, fimp, fflag, ftouch, ncnt, ptouch,
-              pstamp, npass, gvec, x_ref, poses_ref, disp2, skin2, face_impulse, face_time, wrench_step, wsum, wins,
-              wwork):
+              vert_owner, vt_start, vt_idx, const, dt, bounds, span, fbuf, tbuf, wbuf, fimp, fflag, ftouch, ncnt,
+              ptouch, pstamp, wstamp, npass, gvec, x_ref, poses_ref, disp2, skin2, face_impulse, face_time, wrench_step,
+              wsum, wins, wwork):
     """Sub-steps k0, k0+1, ... of one advance (poses (n_sub, n_walls, 18) at every sub-step time),
     each: forces at poses[k], wall reduction, wsum += wrench, kick/drift to the next sub-step
     (the last one only half-kicks).  All in compiled code: no Python per step.
@@ -433,8 +437,8 @@ def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass,
     when done.  ``check_first`` False skips that check at k0 (the lists were just rebuilt).
     ``first_kick``: begin with the advance's first half kick and drift (with the stored forces,
     displacements against poses[0]) -- compiled here, not a call from Python per advance.
-    pstamp, npass (1,): compute_forces' lazy history resets, their pass counter carried from one
-    call to the next; every return writes the resets out (:func:`reset_apart`)."""
+    pstamp, wstamp, npass (1,): compute_forces' lazy history resets, their pass counter carried
+    from one call to the next; every return writes the resets out (:func:`reset_apart`)."""
     n_sub = poses.shape[0]
     n = x.shape[0]
     ipass = npass[0]  # force passes since the pair list's build (compute_forces' lazy history resets)
@@ -451,10 +455,12 @@ def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass,
             if d2 > skin2:
                 npass[0] = ipass
                 reset_apart(phist, pstamp, ipass - 1)
+                reset_apart(whist, wstamp, ipass - 1)
                 return k
         compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whist, wreg, wd2, wq, pk, verts,
                        tri_v, tri_n, tri_wall, tri_mu, tri_edges, edge_tris, edge_owner, vert_owner, vt_start,
-                       vt_idx, const, dt, bounds, span, fbuf, tbuf, wbuf, fimp, fflag, ftouch, ncnt, ptouch, pstamp, ipass)
+                       vt_idx, const, dt, bounds, span, fbuf, tbuf, wbuf, fimp, fflag, ftouch, ncnt, ptouch, pstamp,
+                       wstamp, ipass)
         ipass += 1
         reduce_walls_touched(wbuf, fimp, fflag, ftouch, dt, face_impulse, face_time, wrench_step)
         for w in range(wsum.shape[0]):
@@ -481,4 +487,5 @@ def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass,
         wins[2] += npw
     npass[0] = ipass
     reset_apart(phist, pstamp, ipass - 1)
+    reset_apart(whist, wstamp, ipass - 1)
     return n_sub

@@ -339,12 +339,15 @@ class DemSim:
         self._wq = np.zeros((m, 3))
         self._bounds = chunk_bounds(N_CHUNKS, self.state.pstart, self.state.wstart)
         self._span = chunk_spans(self._bounds, self.state.pstart, self.state.pj)
-        # the force pass's touching pairs of one row, per chunk (kernels.compute_forces)
-        rows = np.diff(self.state.pstart)
-        self._ptouch = np.zeros((N_CHUNKS, max(int(rows.max()) if rows.size else 0, 1)), dtype=np.int64)
-        # its lazy history resets: the last force pass that found each pair touching, the pass
-        # counter (the history is as if reset at once here: a new list, a state set or an advance's end)
+        # the force pass's touching entries of one row, per chunk (kernels.compute_forces)
+        longest = max(int(np.diff(self.state.pstart).max(initial=0)), int(np.diff(self.state.wstart).max(initial=0)),
+                      1)
+        self._ptouch = np.zeros((N_CHUNKS, longest), dtype=np.int64)
+        # its lazy history resets: the last force pass that found each pair (wall entry) in contact,
+        # the pass counter (the history is as if reset at once here: new lists, a state set or an
+        # advance's end)
         self._pstamp = np.full(len(self.state.pj), -1, dtype=np.int64)
+        self._wstamp = np.full(m, -1, dtype=np.int64)
         self._npass = np.zeros(1, dtype=np.int64)
         # compute_forces zeroes only each chunk's span of its buffers: the rest must be zero
         self._fbuf[:] = 0.0
@@ -375,7 +378,8 @@ class DemSim:
                        wp["tri_v"], wp["tri_n"], wp["tri_wall"], wp["tri_mu"], wp["tri_edges"], wp["edge_tris"],
                        wp["edge_owner"], wp["vert_owner"], wp["vt_start"], wp["vt_idx"], self._const, dt,
                        self._bounds, self._span, self._fbuf, self._tbuf, self._wbuf, self._fimp, self._fflag, self._ftouch,
-                       self._ncnt, self._ptouch, self._pstamp.copy(), int(self._npass[0]))
+                       self._ncnt, self._ptouch, self._pstamp.copy(),
+                       self._wstamp.copy(), int(self._npass[0]))
 
     def _initial_forces(self):
         """Forces at the current state without touching the contact history (a fresh state)."""
@@ -457,7 +461,8 @@ class DemSim:
                           self._wd2, self._wq, wp["verts"], wp["tri_v"], wp["tri_n"], wp["tri_wall"], wp["tri_mu"],
                           wp["tri_edges"], wp["edge_tris"], wp["edge_owner"], wp["vert_owner"], wp["vt_start"],
                           wp["vt_idx"], self._const, dt, self._bounds, self._span, self._fbuf, self._tbuf,
-                          self._wbuf, self._fimp, self._fflag, self._ftouch, self._ncnt, self._ptouch, self._pstamp, self._npass, g, st.x_ref,
+                          self._wbuf, self._fimp, self._fflag, self._ftouch, self._ncnt, self._ptouch, self._pstamp,
+                          self._wstamp, self._npass, g, st.x_ref,
                           st.wall_pose_ref, self._disp2, skin2, st.face_impulse, st.face_contact_time, self._wrench_step, wsum,
                           wins, wwork)
             first = False
