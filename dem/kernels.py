@@ -95,7 +95,7 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
             oi0 = om[i, 0]; oi1 = om[i, 1]; oi2 = om[i, 2]
             # ---------------- particle-particle (half list): pass 1, the touching candidates
             # (about half of them) into tk with no branch on the outcome, which is not
-            # predictable (a mispredicted branch per candidate cost ~30 % of the force pass);
+            # predictable (a mispredicted branch per candidate: ~10 % of the force pass);
             # nothing is written for a candidate apart: its history is reset lazily (pstamp)
             nt = 0
             for k in range(pstart[i], pstart[i + 1]):
