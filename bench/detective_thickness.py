@@ -206,6 +206,43 @@ def in_model_scorecard(cases: int = 8, nulls: int = 2, seed: int = 0, work: str 
     return res
 
 
+def default_scenario_case(work=None, factor: float = 1.12):
+    """The issue's cost case: a scan of a part made on the default scenario at ``factor`` x its
+    rocking angle, on another DEM seed, diagnosed against the default run with a replicate run and up
+    to 8 re-simulations.  Prints the verdict, the cost and ``thickness_diagnosis_s: X``."""
+    import json
+
+    from robomould.master.job.run import run_scenario
+    w = Path(work or tempfile.mkdtemp(prefix="thickdefault-"))
+    w.mkdir(parents=True, exist_ok=True)
+    base = Scenario()
+
+    def run(sc, name):
+        d = w / name
+        if not (d / "thickness.csv").is_file():
+            t = time.perf_counter()
+            run_scenario(sc, d, progress=False, fmu_dir=w / "fmus")
+            print(f"{name} run {time.perf_counter() - t:.1f} s", flush=True)
+        return d
+    nominal = run(base, "nominal")
+    replicate = run(base.with_values({"powder.seed": base.powder.seed + 1}), "replicate")
+    truth = base.motion.rocking_angle_deg * factor
+    part = run(base.with_values({"powder.seed": base.powder.seed + 5, "motion.rocking_angle_deg": truth}), "part")
+    scan = G.make_scan(part, w / "scan.csv", None, seed=11, offset_deg=2.5, n=240)
+    t = time.perf_counter()
+    v = diagnose_thickness(scan, nominal, out=w / "diagnosis", max_resims=8, replicate=replicate, figures=False)
+    wall = time.perf_counter() - t
+    d = v.data
+    print(f"truth: motion.rocking_angle_deg = {truth:.4g} (nominal {base.motion.rocking_angle_deg:g})")
+    print(f"located: {d['located'].get('words')}")
+    for f in d["findings"]:
+        print(f"finding: {f['effect']} {f['parameters']} CI {f['ci95']}, hold-out {f['holdout_rms_before']:.3g} -> "
+              f"{f['holdout_rms_after']:.3g}")
+    print(f"indistinguishable: {d['indistinguishable']}")
+    print("cost: " + json.dumps(d["cost"]))
+    print(f"thickness_diagnosis_s: {wall:.1f}")
+
+
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--cases", type=int, default=9)
@@ -216,7 +253,13 @@ def main(argv=None):
                     help="also N concealed in-model cases (motion, powder friction; re-simulated)")
     ap.add_argument("--in-model-nulls", type=int, default=2)
     ap.add_argument("--work", default=None, help="folder for the runs (a rerun re-uses what is there)")
+    ap.add_argument("--default-scenario", action="store_true",
+                    help="instead: one diagnosis on the default scenario (a part made at 1.12 x its rocking angle "
+                         "on another seed; a replicate run; up to 8 re-simulations), with its cost")
     a = ap.parse_args(argv)
+    if a.default_scenario:
+        default_scenario_case(a.work)
+        return
     r = thickness_scorecard(a.cases, a.nulls, a.seed, run_dir=a.run)
     line = f"detective_thickness_top1: {r['top1']:.3f} fpr: {r['fpr']:.3f}"
     if a.in_model:
