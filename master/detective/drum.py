@@ -408,6 +408,25 @@ def _around(fit: Fit, half: float) -> list[dict]:
     return [{n: float(f"{c + k * h:.6g}")} for k in (-1, 0, 1)]
 
 
+def _per_point(sims, rpm, seed: int):
+    """``runs_for(points, seeds=None)``: every point at every speed of ``rpm`` through ``sims``
+    (seed ``seed`` unless given per point), as [point][speed]."""
+    S = len(rpm)
+
+    def runs_for(points: list[dict], seeds=None) -> list[list]:
+        seeds = seeds or [seed] * len(points)
+        flat = sims.get([(p, r, sd) for p, sd in zip(points, seeds) for r in rpm])
+        return [flat[i * S:(i + 1) * S] for i in range(len(points))]
+    return runs_for
+
+
+def _run_counts(sims) -> dict:
+    """The run counts and worker seconds of one cell's DrumRuns (the verdict's cost keys)."""
+    return {"simulations": int(sims.ran + sims.reused), "simulations_run": int(sims.ran),
+            "simulations_from_cache": int(sims.reused), "worker_s": float(sims.wall_s),
+            "worker_cpu_s": float(sims.cpu_s)}
+
+
 def _screen(table: Table, nom: Nominal, names, screen_cell, cell, protocol, sc, radius_m: float, cache_dir,
             runner, K: int, seed: int, design: int, refine: int, floor_deg: float, say):
     """The screening pass (docs/detective.md, "Screening"): every candidate fitted in the smaller
@@ -419,13 +438,9 @@ def _screen(table: Table, nom: Nominal, names, screen_cell, cell, protocol, sc, 
     any accepted, those whose chi2 drop is significant)."""
     from robomould.master.studies.drumcache import DrumRuns
     rpm_s = screen_speeds(table.rpm, cell, screen_cell)
-    S = len(rpm_s)
     sims = DrumRuns(cache_dir, sc.to_toml(), radius_m, screen_cell, protocol, progress=say, runner=runner)
+    runs_for = _per_point(sims, rpm_s, seed)
     try:
-        def runs_for(points, seeds=None):
-            seeds = seeds or [seed] * len(points)
-            flat = sims.get([(p, r, sd) for p, sd in zip(points, seeds) for r in rpm_s])
-            return [flat[i * S:(i + 1) * S] for i in range(len(points))]
         say(f"screening cell {1e3 * screen_cell.diameter_m:g} mm x {1e3 * screen_cell.width_m:g} mm at "
             f"{', '.join(f'{r:g}' for r in rpm_s)} rpm: nominal powder, {K} seeds")
         nruns = runs_for([{}] * K, [seed + k for k in range(K)])
@@ -454,9 +469,7 @@ def _screen(table: Table, nom: Nominal, names, screen_cell, cell, protocol, sc, 
               "table_daor_deg": [float(x) for x in m_s[0]], "nominal_daor_deg": [float(x) for x in nom_s.x0[0]],
               "kept": keep,
               "candidates_tried": [_tried(f) for f in fits],
-              "cost": {"simulations": int(sims.ran + sims.reused), "simulations_run": int(sims.ran),
-                       "simulations_from_cache": int(sims.reused), "worker_s": float(sims.wall_s),
-                       "worker_cpu_s": float(sims.cpu_s)},
+              "cost": _run_counts(sims),
               "fits": {f.effects[0]: f for f in fits}}
     say("screening kept: " + (", ".join(keep) if keep else "none"))
     return record, keep
@@ -508,11 +521,7 @@ def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius
     sims = DrumRuns(cache_dir, sc.to_toml(), radius_m, cell, protocol, progress=say,
                     runner_kw=dict(client=client, scheduler=scheduler, n_workers=n_workers, threads=threads))
     rpm, S, K = table.rpm, len(table.rpm), int(replicates)
-
-    def runs_for(points: list[dict], seeds=None) -> list[list]:
-        seeds = seeds or [seed] * len(points)
-        flat = sims.get([(p, r, sd) for p, sd in zip(points, seeds) for r in rpm])
-        return [flat[i * S:(i + 1) * S] for i in range(len(points))]
+    runs_for = _per_point(sims, rpm, seed)
     try:
         say(f"nominal powder: {K} seeds x {S} speeds")
         nruns = runs_for([{}] * K, [seed + k for k in range(K)])
@@ -563,16 +572,12 @@ def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius
     wall = time.perf_counter() - t0
     per_run = sims.wall_s / sims.ran if sims.ran else float("nan")
     n_needed = sims.ran + sims.reused
-    cost = {"simulations": int(n_needed), "simulations_run": int(sims.ran), "simulations_from_cache": int(sims.reused),
-            "wall_s": float(wall), "worker_s": float(sims.wall_s), "worker_cpu_s": float(sims.cpu_s),
-            "per_run_s": float(per_run), "cache": str(cache_dir)}
+    own = _run_counts(sims)
+    cost = dict(own, wall_s=float(wall), per_run_s=float(per_run), cache=str(cache_dir))
     if screening is not None:
-        sc_cost = screening["cost"]
-        cost["screening"] = sc_cost
-        keys = ("simulations", "simulations_run", "simulations_from_cache", "worker_s", "worker_cpu_s")
-        cost["final_cell"] = {k: cost[k] for k in keys}
-        for k in keys:
-            cost[k] += sc_cost[k]
+        cost["screening"], cost["final_cell"] = screening["cost"], own
+        for k in own:
+            cost[k] += screening["cost"][k]
     if full_cell_run_s:
         cost["full_cell_estimate_h_2_cores"] = float(n_needed * full_cell_run_s / 2 / 3600)
     data = {"schema_version": "1.0", "kind": "drum", "mismatch": bool(mismatch), "located": located,
