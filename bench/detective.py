@@ -25,8 +25,9 @@ tables carry our cohesive index, LIGGGHTS' stand for another code's table (DAOR 
 1-1.6): scored as not misnamed (no finding, or the truth among those named).  ``--drum-nulls`` null
 tables (the nominal powder, other seeds).  Every diagnosis shares one simulation cache (the nominal
 and design runs are made once).  Top-1 counts as for the robot; "named alone" (no indistinguishable
-partner) is printed beside it.  Scored: top-1, identifiable fits within 15 %, hold-out RMS down
->= 20 %, weak tables not misnamed, null false alarms, cost (runs, wall time).
+partner) is printed beside it.  Scored: top-1, identifiable fits within 15 %, CIs covering the
+truth (this engine's tables), hold-out RMS down >= 20 %, weak tables not misnamed, null false
+alarms, cost (runs, wall time).
 
 Thickness kind (``--kind thickness`` or ``all``): bench/detective_thickness.py's scorecard (concealed
 heater-zone, tack-temperature and mould-wall errors in noisy, misregistered scans of a tiny run; null
@@ -254,7 +255,7 @@ def drum_scorecard(a):
     work = Path(a.drum_cache or tempfile.mkdtemp(prefix="drumbench-"))
     cache = work / "cache"
     t0 = time.perf_counter()
-    top_ok = alone_ok = found = par_ok = par_n = rms_ok = rms_n = fp = weak_ok = weak_n = 0
+    top_ok = alone_ok = found = par_ok = par_n = rms_ok = rms_n = fp = weak_ok = weak_n = cov_ok = cov_n = 0
     BOND_MAX = DRUM_CANDIDATES["cohesion"].BOND_MAX
     hi_coh = DRUM_CANDIDATES["cohesion"].bounds(sc, 1e-3)[1]
     runs = cached = 0
@@ -325,8 +326,15 @@ def drum_scorecard(a):
                 if f["identifiable"][c.key]:
                     par_n += 1
                     par_ok += abs(x - val) <= 0.15 * val
-                note = (f"fit {x:.4g} (CI {f['ci95'][c.key][0]:.4g}..{f['ci95'][c.key][1]:.4g}), hold-out "
-                        f"{f['holdout_rms_before']:.2f} -> {f['holdout_rms_after']:.2f}")
+                lo, hi = f["ci95"][c.key]
+                if not lig:      # LIGGGHTS' parameter is another code's: its value is no truth for ours
+                    cov_n += 1
+                    cov_ok += lo <= val <= hi
+                at = f.get("scatter_at_fit")
+                note = (f"fit {x:.4g} (CI {lo:.4g}..{hi:.4g}), hold-out "
+                        f"{f['holdout_rms_before']:.2f} -> {f['holdout_rms_after']:.2f}"
+                        + (f", seed sd at the fit {at['run_to_run_std']['mean_daor']:.2f} deg (nominal "
+                           f"{at['nominal_run_to_run_std']['mean_daor']:.2f})" if at else ""))
             extra = f" Bo {val * BOND_MAX / hi_coh:.2f}" if e == "cohesion" else ""
             verdict = "ok" if good else "MISS"
             print(f"drum {'weak' if weak else 'case'} {k + 1:2d} {e:18s} {'LIGGGHTS' if lig else 'robomould':9s} "
@@ -342,6 +350,7 @@ def drum_scorecard(a):
     wall = time.perf_counter() - t0
     print(f"\ndrum top-1: {top_ok}/{a.drum_cases} (named alone: {alone_ok}, mismatch detected: {found})")
     print(f"drum identifiable parameters within 15 %: {par_ok}/{par_n}")
+    print(f"drum CIs covering the truth (this engine's tables, effect named first): {cov_ok}/{cov_n}")
     print(f"drum hold-out RMS down >= 20 % (found cases): {rms_ok}/{rms_n}")
     print(f"drum weak effects (below this cell's detection range) not misnamed: {weak_ok}/{weak_n}")
     print(f"drum null tables: {fp}/{a.drum_nulls} claimed a mismatch")

@@ -164,11 +164,17 @@ def test_a_screening_cell_names_the_effect_and_the_table_cell_fits_it(lab):
     assert np.sqrt(np.mean(np.square(f["confirmed_residual_deg"]))) < 0.6 * nominal_rms, (f, nominal_rms)
     cost = d["cost"]
     assert cost["simulations"] == cost["screening"]["simulations"] + cost["final_cell"]["simulations"]
-    # the table's cell ran the nominal, 3 design values, 1 refinement value and the confirmation --
-    # nothing else (its look-ups: the design again in the refit)
+    # the scatter at the fit: the nominal's seeds run at the fitted value, which the CI rests on
+    K, at = KW["replicates"], f["scatter_at_fit"]
+    assert at["seeds"] == K and at["value"] == {c.param: pytest.approx(f["ranking_fit"][c.key], rel=1e-5)}
+    assert f["confirmed_seeds"] == [K] * len(BIG_SPEEDS)
+    # the table's cell ran the nominal, 3 design values, 1 refinement value and the K seeds at the
+    # fit (one fewer where the fit is the refinement value) -- nothing else (its look-ups: the
+    # design again in the refinement and in the refit after the replicates)
     S = len(BIG_SPEEDS)
-    assert cost["final_cell"]["simulations_run"] == S * (KW["replicates"] + 3 + 1 + 1)
-    assert cost["final_cell"]["simulations"] == S * (KW["replicates"] + 3 + (3 + 1) + 1)
+    new_at_fit = K - (at["value"] in t["refined_at"])
+    assert cost["final_cell"]["simulations_run"] == S * (K + 3 + 1 + new_at_fit)
+    assert cost["final_cell"]["simulations"] == S * (K + 3 + (3 + 1) + K + (3 + 1))
     assert cost["final_cell"]["worker_cpu_s"] > 0
     assert "Screened first in a 30 mm x 6 mm cell" in (root / "screened" / "report.md").read_text()
 
@@ -254,6 +260,24 @@ def test_a_candidate_the_table_cannot_reject_is_named_beside_the_best():
         assert top is best and groups == []
 
 
+def test_among_indistinguishable_fits_one_inside_its_range_ranks_above_one_at_a_bound():
+    """Cohesion fitted at the top of its range, 1.3 chi2 units ahead of rolling resistance inside its
+    range (the 82 mm case): rolling resistance is named first, cohesion beside it; with both inside,
+    or the bound fit clearly ahead, the chi2 order stands."""
+    from robomould.master.detective.drum import at_bound, choose
+    coh = _fit("cohesion", 8.2, 0.3)
+    coh.best, coh.bounds = {"coh": 3.0}, {"coh": (0.0, 3.0)}
+    rol = _fit("rolling_resistance", 9.5, 0.3)
+    rol.best, rol.bounds = {"mu_r": 0.125}, {"mu_r": (0.0, 0.3)}
+    assert at_bound(coh) and not at_bound(rol)
+    top, groups = choose([coh, rol])
+    assert top is rol and groups == [["rolling_resistance", "cohesion"]]
+    coh.best = {"coh": 2.9}
+    assert choose([coh, rol]) == (coh, [["cohesion", "rolling_resistance"]])
+    coh.best, coh.chi2_after, coh.aic = {"coh": 3.0}, 1.0, 3.0      # 8.5 ahead: not a partner
+    assert choose([coh, rol]) == (coh, [])
+
+
 def test_the_ci_uses_students_t_at_the_nominal_seeds_degrees_of_freedom():
     """tau^2 is estimated from S (K - 1) degrees of freedom: the 95 % half-width is t_0.975(dof) sigma,
     wider than 1.96 sigma for few seeds and tending to it for many."""
@@ -270,3 +294,51 @@ def test_the_ci_uses_students_t_at_the_nominal_seeds_degrees_of_freedom():
         halves.append((hi - lo) / 2)
         assert (hi - lo) / 2 == pytest.approx(student.ppf(0.975, dof) * 0.004, rel=1e-12)
     assert halves[0] > halves[1] > halves[2] > 1.96 * 0.004 * 0.999
+
+
+# ------------------------------------------------ the scatter at the fit, on an analytic "drum"
+def _analytic_run(mu_r: float, rpm: float, seed: int) -> dict:
+    """A stand-in drum whose run-to-run scatter grows with rolling resistance (0.5 deg without it, 2.5
+    deg at mu_r 0.2), as a slumping bed's does: DAOR = 30 + 40 mu_r + 0.1 rpm + sd(mu_r) z, z ~ N(0, 1)
+    drawn from (seed, mu_r, rpm), 15 images of spread 1.5 deg."""
+    z = np.random.default_rng([int(seed), int(round(mu_r * 1e6)), int(round(rpm * 1e3))]).standard_normal()
+    return {"daor_deg": 30.0 + 40.0 * mu_r + 0.1 * rpm + (0.5 + 10.0 * mu_r) * z, "daor_std_deg": 1.5,
+            "images": 15}
+
+
+def test_the_ci_rests_on_the_scatter_at_the_fit_and_covers_the_truth():
+    """Tables drawn at mu_r in 0.1..0.2 (one realisation each, scatter 1.5-2.5 deg) against a nominal
+    powder whose seeds scatter by 0.5 deg: the CI from the nominal's scatter is far too narrow (it
+    covers the truth in about a third of the tables), the CI after the replicates at the fit in about
+    90 %, and the verdict says how large the scatter there is."""
+    from robomould.master.detective.drum import (_at_fit, _finding, _nominal, _table, _variance, detect,
+                                                 fit_effects)
+    from robomould.master.studies.calibrate import Measured
+    c = DRUM_CANDIDATES["rolling_resistance"]
+    rpm, K = [6.6, 24.8, 57.9], 4
+
+    def runs_for(points, seeds=None):
+        seeds = seeds or [1] * len(points)
+        return [[_analytic_run(p.get(c.param, 0.0), r, sd) for r in rpm] for p, sd in zip(points, seeds)]
+    nruns = runs_for([{}] * K, [1 + k for k in range(K)])
+    rng = np.random.default_rng(5)
+    covered = {"nominal": 0, "at_fit": 0}
+    n = 24
+    for i in range(n):
+        truth = float(rng.uniform(0.1, 0.2))
+        rows = [_analytic_run(truth, r, 1000 + i) for r in rpm]
+        table = _table(Measured(np.array(rpm), np.array([x["daor_deg"] for x in rows])), 15)
+        nom = _nominal(table, nruns)
+        assert detect(table, nom, _variance(table, nom, 0.25, K))[0]
+        fit = fit_effects(("rolling_resistance",), table, nom, runs_for, SC, 1e-3, 4, 1, 0.25, K)
+        refit, reps, scatter = _at_fit(fit, table, nom, runs_for, SC, 1e-3, 4, 1, 0.25, K, lambda m: None)
+        assert len(reps) == K and scatter["seeds"] == K and scatter["dof"] == len(rpm) * (K - 1)
+        assert scatter["run_to_run_std"]["mean_daor"] > scatter["nominal_run_to_run_std"]["mean_daor"]
+        for name, f in (("nominal", _finding(fit, "rolling_resistance", table, SC, 1e-3, None)),
+                        ("at_fit", _finding(fit, "rolling_resistance", table, SC, 1e-3, reps, refit, scatter))):
+            lo, hi = f["ci95"][c.key]
+            covered[name] += lo <= truth <= hi
+    # about 90 % (36 of 40 tables when this test was written; 14 of 40 on the nominal's scatter), not
+    # quite 95 %: a table low by chance is fitted where the flow scatters less than at the truth
+    assert covered["at_fit"] >= 19, covered        # at 90 % coverage, 24 tables give >= 19 in 96 % of samples
+    assert covered["nominal"] <= covered["at_fit"] - 6, covered

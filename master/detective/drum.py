@@ -29,14 +29,21 @@ Stages (docs/detective.md, "drum"):
    that run added, so the surrogate is exact where the fit lands (a 1-D design of a few values
    misses a steep response, e.g. cohesion near the clumping transition).  A candidate is accepted when its chi2 drop exceeds chi2_1(0.95) and its
    hold-out RMS falls by at least ``HOLDOUT_GAIN``; the accepted are ranked by chi2 (one parameter
-   each: no penalty needed).  Another accepted candidate is **indistinguishable** from the best
+   each: no penalty needed; among those the table cannot tell apart, a fit inside its search range
+   above one at a bound).  Another accepted candidate is **indistinguishable** from the best
    when the table cannot reject it: within ``INDISTINGUISHABLE`` of the best (Delta AIC <= 2), or
    within ``PLAUSIBLE`` (relative likelihood exp(-Delta/2) above 5 %) while its own residual is
    within noise (chi2 p >= alpha) -- the surrogates are fitted to seeded runs, so a few chi2 units
    between two candidates that both reproduce the table are not evidence; the separating
    measurement is named.  Pairs (two parameters, AIC) only with >= 5 speeds,
    when the best single still leaves a residual beyond noise.
-4. **Show** -- a re-simulation at the fitted value (confirm), improved.toml (the scenario with the
+4. **Scatter at the fit** -- the chosen fit's value run on ``replicates`` seeds: their pooled
+   run-to-run variance tau_fit^2 (a missing effect changes the flow's own scatter: rolling resistance
+   and cohesion make a slow bed slump intermittently) replaces the nominal's in the variance of the
+   chi2, the runs join the surrogate (whose own scatter at the fit is then tau_fit^2 / K), and the
+   fit is made again: the reported value and its CI (t quantile at tau_fit^2's degrees of freedom)
+   are that fit's; the detection, acceptance and ranking stay those of stage 3.
+5. **Show** -- the replicates at the fitted value (confirm: their mean per speed), improved.toml (the scenario with the
    mould-valid keys: drum_candidates.mould_values, never the cell's wall friction), verdict.json,
    report.md, daor_vs_rpm.png (measured / nominal / fitted with spreads), and the cost.
 """
@@ -215,8 +222,9 @@ class Fit:
     extra: dict = field(default_factory=dict)
 
 
-def _surrogate(table: Table, nom: Nominal, X, R, seed: int, floor_deg: float, K: int):
-    """One GP per (statistic, speed) column over the design runs R[point][speed]."""
+def _surrogate(table: Table, nom: Nominal, X, R, seed: int, floor_deg: float, K: int, at_fit_runs: int = 1):
+    """One GP per (statistic, speed) column over the design runs R[point][speed]; ``at_fit_runs``: the
+    seeds run at the fitted value (the surrogate's own scatter there is tau^2 / at_fit_runs)."""
     C, S = len(table.stats), len(table.rpm)
     D = np.array([[_stat(R[p][s], c) for c in table.stats for s in range(S)] for p in range(len(R))])
     # the GP's known noise per point: within-run sampling variance (raised to tau^2 inside _Surrogate)
@@ -228,7 +236,7 @@ def _surrogate(table: Table, nom: Nominal, X, R, seed: int, floor_deg: float, K:
     # of the granular flow, and a GP over a few values rests on one or two of them where the fit
     # lands -- its error there is of the order of one run's scatter, tau^2, beside the table's own
     # tau^2 (which _Surrogate adds); without it the CIs came out narrower than the fits' errors
-    meas_var = (v - nom.tau2[:, None] * (1.0 + 1.0 / K)).ravel() + np.repeat(nom.tau2, S)
+    meas_var = (v - nom.tau2[:, None] * (1.0 + 1.0 / K)).ravel() + np.repeat(nom.tau2, S) / max(int(at_fit_runs), 1)
     m = Measured(np.tile(table.rpm, C), table.m.ravel())
     return _Surrogate(np.asarray(X), D, Sd, N, tau2, m, 0.0, 1, seed, meas_var=meas_var)
 
@@ -239,11 +247,13 @@ def _chi2_cols(sur, U, cols):
 
 
 def fit_effects(effects: tuple, table: Table, nom: Nominal, runs_for, scenario, radius_m: float, n_design: int,
-                seed: int, floor_deg: float, K: int, extra_points=(), points=None) -> Fit:
+                seed: int, floor_deg: float, K: int, extra_points=(), points=None, extra_runs=(),
+                at_fit_runs: int = 1) -> Fit:
     """Fit the candidates ``effects`` together (module doc, stage 3); ``extra_points``: values run
     besides the design (the refinement rounds' fitted values); ``points``: the design's values
     instead of the shared space-filling one (the confirmation in the final cell: values around the
-    screening's fit)."""
+    screening's fit); ``extra_runs``: (value, runs per speed) made on other seeds (the replicates at
+    the fit, stage 4), with ``at_fit_runs`` seeds in all there."""
     from scipy.stats import chi2 as chi2dist
     cands = [DRUM_CANDIDATES[e] for e in effects]
     names = [c.param for c in cands]
@@ -253,6 +263,9 @@ def fit_effects(effects: tuple, table: Table, nom: Nominal, runs_for, scenario, 
     design += [dict(p) for p in extra_points]
     R = runs_for(design)                                    # [point][speed]
     X = [_to_unit(v, names, bounds) for v in design]
+    for v, rs in extra_runs:
+        X.append(_to_unit(v, names, bounds))
+        R.append(list(rs))
     nominal_v = {c.param: c.nominal(scenario) for c in cands}
     if all(bounds[n][0] <= nominal_v[n] <= bounds[n][1] for n in names):
         for rs in nom.runs:                                 # the replicates are runs at the nominal value
@@ -262,7 +275,7 @@ def fit_effects(effects: tuple, table: Table, nom: Nominal, runs_for, scenario, 
     X, R = [X[i] for i in ok], [R[i] for i in ok]
     if len(X) < 3:
         raise UserError(f"diagnose drum: only {len(X)} design run(s) of {'+'.join(effects)} succeeded")
-    sur = _surrogate(table, nom, np.array(X), R, seed, floor_deg, K)
+    sur = _surrogate(table, nom, np.array(X), R, seed, floor_deg, K, at_fit_runs)
     C, S = len(table.stats), len(table.rpm)
     allc = np.arange(C * S)
     u = _minimise(lambda U: _chi2_cols(sur, U, allc), d, seed + 7)
@@ -294,6 +307,7 @@ def fit_effects(effects: tuple, table: Table, nom: Nominal, runs_for, scenario, 
     f.extra["significant"] = bool(drop > need)    # the chi2 drop alone (refinement's criterion)
     f.extra["chi2_residual_p"] = float(chi2dist.sf(chi2_after, max(C * S - d, 1)))
     f.extra["refined_at"] = [dict(p) for p in extra_points]
+    f.extra["points"] = None if points is None else [dict(p) for p in points]
     f.extra["dof"] = int(nom.dof)
     return f
 
@@ -307,14 +321,27 @@ def indistinguishable(best: Fit, other: Fit) -> bool:
 
 
 def choose(fits: list[Fit]) -> tuple[Fit | None, list[list[str]]]:
-    """The accepted fit of lowest AIC (chi2 + 2 d) and the group indistinguishable from it."""
+    """The accepted fit of lowest AIC (chi2 + 2 d) and the group indistinguishable from it; within the
+    group a fit inside its search range ranks above one at a bound."""
     acc = sorted((f for f in fits if f.accepted), key=lambda f: f.aic)
     if not acc:
         return None, []
     best = acc[0]
     same = [f for f in acc[1:] if indistinguishable(best, f)]
+    inside = [f for f in same if not at_bound(f)]
+    if at_bound(best) and inside:
+        # a fit at its search bound has run out of its plausible range (its optimum may lie beyond it):
+        # among fits the table cannot tell apart, one inside its range is the better explanation
+        same = [best] + [f for f in same if f is not inside[0]]
+        best = inside[0]
     groups = [["+".join(best.effects)] + ["+".join(f.effects) for f in same]] if same else []
     return best, groups
+
+
+def at_bound(fit: Fit) -> bool:
+    """Whether any fitted value lies at its search bound (within 0.1 % of the range)."""
+    return any(min(v - fit.bounds[n][0], fit.bounds[n][1] - v) < 1e-3 * (fit.bounds[n][1] - fit.bounds[n][0])
+               for n, v in fit.best.items())
 
 
 # ------------------------------------------------------------------------------------ verdict
@@ -325,16 +352,21 @@ class DrumVerdict(VerdictView):
     best: Fit | None
 
 
-def _finding(fit: Fit, e: str, table: Table, scenario, radius_m: float, confirm) -> dict:
+def _finding(fit: Fit, e: str, table: Table, scenario, radius_m: float, confirm, refit: Fit | None = None,
+             scatter: dict | None = None) -> dict:
+    """The verdict's record of effect ``e`` of the chosen ``fit``: its value and CI from ``refit`` (the
+    fit again with the replicates at the fitted value, stage 4) when given; ``confirm``: the runs at
+    the fit, [seed][speed]; ``scatter``: the run-to-run scatter there and the nominal's."""
     from scipy.stats import t as student
 
     from robomould.master.detective.explain import IDENTIFIABLE
     c = DRUM_CANDIDATES[e]
-    v, s = fit.best[c.param], fit.sigma[c.param]
+    vf = refit or fit
+    v, s = vf.best[c.param], vf.sigma[c.param]
     lo, hi = fit.bounds[c.param]
-    # the chi2's variances rest on tau^2 estimated from the nominal seeds (S (K - 1) degrees of
-    # freedom), not known: Student's t quantile, not the normal's 1.96 (2.26 at 9 dof, 2.45 at 6)
-    half = float(student.ppf(0.975, fit.extra["dof"])) * s
+    # the chi2's variances rest on tau^2 estimated from a few seeds (S (K - 1) degrees of freedom),
+    # not known: Student's t quantile, not the normal's 1.96 (2.26 at 9 dof, 2.45 at 6)
+    half = float(student.ppf(0.975, vf.extra["dof"])) * s
     ci = [max(lo, v - half), min(hi, v + half)] if math.isfinite(half) else [lo, hi]
     mould, how = c.mould_values(v, radius_m, scenario)
     out = {"effect": e, "parameters": {c.key: v}, "ci95": {c.key: [float(x) for x in ci]},
@@ -343,14 +375,53 @@ def _finding(fit: Fit, e: str, table: Table, scenario, radius_m: float, confirm)
            "bounds": {c.key: [lo, hi]}, "signature": dict(c.signature),
            "criterion": float(fit.aic), "chi2_before": fit.chi2_before, "chi2_after": fit.chi2_after,
            "holdout_rms_before": fit.holdout_before, "holdout_rms_after": fit.holdout_after,
-           "surrogate_deg": [float(x) for x in fit.predicted[0]],
+           "surrogate_deg": [float(x) for x in vf.predicted[0]],
            "mould": {"keys": mould, "rule": how}}
-    if confirm is not None:
-        out["confirmed_deg"] = [float(r["daor_deg"]) if r else None for r in confirm]
-        out["confirmed_std_deg"] = [float(r["daor_std_deg"]) if r else None for r in confirm]
-        out["confirmed_residual_deg"] = [float(r["daor_deg"] - m) if r else None
-                                         for r, m in zip(confirm, table.measured.daor_deg)]
+    if refit is not None:
+        out["ranking_fit"] = {c.key: fit.best[c.param]}     # the value the ranking's chi2 refers to
+    if scatter is not None:
+        out["scatter_at_fit"] = scatter
+    if confirm:
+        S = len(confirm[0])
+        rows = [[rs[k] for rs in confirm if rs[k] is not None] for k in range(S)]
+        out["confirmed_seeds"] = [len(r) for r in rows]
+        out["confirmed_deg"] = [float(np.mean([x["daor_deg"] for x in r])) if r else None for r in rows]
+        out["confirmed_std_deg"] = [float(np.mean([x["daor_std_deg"] for x in r])) if r else None for r in rows]
+        out["confirmed_seed_std_deg"] = [float(np.std([x["daor_deg"] for x in r], ddof=1)) if len(r) > 1 else None
+                                         for r in rows]
+        out["confirmed_residual_deg"] = [None if c_ is None else float(c_ - m)
+                                         for c_, m in zip(out["confirmed_deg"], table.measured.daor_deg)]
     return out
+
+
+def _at_fit(fit: Fit, table: Table, nom: Nominal, runs_for, sc, radius_m: float, design: int, seed: int,
+            floor_deg: float, K: int, say):
+    """Stage 4's replicates: ``K`` seeds at the fitted value, the run-to-run scatter there (tau_fit^2,
+    pooled over the speeds, S (K - 1) degrees of freedom), and the fit again with those runs in the
+    surrogate and tau_fit^2 in its variance: the table is one realisation of the *fitted* flow, whose
+    scatter a missing effect may change (rolling resistance and cohesion make the slow bed slump
+    intermittently; in the 34 mm cell two seeds at mu_r 0.17 differed by 8.7 deg at 11 rpm against the
+    nominal's seed sd of ~2.3 deg), so a CI on the nominal's scatter is too narrow there.  Returns
+    (refit or None when fewer than 2 seeds ran, the runs [seed][speed], scatter record or None)."""
+    pt = {k: float(f"{v:.6g}") for k, v in fit.best.items()}
+    seeds = [seed + k for k in range(K)]
+    say("replicates at the fit: " + ", ".join(f"{k} {v:.4g}" for k, v in pt.items()) + f", {K} seeds")
+    reps = runs_for([pt] * K, seeds)
+    ok = [(sd, rs) for sd, rs in zip(seeds, reps) if all(r is not None for r in rs)]
+    if len(ok) < 2:
+        return None, reps, None
+    at = _nominal(table, [rs for _, rs in ok])
+    nom_fit = Nominal(nom.x0, at.tau2, at.within, nom.runs, at.dof)
+    again = pt in fit.extra["refined_at"]      # the design seed's run there is already in the surrogate
+    extra = [(pt, rs) for sd, rs in ok if not (again and sd == seed)]
+    refit = fit_effects(fit.effects, table, nom_fit, runs_for, sc, radius_m, design, seed, floor_deg, K,
+                        extra_points=fit.extra["refined_at"], points=fit.extra["points"], extra_runs=extra,
+                        at_fit_runs=len(ok))
+    scatter = {"value": pt, "seeds": len(ok), "dof": int(at.dof),
+               "run_to_run_std": {c: float(math.sqrt(at.tau2[i])) for i, c in enumerate(table.stats)},
+               "nominal_run_to_run_std": {c: float(math.sqrt(nom.tau2[i])) for i, c in enumerate(table.stats)},
+               "unit": {c: "deg" if c == "mean_daor" else "log" for c in table.stats}}
+    return refit, reps, scatter
 
 
 def _explain(names, table: Table, nom: Nominal, runs_for, sc, radius_m: float, design: int, seed: int,
@@ -534,6 +605,7 @@ def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius
         say(f"located: {located['words']}")
         fits: list[Fit] = []
         best, groups, unexplained, confirm, screening = None, [], None, None, None
+        refit = scatter = None
         if mismatch:
             if screen_cell is not None:
                 screening, kept = _screen(table, nom, names, screen_cell, cell, screen_protocol or protocol, sc,
@@ -557,11 +629,13 @@ def diagnose_drum(table_path, scenario=None, *, cell=None, protocol=None, radius
                     unexplained += (f" (the screening cell kept {', '.join(screening['kept'])}" if screening["kept"]
                                     else " (the screening cell found no candidate") + ")"
             else:
-                confirm = runs_for([best.best])[0]
+                refit, confirm, scatter = _at_fit(best, table, nom, runs_for, sc, radius_m, design, seed, floor_deg,
+                                                  K, say)
                 if best.extra["chi2_residual_p"] < ALPHA:
                     unexplained = (f"partly unexplained: after {' + '.join(best.effects)} the residual chi2 "
                                    f"{best.chi2_after:.3g} is beyond noise (p = {best.extra['chi2_residual_p']:.2g})")
-        findings = [_finding(best, e, table, sc, radius_m, confirm) for e in best.effects] if best else []
+        findings = [_finding(best, e, table, sc, radius_m, confirm, refit, scatter) for e in best.effects] \
+            if best else []
         hints = []
         for g in groups:
             for other in g[1:]:
@@ -632,8 +706,11 @@ def write_drum_outputs(verdict: DrumVerdict, out: Path, scenario, figures: bool 
         others = [(t["rpm"], n["daor_deg"], n["daor_std_deg"], "nominal powder (mean of seeds)")]
         if d["findings"] and "confirmed_deg" in d["findings"][0]:
             f = d["findings"][0]
-            lab = ", ".join(f"{k.split('.')[-1]} = {v:.3g}" for x in d["findings"] for k, v in x["parameters"].items())
-            others.append((t["rpm"], f["confirmed_deg"], f["confirmed_std_deg"], f"re-simulated at the fit ({lab})"))
+            at = f.get("scatter_at_fit", {}).get("value") or {k: v for x in d["findings"] for k, v in x["parameters"].items()}
+            lab = ", ".join(f"{k.split('.')[-1]} = {v:.3g}" for k, v in at.items())
+            n_seeds = max(f.get("confirmed_seeds") or [1])
+            others.append((t["rpm"], f["confirmed_deg"], f["confirmed_std_deg"],
+                           f"re-simulated at the fit ({lab}" + (f", mean of {n_seeds} seeds)" if n_seeds > 1 else ")")))
         plot_daor_vs_rpm(out / "daor_vs_rpm.png", t["rpm"], t["daor_deg"], t["daor_std_deg"], label="measured",
                          other=others, title="diagnose drum: measured / nominal / fitted DAOR")
         figs.append("daor_vs_rpm.png")
@@ -663,8 +740,13 @@ def report_text(d: dict, figs) -> str:
                          f"{f['chi2_before']:.3g} -> {f['chi2_after']:.3g}; leave-one-speed-out whitened RMS "
                          f"{f['holdout_rms_before']:.3g} -> {f['holdout_rms_after']:.3g}")
             L.append(f"  - in the mould: {f['mould']['keys']} ({f['mould']['rule']})")
+            sc_ = f.get("scatter_at_fit")
+            if sc_:
+                L.append(f"  - run-to-run scatter of the mean DAOR at the fit: "
+                         f"{sc_['run_to_run_std']['mean_daor']:.3g} deg over {sc_['seeds']} seeds (nominal powder: "
+                         f"{sc_['nominal_run_to_run_std']['mean_daor']:.3g} deg); the CI rests on it")
             if f.get("confirmed_deg"):
-                L.append("  - re-simulated at the fit: " + ", ".join(
+                L.append("  - re-simulated at the fit (mean of the seeds): " + ", ".join(
                     f"{r:g} rpm {c:.2f} deg ({e:+.2f})" for r, c, e in
                     zip(d["table"]["rpm"], f["confirmed_deg"], f["confirmed_residual_deg"]) if c is not None))
         L.append("")
