@@ -48,7 +48,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     from robomould.master.cli.drum_cmd import add_cell_arguments
     g = p.add_argument_group("drum kind")
-    g.add_argument("--replicates", type=int, default=3, help="seeds of the nominal powder (its run-to-run scatter)")
+    g.add_argument("--replicates", type=int, default=3,
+                   help="seeds of the nominal powder and of the fitted one (their run-to-run scatter; the CI "
+                        "rests on the fit's)")
     g.add_argument("--design", type=int, default=5, help="design values per candidate, each run at every speed")
     g.add_argument("--refine", type=int, default=2,
                    help="rounds in which each promising candidate is run at its fitted value and refitted")

@@ -706,7 +706,8 @@ def write_drum_outputs(verdict: DrumVerdict, out: Path, scenario, figures: bool 
         others = [(t["rpm"], n["daor_deg"], n["daor_std_deg"], "nominal powder (mean of seeds)")]
         if d["findings"] and "confirmed_deg" in d["findings"][0]:
             f = d["findings"][0]
-            at = f.get("scatter_at_fit", {}).get("value") or {k: v for x in d["findings"] for k, v in x["parameters"].items()}
+            at = f.get("scatter_at_fit", {}).get("value") or {k: v for x in d["findings"]
+                                                              for k, v in x["parameters"].items()}
             lab = ", ".join(f"{k.split('.')[-1]} = {v:.3g}" for k, v in at.items())
             n_seeds = max(f.get("confirmed_seeds") or [1])
             others.append((t["rpm"], f["confirmed_deg"], f["confirmed_std_deg"],
