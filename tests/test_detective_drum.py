@@ -342,3 +342,32 @@ def test_the_ci_rests_on_the_scatter_at_the_fit_and_covers_the_truth():
     # quite 95 %: a table low by chance is fitted where the flow scatters less than at the truth
     assert covered["at_fit"] >= 19, covered        # at 90 % coverage, 24 tables give >= 19 in 96 % of samples
     assert covered["nominal"] <= covered["at_fit"] - 6, covered
+
+
+def test_on_a_plateau_of_the_response_the_ci_spans_the_plateau():
+    """DAOR that stops rising above mu_r 0.13 (as the 30 mm cell's does: 48-50 deg at 6.6 rpm from
+    0.13 to 0.24): a table drawn at 0.2 fits anywhere on the plateau, so its CI must reach across it
+    and the value is not identifiable -- however the surrogate wiggles between single seeded runs."""
+    from robomould.master.detective.drum import _at_fit, _finding, _nominal, _table, fit_effects
+    from robomould.master.studies.calibrate import Measured
+    c = DRUM_CANDIDATES["rolling_resistance"]
+    rpm, K = [6.6, 24.8, 57.9], 4
+
+    def run(mu_r, r, seed):
+        z = np.random.default_rng([int(seed), int(round(mu_r * 1e6)), int(round(r * 1e3))]).standard_normal()
+        return {"daor_deg": 30.0 + 40.0 * min(mu_r, 0.13) + 0.1 * r + 1.0 * z, "daor_std_deg": 1.5, "images": 15}
+
+    def runs_for(points, seeds=None):
+        seeds = seeds or [1] * len(points)
+        return [[run(p.get(c.param, 0.0), r, sd) for r in rpm] for p, sd in zip(points, seeds)]
+    nruns = runs_for([{}] * K, [1 + k for k in range(K)])
+    for i in range(4):
+        rows = [run(0.2, r, 700 + i) for r in rpm]
+        table = _table(Measured(np.array(rpm), np.array([x["daor_deg"] for x in rows])), 15)
+        nom = _nominal(table, nruns)
+        fit = fit_effects(("rolling_resistance",), table, nom, runs_for, SC, 1e-3, 4, 1, 0.25, K,
+                          extra_points=[{c.param: 0.2}, {c.param: 0.25}, {c.param: 0.16}])
+        refit, reps, scatter = _at_fit(fit, table, nom, runs_for, SC, 1e-3, 4, 1, 0.25, K, lambda m: None)
+        f = _finding(fit, "rolling_resistance", table, SC, 1e-3, reps, refit, scatter)
+        lo, hi = f["ci95"][c.key]
+        assert lo <= 0.15 and hi >= 0.25 and not f["identifiable"][c.key], (i, f["parameters"], lo, hi)

@@ -246,6 +246,25 @@ def _chi2_cols(sur, U, cols):
     return np.sum((mu[:, cols] - sur.m[cols]) ** 2 / sur.sigma2[cols], axis=1)
 
 
+def _profile_ci(sur, u_best, lo: float, hi: float, q: float, n_grid: int = 301) -> list[float]:
+    """The 1-D profile interval around the fit: the values whose chi2 lies within ``q`` of the least,
+    each column's variance raised by the surrogate's own predictive variance there (where the GP
+    rests on single seeded runs, a wiggle between them is one run's scatter, not information: a
+    local curvature read off such a wiggle gave a CI of +-12 % on a plateau of the response where
+    the truth lay 30 % below the fit).  The fitted value is always inside.  Parameter units."""
+    U = np.linspace(0.0, 1.0, n_grid)[:, None]
+    mu, var = sur.predict(U)
+    c2 = np.sum((mu - sur.m) ** 2 / (sur.sigma2 + var), axis=1)
+    ok = c2 <= c2.min() + q
+    a = b = int(np.argmin(c2))
+    while a > 0 and ok[a - 1]:
+        a -= 1
+    while b < n_grid - 1 and ok[b + 1]:
+        b += 1
+    ua, ub = min(U[a, 0], float(u_best[0])), max(U[b, 0], float(u_best[0]))
+    return [float(lo + ua * (hi - lo)), float(lo + ub * (hi - lo))]
+
+
 def fit_effects(effects: tuple, table: Table, nom: Nominal, runs_for, scenario, radius_m: float, n_design: int,
                 seed: int, floor_deg: float, K: int, extra_points=(), points=None, extra_runs=(),
                 at_fit_runs: int = 1) -> Fit:
@@ -282,6 +301,10 @@ def fit_effects(effects: tuple, table: Table, nom: Nominal, runs_for, scenario, 
     best = {n: float(bounds[n][0] + u[j] * (bounds[n][1] - bounds[n][0])) for j, n in enumerate(names)}
     _, sigma = curvature(sur, u, names, bounds)
     mu = sur.predict(u[None, :])[0][0]
+    profile = None
+    if d == 1:      # a profile interval beside the curvature's (the CI is the hull of both: _finding)
+        from scipy.stats import t as student
+        profile = _profile_ci(sur, u, *bounds[names[0]], float(student.ppf(0.975, nom.dof)) ** 2)
     x0 = nom.x0.ravel()
     chi2_before = float(np.sum((x0 - sur.m) ** 2 / sur.sigma2))
     chi2_after = float(np.sum((mu - sur.m) ** 2 / sur.sigma2))
@@ -309,6 +332,7 @@ def fit_effects(effects: tuple, table: Table, nom: Nominal, runs_for, scenario, 
     f.extra["refined_at"] = [dict(p) for p in extra_points]
     f.extra["points"] = None if points is None else [dict(p) for p in points]
     f.extra["dof"] = int(nom.dof)
+    f.extra["profile_ci"] = profile
     return f
 
 
@@ -368,6 +392,11 @@ def _finding(fit: Fit, e: str, table: Table, scenario, radius_m: float, confirm,
     # not known: Student's t quantile, not the normal's 1.96 (2.26 at 9 dof, 2.45 at 6)
     half = float(student.ppf(0.975, vf.extra["dof"])) * s
     ci = [max(lo, v - half), min(hi, v + half)] if math.isfinite(half) else [lo, hi]
+    prof = vf.extra.get("profile_ci")
+    if prof is not None:    # never narrower than the profile interval (a curvature can be a wiggle's)
+        ci = [min(ci[0], prof[0]), max(ci[1], prof[1])]
+    if math.isfinite(half):     # "identifiable" judges the longer side (a bound clips the CI, not the doubt)
+        half = max(half, v - ci[0], ci[1] - v)
     mould, how = c.mould_values(v, radius_m, scenario)
     out = {"effect": e, "parameters": {c.key: v}, "ci95": {c.key: [float(x) for x in ci]},
            "identifiable": {c.key: bool(math.isfinite(half) and v != 0 and half < IDENTIFIABLE * abs(v))},
