@@ -81,6 +81,9 @@ def main(argv=None):
     # the paper's 4, 15, 35 rpm in the 82 mm GranuDrum at the same Froude number in the 30 mm cell
     ap.add_argument("--drum-rpm", type=float, nargs="+", default=[6.6, 24.8, 57.9])
     ap.add_argument("--drum-cache", default=None, help="simulation cache folder (default: a temporary one)")
+    ap.add_argument("--drum-cell", default="30,6", metavar="D_MM,W_MM",
+                    help="the scorecard's cell, diameter and width in mm (default 30,6; give --drum-rpm at the "
+                         "same Froude numbers, rpm x sqrt(30 / D_MM))")
     ap.add_argument("--thickness-cases", type=int, default=9, help="thickness scans with a concealed thermal effect")
     ap.add_argument("--thickness-nulls", type=int, default=10, help="thickness null scans")
     ap.add_argument("--drum-signatures", action="store_true",
@@ -250,12 +253,18 @@ def drum_scorecard(a):
         have_liggghts = False
     from distributed import Client, LocalCluster
     sc, cell, proto = drum_setup()
+    d_mm, w_mm = (float(x) for x in a.drum_cell.split(","))
+    if (d_mm, w_mm) != (30.0, 6.0):   # side walls 6 mm apart flatten the response above mu_r ~0.13 and
+        # scatter the bed by 1.2-2.3 deg from seed to seed; wider cells show less of both
+        from dataclasses import replace
+        cell = replace(cell, diameter_m=d_mm * 1e-3, width_m=w_mm * 1e-3, segments=int(round(40 * d_mm / 30.0)))
     rpm = [float(r) for r in a.drum_rpm]
     rng = np.random.default_rng(1414)
     work = Path(a.drum_cache or tempfile.mkdtemp(prefix="drumbench-"))
     cache = work / "cache"
     t0 = time.perf_counter()
     top_ok = alone_ok = found = par_ok = par_n = rms_ok = rms_n = fp = weak_ok = weak_n = cov_ok = cov_n = 0
+    lig_ident = 0
     BOND_MAX = DRUM_CANDIDATES["cohesion"].BOND_MAX
     hi_coh = DRUM_CANDIDATES["cohesion"].bounds(sc, 1e-3)[1]
     runs = cached = 0
@@ -323,9 +332,10 @@ def drum_scorecard(a):
                 x = f["parameters"][c.key]
                 rms_n += 1
                 rms_ok += f["holdout_rms_after"] <= 0.8 * f["holdout_rms_before"]
-                if f["identifiable"][c.key]:
+                if f["identifiable"][c.key] and not lig:    # LIGGGHTS' parameter is another code's
                     par_n += 1
                     par_ok += abs(x - val) <= 0.15 * val
+                lig_ident += bool(f["identifiable"][c.key] and lig)
                 lo, hi = f["ci95"][c.key]
                 if not lig:      # LIGGGHTS' parameter is another code's: its value is no truth for ours
                     cov_n += 1
@@ -349,7 +359,8 @@ def drum_scorecard(a):
     n = max(1, a.drum_cases)
     wall = time.perf_counter() - t0
     print(f"\ndrum top-1: {top_ok}/{a.drum_cases} (named alone: {alone_ok}, mismatch detected: {found})")
-    print(f"drum identifiable parameters within 15 %: {par_ok}/{par_n}")
+    print(f"drum identifiable parameters within 15 % (this engine's tables): {par_ok}/{par_n}"
+          f" (LIGGGHTS tables with an identifiable fit: {lig_ident})")
     print(f"drum CIs covering the truth (this engine's tables, effect named first): {cov_ok}/{cov_n}")
     print(f"drum hold-out RMS down >= 20 % (found cases): {rms_ok}/{rms_n}")
     print(f"drum weak effects (below this cell's detection range) not misnamed: {weak_ok}/{weak_n}")
@@ -371,6 +382,11 @@ def drum_signatures(a, seeds=(1, 2), nominal_seeds=(1, 2, 3, 4)):
     from robomould.master.detective.drum_candidates import DRUM_CANDIDATES
     from robomould.master.studies.drumcache import DrumRuns
     sc, cell, proto = drum_setup()
+    d_mm, w_mm = (float(x) for x in a.drum_cell.split(","))
+    if (d_mm, w_mm) != (30.0, 6.0):   # side walls 6 mm apart flatten the response above mu_r ~0.13 and
+        # scatter the bed by 1.2-2.3 deg from seed to seed; wider cells show less of both
+        from dataclasses import replace
+        cell = replace(cell, diameter_m=d_mm * 1e-3, width_m=w_mm * 1e-3, segments=int(round(40 * d_mm / 30.0)))
     rpm = [float(r) for r in a.drum_rpm]
     coh = DRUM_CANDIDATES["cohesion"]
     k_per_bo = coh.bounds(sc, 1e-3)[1] / coh.BOND_MAX
