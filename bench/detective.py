@@ -89,6 +89,9 @@ def main(argv=None):
     ap.add_argument("--drum-signatures", action="store_true",
                     help="instead of the scorecards: what the reduced cell shows of each effect (the table of "
                          "docs/detective.md, Limits): DAOR change, spread and cohesive-index ratios per speed")
+    ap.add_argument("--drum-scatter-by-cell", action="store_true",
+                    help="instead of the scorecards: mean DAOR and seed scatter at rolling resistance 0 / 0.1 / 0.2 "
+                         "in the 30 x 6, 40 x 10 and 50 x 12 mm cells at the middle Froude number (3 seeds)")
     ap.add_argument("--drum-full-cell", action="store_true",
                     help="instead of the scorecards: one LIGGGHTS table with rolling resistance in the 82 mm cell, "
                          "diagnosed through a screening pass in the bench's reduced cell (prints the cost)")
@@ -101,6 +104,9 @@ def main(argv=None):
         return
     if a.drum_signatures:
         drum_signatures(a)
+        return
+    if a.drum_scatter_by_cell:
+        drum_scatter_by_cell(a)
         return
     robot = drum = thick = (float("nan"), float("nan"))
     if a.kind in ("robot", "both", "all"):
@@ -256,8 +262,7 @@ def drum_scorecard(a):
     d_mm, w_mm = (float(x) for x in a.drum_cell.split(","))
     if (d_mm, w_mm) != (30.0, 6.0):   # side walls 6 mm apart flatten the response above mu_r ~0.13 and
         # scatter the bed by 1.2-2.3 deg from seed to seed; wider cells show less of both
-        from dataclasses import replace
-        cell = replace(cell, diameter_m=d_mm * 1e-3, width_m=w_mm * 1e-3, segments=int(round(40 * d_mm / 30.0)))
+        cell = scaled_cell(cell, d_mm, w_mm)
     rpm = [float(r) for r in a.drum_rpm]
     rng = np.random.default_rng(1414)
     work = Path(a.drum_cache or tempfile.mkdtemp(prefix="drumbench-"))
@@ -385,8 +390,7 @@ def drum_signatures(a, seeds=(1, 2), nominal_seeds=(1, 2, 3, 4)):
     d_mm, w_mm = (float(x) for x in a.drum_cell.split(","))
     if (d_mm, w_mm) != (30.0, 6.0):   # side walls 6 mm apart flatten the response above mu_r ~0.13 and
         # scatter the bed by 1.2-2.3 deg from seed to seed; wider cells show less of both
-        from dataclasses import replace
-        cell = replace(cell, diameter_m=d_mm * 1e-3, width_m=w_mm * 1e-3, segments=int(round(40 * d_mm / 30.0)))
+        cell = scaled_cell(cell, d_mm, w_mm)
     rpm = [float(r) for r in a.drum_rpm]
     coh = DRUM_CANDIDATES["cohesion"]
     k_per_bo = coh.bounds(sc, 1e-3)[1] / coh.BOND_MAX
@@ -419,6 +423,43 @@ def drum_signatures(a, seeds=(1, 2), nominal_seeds=(1, 2, 3, 4)):
         print(f"| {name} | " + " | ".join(f"{x - x0:+.1f}, x{y / y0:.2f}, x{z / z0:.2f}" for x, x0, y, y0, z, z0
                                            in zip(d, d0, sp, sp0, ci, ci0)) + " |")
     print(f"signature runs: {g.ran} simulated, {g.reused} from the cache, {time.perf_counter() - t0:.0f} s")
+
+
+def scaled_cell(cell30, d_mm: float, w_mm: float):
+    """The bench's reduced cell at another diameter and width (wall polygon of ~40 segments per 30 mm)."""
+    from dataclasses import replace
+    return replace(cell30, diameter_m=d_mm * 1e-3, width_m=w_mm * 1e-3, segments=int(round(40 * d_mm / 30.0)))
+
+
+def drum_scatter_by_cell(a, mus=(0.0, 0.1, 0.2), seeds=(1, 2, 3), cells=((30, 6), (40, 10), (50, 12))):
+    """What one table of each cell can tell: the mean DAOR's slope in rolling resistance and its
+    seed-to-seed scatter (pooled over the values), at 24.8 rpm scaled to the same Froude number."""
+    import tempfile
+
+    from distributed import Client, LocalCluster
+
+    from robomould.dem.drum import drum_particle_count
+    from robomould.master.studies.drumcache import DrumRuns
+    sc, cell30, proto = drum_setup()
+    work = Path(a.drum_cache or tempfile.mkdtemp(prefix="drumcells-"))
+    with LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None,
+                      env={"NUMBA_NUM_THREADS": "1"}) as cl, Client(cl) as client:
+        for d_mm, w_mm in cells:
+            cell = scaled_cell(cell30, d_mm, w_mm)
+            rpm = float(f"{24.8 * math.sqrt(30.0 / d_mm):.6g}")
+            sims = DrumRuns(work / "cache", sc.to_toml(), 1e-3, cell, proto, runner_kw=dict(client=client))
+            res = sims.get([({"rolling_friction": m} if m else {}, rpm, sd) for m in mus for sd in seeds])
+            A = np.array([[r["daor_deg"] if r else np.nan for r in res[i * len(seeds):(i + 1) * len(seeds)]]
+                          for i in range(len(mus))])
+            pooled = float(np.sqrt(np.nanmean(np.nanvar(A, axis=1, ddof=1))))
+            cpus = [r["cpu_s"] for r in res if r and "cpu_s" in r]
+            cpu = float(np.mean(cpus)) if cpus else float("nan")
+            means = " / ".join(f"{x:.2f}" for x in np.nanmean(A, 1))
+            sds = " / ".join(f"{x:.2f}" for x in np.nanstd(A, 1, ddof=1))
+            print(f"cell {d_mm:g} x {w_mm:g} mm, {drum_particle_count(cell, 1e-3)} spheres, {rpm:g} rpm: mean DAOR "
+                  f"at mu_r {' / '.join(f'{m:g}' for m in mus)}: {means} deg; seed sd {sds} (pooled {pooled:.2f}) "
+                  f"deg; {cpu:.0f} CPU s a run", flush=True)
+            sims.close()
 
 
 def drum_full_cell(a):
