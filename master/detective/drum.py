@@ -740,7 +740,7 @@ def write_drum_outputs(verdict: DrumVerdict, out: Path, scenario, figures: bool 
             lab = ", ".join(f"{k.split('.')[-1]} = {v:.3g}" for k, v in at.items())
             n_seeds = max(f.get("confirmed_seeds") or [1])
             others.append((t["rpm"], f["confirmed_deg"], f["confirmed_std_deg"],
-                           f"re-simulated at the fit ({lab}" + (f", mean of {n_seeds} seeds)" if n_seeds > 1 else ")")))
+                           f"at the fit: {lab}" + (f" ({n_seeds} seeds)" if n_seeds > 1 else "")))
         plot_daor_vs_rpm(out / "daor_vs_rpm.png", t["rpm"], t["daor_deg"], t["daor_std_deg"], label="measured",
                          other=others, title="diagnose drum: measured / nominal / fitted DAOR")
         figs.append("daor_vs_rpm.png")
