@@ -306,12 +306,14 @@ def reset_apart(hist, stamp, npass):
 
 @njit(cache=True, parallel=True)
 def kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, kick, drift, x_ref, poses_now, poses_ref,
-               disp2, from_buf, sync=0.0):
+               disp, from_buf, sync=0.0):
     """from_buf: f = sum of chunk buffers + m g (else the stored f, tq); v += kick a,
     omega += kick alpha; x += drift v.
 
-    disp2[i]: squared displacement since the last list build, the largest over every wall
-    frame M (the world frame when there is no wall): the rebuild criterion.
+    disp (n, 4): the inputs of the rebuild criterion (:func:`lists_stale`): disp[i, :3] particle
+    i's displacement since the last list build [m] in wall 0's frame M (axes of M; the world
+    frame when there is no wall), disp[i, 3] its largest squared displacement [m^2] over every
+    wall's frame M (0 without walls).
 
     Returns the kinetic energy (translational + rotational) at the velocities v + sync a,
     omega + sync alpha taken before the kick: with sync = dt/2 in velocity Verlet these are the
@@ -348,23 +350,65 @@ def kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, kick, drift, x_
         x0 = x[i, 0] + drift * v0; x1 = x[i, 1] + drift * v1; x2 = x[i, 2] + drift * v2
         x[i, 0] = x0; x[i, 1] = x1; x[i, 2] = x2
         r0 = x_ref[i, 0]; r1 = x_ref[i, 1]; r2 = x_ref[i, 2]
-        # the pair list holds while every particle moved < skin/2 in one common rigid frame (pair
-        # distances are the same in every frame), a wall's list while it moved < skin/2 in that
-        # wall's frame M: with walls, the largest M-frame displacement serves both (a bed riding
-        # in a turning mould moves fast in the world but slowly in M); the world frame only without
-        dd = (x0 - r0) ** 2 + (x1 - r1) ** 2 + (x2 - r2) ** 2 if nw == 0 else 0.0
-        for w in range(nw):
-            a0 = x0 - poses_now[w, 0]; a1 = x1 - poses_now[w, 1]; a2 = x2 - poses_now[w, 2]
-            b0 = r0 - poses_ref[w, 0]; b1 = r1 - poses_ref[w, 1]; b2 = r2 - poses_ref[w, 2]
-            s = 0.0
-            for d in range(3):
-                mn = poses_now[w, 3 + d] * a0 + poses_now[w, 6 + d] * a1 + poses_now[w, 9 + d] * a2
-                mr = poses_ref[w, 3 + d] * b0 + poses_ref[w, 6 + d] * b1 + poses_ref[w, 9 + d] * b2
-                s += (mn - mr) ** 2
-            if s > dd:
-                dd = s
-        disp2[i] = dd
+        # displacements in the walls' frames M: a bed riding in a turning mould moves fast in the
+        # world and slowly in M (lists_stale says why M serves both lists)
+        if nw == 0:
+            disp[i, 0] = x0 - r0; disp[i, 1] = x1 - r1; disp[i, 2] = x2 - r2
+            disp[i, 3] = 0.0
+        else:
+            dd = 0.0
+            for w in range(nw):
+                a0 = x0 - poses_now[w, 0]; a1 = x1 - poses_now[w, 1]; a2 = x2 - poses_now[w, 2]
+                b0 = r0 - poses_ref[w, 0]; b1 = r1 - poses_ref[w, 1]; b2 = r2 - poses_ref[w, 2]
+                e0 = (poses_now[w, 3] * a0 + poses_now[w, 6] * a1 + poses_now[w, 9] * a2) - \
+                    (poses_ref[w, 3] * b0 + poses_ref[w, 6] * b1 + poses_ref[w, 9] * b2)
+                e1 = (poses_now[w, 4] * a0 + poses_now[w, 7] * a1 + poses_now[w, 10] * a2) - \
+                    (poses_ref[w, 4] * b0 + poses_ref[w, 7] * b1 + poses_ref[w, 10] * b2)
+                e2 = (poses_now[w, 5] * a0 + poses_now[w, 8] * a1 + poses_now[w, 11] * a2) - \
+                    (poses_ref[w, 5] * b0 + poses_ref[w, 8] * b1 + poses_ref[w, 11] * b2)
+                if w == 0:
+                    disp[i, 0] = e0; disp[i, 1] = e1; disp[i, 2] = e2
+                s = e0 * e0 + e1 * e1 + e2 * e2
+                if s > dd:
+                    dd = s
+            disp[i, 3] = dd
     return ke
+
+
+@njit(cache=True)
+def lists_stale(disp, skin2):
+    """True when the neighbour lists built at the reference positions may miss a contact now;
+    False guarantees that every touching pair and particle-triangle pair is listed.
+
+    disp (n, 4) from :func:`kick_drift`; skin2 = s^2 [m^2] (s the skin).  Proof.  Pairs: the list
+    holds every pair closer than r_i + r_j + s at the build, and distances are the same in every
+    rigid frame, so in wall 0's frame M an unlisted pair is now at least
+    r_i + r_j + s - |D_i - D_j| >= r_i + r_j + s - |D_i - u| - |D_j - u| apart, for any vector u
+    (D = disp[:, :3]): it cannot touch while 2 max_i |D_i - u| <= s.  u is the centre of the D's
+    bounding box (a bed carried or sliding as one block moves no pair).  Walls: a triangle is
+    fixed in its wall's frame, and a distance to it changes no faster than the particle moves
+    there, so an unlisted one (>= r_i + s away at the build) cannot touch while the particle
+    moved <= s in that frame: max_i disp[i, 3] <= s^2."""
+    n = disp.shape[0]
+    if n == 0:
+        return False
+    lo0 = hi0 = disp[0, 0]; lo1 = hi1 = disp[0, 1]; lo2 = hi2 = disp[0, 2]
+    wmax = disp[0, 3]
+    for i in range(1, n):
+        lo0 = min(lo0, disp[i, 0]); hi0 = max(hi0, disp[i, 0])
+        lo1 = min(lo1, disp[i, 1]); hi1 = max(hi1, disp[i, 1])
+        lo2 = min(lo2, disp[i, 2]); hi2 = max(hi2, disp[i, 2])
+        wmax = max(wmax, disp[i, 3])
+    if wmax > skin2:
+        return True
+    # every D_i lies in the box: |D_i - u| <= half its diagonal, often small enough already
+    if (hi0 - lo0) ** 2 + (hi1 - lo1) ** 2 + (hi2 - lo2) ** 2 <= skin2:
+        return False
+    u0 = 0.5 * (lo0 + hi0); u1 = 0.5 * (lo1 + hi1); u2 = 0.5 * (lo2 + hi2)
+    m = 0.0
+    for i in range(n):
+        m = max(m, (disp[i, 0] - u0) ** 2 + (disp[i, 1] - u1) ** 2 + (disp[i, 2] - u2) ** 2)
+    return 4.0 * m > skin2
 
 
 @njit(cache=True, inline="always")
@@ -420,7 +464,7 @@ def reduce_walls_touched(wbuf, fimp, fflag, ftouch, dt, face_impulse, face_time,
 def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass, inertia, pstart, pj, phist, wstart, wtri,
               whist, wreg, wd2, wq, verts, tri_v, tri_n, tri_wall, tri_mu, tri_edges, edge_tris, edge_owner,
               vert_owner, vt_start, vt_idx, const, dt, bounds, span, fbuf, tbuf, wbuf, fimp, fflag, ftouch, ncnt,
-              ptouch, pstamp, wstamp, npass, gvec, x_ref, poses_ref, disp2, skin2, face_impulse, face_time, wrench_step,
+              ptouch, pstamp, wstamp, npass, gvec, x_ref, poses_ref, disp, skin2, face_impulse, face_time, wrench_step,
               wsum, wins, wwork):
     """Sub-steps k0, k0+1, ... of one advance (poses (n_sub, n_walls, 18) at every sub-step time),
     each: forces at poses[k], wall reduction, wsum += wrench, kick/drift to the next sub-step
@@ -432,8 +476,8 @@ def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass,
     wrench of sub-step k (on the wall, about its M origin) times the wall twist of the same
     pose (columns 12:18 of poses[k]), i.e. the rectangle rule at the force times.
 
-    Stops before step k when the lists need a rebuild (some particle moved more than skin/2
-    since the last build, disp2 from the preceding kick_drift) and returns k; returns n_sub
+    Stops before step k when the lists need a rebuild (:func:`lists_stale` of the displacements
+    ``disp`` from the preceding kick_drift, skin2 the skin squared) and returns k; returns n_sub
     when done.  ``check_first`` False skips that check at k0 (the lists were just rebuilt).
     ``first_kick``: begin with the advance's first half kick and drift (with the stored forces,
     displacements against poses[0]) -- compiled here, not a call from Python per advance.
@@ -443,16 +487,12 @@ def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass,
     n = x.shape[0]
     ipass = npass[0]  # force passes since the pair list's build (compute_forces' lazy history resets)
     if first_kick:
-        kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, 0.5 * dt, dt, x_ref, poses[0], poses_ref, disp2,
+        kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, 0.5 * dt, dt, x_ref, poses[0], poses_ref, disp,
                    False, 0.0)
     for k in range(k0, n_sub):
         pk = poses[k]
         if n > 0 and (check_first or k > k0):
-            d2 = disp2[0]
-            for i in range(1, n):
-                if disp2[i] > d2:
-                    d2 = disp2[i]
-            if d2 > skin2:
+            if lists_stale(disp, skin2):
                 npass[0] = ipass
                 reset_apart(phist, pstamp, ipass - 1)
                 reset_apart(whist, wstamp, ipass - 1)
@@ -478,10 +518,10 @@ def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass,
             npw += ncnt[c, 1]
         if k == n_sub - 1:
             ke = kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, 0.5 * dt, 0.0, x_ref, pk, poses_ref,
-                            disp2, True, 0.5 * dt)
+                            disp, True, 0.5 * dt)
         else:
             ke = kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, dt, dt, x_ref, poses[k + 1],
-                            poses_ref, disp2, True, 0.5 * dt)
+                            poses_ref, disp, True, 0.5 * dt)
         wins[0] += ke
         wins[1] += npp
         wins[2] += npw

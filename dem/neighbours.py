@@ -29,40 +29,37 @@ ROW_CAP = 24
 @njit(cache=True, inline="always")
 def _pair_scan(i, x, radius, skin, cell, dims, cstart, order, out, k0, cap):
     """Partners j > i of particle i closer than the cut-off: returns their number; the first
-    ``cap`` of them go to out[k0:]."""
+    ``cap`` of them go to out[k0:], in no particular order, and out[k0 + cap] is scratch (the
+    caller gives it a slot that nothing else uses)."""
     c = cell[i]
-    cx = c % dims[0]
-    cy = (c // dims[0]) % dims[1]
-    cz = c // (dims[0] * dims[1])
-    k = k0
-    for dz in range(-1, 2):
-        z = cz + dz
-        if z < 0 or z >= dims[2]:
-            continue
-        for dy in range(-1, 2):
-            y = cy + dy
-            if y < 0 or y >= dims[1]:
-                continue
-            for dx in range(-1, 2):
-                xx = cx + dx
-                if xx < 0 or xx >= dims[0]:
-                    continue
-                cc = (z * dims[1] + y) * dims[0] + xx
-                # a cell lists its particles in increasing index: walk it down to the first j <= i
-                # (the rows are sorted after the scan, so the order found does not matter)
-                for q in range(cstart[cc + 1] - 1, cstart[cc] - 1, -1):
-                    j = order[q]
-                    if j <= i:
-                        break
-                    rc = radius[i] + radius[j] + skin
-                    d0 = x[i, 0] - x[j, 0]
-                    d1 = x[i, 1] - x[j, 1]
-                    d2 = x[i, 2] - x[j, 2]
-                    if d0 * d0 + d1 * d1 + d2 * d2 < rc * rc:
-                        if k - k0 < cap:
-                            out[k] = j
-                        k += 1
-    return k - k0
+    nx = dims[0]
+    ny = dims[1]
+    cx = c % nx
+    cy = (c // nx) % ny
+    cz = c // (nx * ny)
+    # the three cells along x of one (y, z) are consecutive in the cell numbering, so their
+    # particles are one run of ``order``: nine runs instead of 27 cells (short loops of
+    # unpredictable length were most of the scan's time), and each candidate appended with no
+    # branch on the outcome (written to the next slot, kept by advancing the count)
+    xlo = max(cx - 1, 0)
+    xhi = min(cx + 1, nx - 1)
+    xi0 = x[i, 0]
+    xi1 = x[i, 1]
+    xi2 = x[i, 2]
+    ri = radius[i] + skin
+    k = 0
+    for z in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+        for y in range(max(cy - 1, 0), min(cy + 2, ny)):
+            base = (z * ny + y) * nx
+            for q in range(cstart[base + xlo], cstart[base + xhi + 1]):
+                j = order[q]
+                rc = ri + radius[j]
+                d0 = xi0 - x[j, 0]
+                d1 = xi1 - x[j, 1]
+                d2 = xi2 - x[j, 2]
+                out[k0 + min(k, cap)] = j
+                k += (d0 * d0 + d1 * d1 + d2 * d2 < rc * rc) & (j > i)
+    return k
 
 
 @njit(cache=True)
@@ -136,7 +133,7 @@ def build_pair_list(x, radius, skin, old_start, old_j, old_hist):
         return _empty_lists(0)
     cell, dims, cstart, order = _cell_grid(x, radius, skin)
     count = np.empty(n, np.int64)
-    tmp = np.empty((n, ROW_CAP), np.int64)
+    tmp = np.empty((n, ROW_CAP + 1), np.int64)
     for i in prange(n):
         count[i] = _pair_scan(i, x, radius, skin, cell, dims, cstart, order, tmp[i], 0, ROW_CAP)
     start = _prefix(count)
@@ -149,8 +146,11 @@ def build_pair_list(x, radius, skin, old_start, old_j, old_hist):
         if count[i] <= ROW_CAP:
             for q in range(count[i]):
                 nbj[a + q] = tmp[i, q]
-        else:  # a long row: scan again straight into the list
-            _pair_scan(i, x, radius, skin, cell, dims, cstart, order, nbj, a, count[i])
+        else:  # a long row: scan again (its scratch slot must not be the next row's first)
+            row = np.empty(count[i] + 1, np.int64)
+            _pair_scan(i, x, radius, skin, cell, dims, cstart, order, row, 0, count[i])
+            for q in range(count[i]):
+                nbj[a + q] = row[q]
         _row_sort_transfer(i, start, nbj, hist, old_start, old_j, old_hist, has_old)
     return start, nbj, hist
 

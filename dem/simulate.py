@@ -327,7 +327,7 @@ class DemSim:
         self._fflag = np.zeros((N_CHUNKS, self.n_faces), dtype=np.int8)
         self._ftouch = np.zeros((N_CHUNKS, self.n_faces + 1), dtype=np.int64)
         self._ncnt = np.zeros((N_CHUNKS, 2), dtype=np.int64)
-        self._disp2 = np.zeros(n)
+        self._disp = np.zeros((n, 4))  # kick_drift's displacements since the build (kernels.lists_stale)
         self._ke_buf = np.zeros(n)
         self._wrench_step = np.zeros((nw, 6))
         self._scratch()
@@ -386,7 +386,7 @@ class DemSim:
         st = self.state
         self._forces(st.wall_pose, self.dt, st.phist.copy(), st.whist.copy())
         kick_drift(st.x, st.v, st.omega, st.force, st.torque, st.mass, st.inertia, self._fbuf, self._tbuf,
-                   self._g, 0.0, 0.0, st.x_ref, st.wall_pose, st.wall_pose_ref, self._disp2, True)
+                   self._g, 0.0, 0.0, st.x_ref, st.wall_pose, st.wall_pose_ref, self._disp, True)
         reduce_walls(self._wbuf, self._fimp, self._fflag, 0.0, np.zeros(self.n_faces), np.zeros(self.n_faces),
                      self._wrench_step)
         st.wall_wrench = self._wrench_step[:len(self.walls)].copy()
@@ -445,7 +445,7 @@ class DemSim:
             poses = self._poses_for(trajectory, t0 + dt * np.arange(1, n + 1))
         f_start = st.wall_wrench.copy()            # the wall wrench at t0 (the stored forces')
         tw_start = st.wall_pose[:nw, 12:18].copy()  # and the wall twist there
-        skin2 = (0.5 * self.skin) ** 2
+        skin2 = self.skin ** 2
         wsum = np.zeros(self._wrench_step.shape)
         wins = np.zeros(3)
         wwork = np.zeros(nw)
@@ -463,7 +463,7 @@ class DemSim:
                           wp["vt_idx"], self._const, dt, self._bounds, self._span, self._fbuf, self._tbuf,
                           self._wbuf, self._fimp, self._fflag, self._ftouch, self._ncnt, self._ptouch, self._pstamp,
                           self._wstamp, self._npass, g, st.x_ref,
-                          st.wall_pose_ref, self._disp2, skin2, st.face_impulse, st.face_contact_time, self._wrench_step, wsum,
+                          st.wall_pose_ref, self._disp, skin2, st.face_impulse, st.face_contact_time, self._wrench_step, wsum,
                           wins, wwork)
             first = False
             if k < n:  # lists out of date before sub-step k: rebuild at its poses, then go on
@@ -498,10 +498,6 @@ class DemSim:
         """Mean numba thread count over the particle sub-steps stepped so far (0 before any)."""
         w = sum(self.work_by_threads.values())
         return sum(k * v for k, v in self.work_by_threads.items()) / w if w > 0 else 0.0
-
-    def _disp_max(self, poses):
-        # the displacement array was filled by the preceding kick_drift for these poses
-        return float(self._disp2.max()) if self._disp2.size else 0.0
 
     # ------------------------------------------------------------------ outputs
     @property

@@ -42,7 +42,7 @@ def test_kernels_match_reference():
     from robomould.dem.kernels import kick_drift, reduce_walls
     st = sim.state
     kick_drift(st.x, st.v, st.omega, st.force, st.torque, st.mass, st.inertia, sim._fbuf, sim._tbuf,
-               np.zeros(3), 0.0, 0.0, st.x_ref, poses, poses, sim._disp2, True)
+               np.zeros(3), 0.0, 0.0, st.x_ref, poses, poses, sim._disp, True)
     w = np.zeros((2, 6))
     reduce_walls(sim._wbuf, sim._fimp, sim._fflag, dt, np.zeros(sim.n_faces), np.zeros(sim.n_faces), w)
     F, T, nph, nwh, wrench = reference_forces(p, s0, [box, cube], poses, ph, wh, dt)
