@@ -160,13 +160,17 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
             a = wstart[i]
             b = wstart[i + 1]
             nt = 0
+            wc = -1
+            m0 = 0.0; m1 = 0.0; m2 = 0.0
             for k in range(a, b):
                 t = wtri[k]
                 w = tri_wall[t]
-                dx = xi0 - poses[w, 0]; dy = xi1 - poses[w, 1]; dz = xi2 - poses[w, 2]
-                m0 = poses[w, 3] * dx + poses[w, 6] * dy + poses[w, 9] * dz
-                m1 = poses[w, 4] * dx + poses[w, 7] * dy + poses[w, 10] * dz
-                m2 = poses[w, 5] * dx + poses[w, 8] * dy + poses[w, 11] * dz
+                if w != wc:  # the particle in wall w's frame, once per wall (a row lists the walls in turn)
+                    wc = w
+                    dx = xi0 - poses[w, 0]; dy = xi1 - poses[w, 1]; dz = xi2 - poses[w, 2]
+                    m0 = poses[w, 3] * dx + poses[w, 6] * dy + poses[w, 9] * dz
+                    m1 = poses[w, 4] * dx + poses[w, 7] * dy + poses[w, 10] * dz
+                    m2 = poses[w, 5] * dx + poses[w, 8] * dy + poses[w, 11] * dz
                 va = tri_v[t, 0]
                 # plane farther than the radius: no contact, and no contact of this particle at an
                 # edge/vertex of this triangle either (those lie on the plane's side no nearer), so

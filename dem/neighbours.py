@@ -181,9 +181,11 @@ def _row_sort_transfer(i, start, nbj, hist, old_start, old_j, old_hist, has_old)
                     hist[p, h] = old_hist[q, h]
 
 
-def build_triangle_bins(verts, tri_v, tri_wall, n_walls, margin):
+def build_triangle_bins(verts, tri_v, tri_wall, n_walls, margin, tri_n):
     """Static bins per wall in its frame M: each triangle listed in every cell its AABB
-    (inflated by ``margin`` = r_max + skin) overlaps.  Returns flat arrays for the kernels."""
+    (inflated by ``margin`` = r_max + skin) overlaps.  Returns flat arrays for the kernels;
+    g_plane (entries, 4): each entry's triangle plane, unit normal n and offset n . v_a [m] (the
+    wall scan's first test reads them in the entries' order instead of gathering the vertices)."""
     origin = np.zeros((max(n_walls, 1), 3))
     csize = np.ones(max(n_walls, 1))
     dims = np.ones((max(n_walls, 1), 3), dtype=np.int64)
@@ -225,11 +227,14 @@ def build_triangle_bins(verts, tri_v, tri_wall, n_walls, margin):
     cell_start = np.concatenate(starts + [np.array([sum(len(li) for li in lists)])]).astype(np.int64) \
         if starts else np.zeros(1, np.int64)
     cell_tris = np.concatenate(lists).astype(np.int64) if lists else np.zeros(0, np.int64)
-    return dict(g_origin=origin, g_cs=csize, g_dims=dims, g_coff=coff, g_start=cell_start, g_tris=cell_tris)
+    nrm = np.asarray(tri_n, dtype=np.float64).reshape(-1, 3)[cell_tris]
+    plane = np.ascontiguousarray(np.column_stack([nrm, np.einsum("ij,ij->i", nrm, verts[tri_v[cell_tris, 0]])]))
+    return dict(g_origin=origin, g_cs=csize, g_dims=dims, g_coff=coff, g_start=cell_start, g_tris=cell_tris,
+                g_plane=plane.reshape(-1, 4))
 
 
 @njit(cache=True, inline="always")
-def _wall_scan(i, x, radius, skin, poses, verts, tri_v, tri_n, g_origin, g_cs, g_dims, g_coff, g_start, g_tris,
+def _wall_scan(i, x, radius, skin, poses, verts, tri_v, g_origin, g_cs, g_dims, g_coff, g_start, g_tris, g_plane,
                out, k0, cap):
     """Triangles closer than r_i + skin to particle i: returns their number; the first ``cap``
     go to out[k0:]."""
@@ -252,13 +257,13 @@ def _wall_scan(i, x, radius, skin, poses, verts, tri_v, tri_n, g_origin, g_cs, g
             continue
         c = g_coff[w] + (gz * g_dims[w, 1] + gy) * g_dims[w, 0] + gx
         for q in range(g_start[c], g_start[c + 1]):
-            t = g_tris[q]
-            a = tri_v[t, 0]
             # the distance to the triangle is at least the distance to its plane: skip the
             # closest-point search when the plane is farther than rc (margin for round-off)
-            pd = (m0 - verts[a, 0]) * tri_n[t, 0] + (m1 - verts[a, 1]) * tri_n[t, 1] + (m2 - verts[a, 2]) * tri_n[t, 2]
+            pd = m0 * g_plane[q, 0] + m1 * g_plane[q, 1] + m2 * g_plane[q, 2] - g_plane[q, 3]
             if pd * pd > rc2_far:
                 continue
+            t = g_tris[q]
+            a = tri_v[t, 0]
             b = tri_v[t, 1]
             cc = tri_v[t, 2]
             qx, qy, qz, reg = closest_point_triangle(m0, m1, m2, verts[a, 0], verts[a, 1], verts[a, 2],
@@ -275,7 +280,7 @@ def _wall_scan(i, x, radius, skin, poses, verts, tri_v, tri_n, g_origin, g_cs, g
 
 
 @njit(cache=True, parallel=True)
-def build_wall_list(x, radius, skin, poses, verts, tri_v, tri_n, g_origin, g_cs, g_dims, g_coff, g_start, g_tris,
+def build_wall_list(x, radius, skin, poses, verts, tri_v, g_origin, g_cs, g_dims, g_coff, g_start, g_tris, g_plane,
                     old_start, old_t, old_hist):
     """Per particle: triangles closer than r_i + skin (exact point-triangle distance, frame M).
 
@@ -286,8 +291,8 @@ def build_wall_list(x, radius, skin, poses, verts, tri_v, tri_n, g_origin, g_cs,
     count = np.empty(n, np.int64)
     tmp = np.empty((n, ROW_CAP), np.int64)
     for i in prange(n):
-        count[i] = _wall_scan(i, x, radius, skin, poses, verts, tri_v, tri_n, g_origin, g_cs, g_dims, g_coff, g_start,
-                              g_tris, tmp[i], 0, ROW_CAP)
+        count[i] = _wall_scan(i, x, radius, skin, poses, verts, tri_v, g_origin, g_cs, g_dims, g_coff, g_start,
+                              g_tris, g_plane, tmp[i], 0, ROW_CAP)
     start = _prefix(count)
     m = start[n]
     wt = np.empty(m, np.int64)
@@ -299,7 +304,7 @@ def build_wall_list(x, radius, skin, poses, verts, tri_v, tri_n, g_origin, g_cs,
             for q in range(count[i]):
                 wt[a + q] = tmp[i, q]
         else:
-            _wall_scan(i, x, radius, skin, poses, verts, tri_v, tri_n, g_origin, g_cs, g_dims, g_coff, g_start, g_tris,
+            _wall_scan(i, x, radius, skin, poses, verts, tri_v, g_origin, g_cs, g_dims, g_coff, g_start, g_tris, g_plane,
                        wt, a, count[i])
         _row_sort_transfer(i, start, wt, hist, old_start, old_t, old_hist, has_old)
     return start, wt, hist

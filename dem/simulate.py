@@ -196,7 +196,7 @@ class DemSim:
         self._wp = pack_walls(self.walls, params.mu_pw)
         self.n_faces = len(self._wp["tri_v"])
         self._bins = build_triangle_bins(self._wp["verts"], self._wp["tri_v"], self._wp["tri_wall"],
-                                         len(self.walls), params.r_max + self.skin)
+                                         len(self.walls), params.r_max + self.skin, self._wp["tri_n"])
         for w in self.walls:
             w._sim = self
         nw = len(self.walls)
@@ -359,9 +359,9 @@ class DemSim:
         if len(self.walls):
             b, wp = self._bins, self._wp
             st.wstart, st.wtri, st.whist = build_wall_list(st.x, st.radius, self.skin, st.wall_pose, wp["verts"],
-                                                           wp["tri_v"], wp["tri_n"], b["g_origin"], b["g_cs"], b["g_dims"],
-                                                           b["g_coff"], b["g_start"], b["g_tris"], st.wstart,
-                                                           st.wtri, st.whist)
+                                                           wp["tri_v"], b["g_origin"], b["g_cs"], b["g_dims"],
+                                                           b["g_coff"], b["g_start"], b["g_tris"], b["g_plane"],
+                                                           st.wstart, st.wtri, st.whist)
         else:
             st.wstart = np.zeros(st.n + 1, dtype=np.int64)
         st.x_ref = st.x.copy()

@@ -16,7 +16,12 @@ def bed():
     wall = MeshWall(mesh, mu=0.0, name="box")  # frictionless: the wall force is all normal impulse
     sim = DemSim(p, [wall])
     sim.fill(n=120, seed=5)
-    sim.settle(max_time=4.0)
+    # at least 2 s first: a bed in frictionless walls sloshes slowly, its kinetic energy rising and
+    # falling about the settle threshold, so the first check below it can catch a particle still
+    # creeping into a side-wall contact; which one depends on round-off (main's code with the skin
+    # changed by 1-2 %, i.e. only its list rebuilds moved, failed "contacts persist all of T" in 3
+    # of 6 such runs at max_time=4.0; with the 2 s, 0 of 6)
+    sim.settle(max_time=6.0, min_time=2.0)
     sim.reset_face_maps()
     T = 0.1
     sim.advance(T)

@@ -200,8 +200,8 @@ def test_list_builds_equal_a_brute_force_search_with_rows_longer_than_the_first_
     assert longest > ROW_CAP
     b, wp = sim._bins, sim._wp
     r = st.radius  # (the triangle bins are made for the sim's radii)
-    ws, wt, _ = build_wall_list(x2, r, SKIN, st.wall_pose, wp["verts"], wp["tri_v"], wp["tri_n"], b["g_origin"],
-                                b["g_cs"], b["g_dims"], b["g_coff"], b["g_start"], b["g_tris"], np.zeros(1, np.int64),
+    ws, wt, _ = build_wall_list(x2, r, SKIN, st.wall_pose, wp["verts"], wp["tri_v"], b["g_origin"], b["g_cs"],
+                                b["g_dims"], b["g_coff"], b["g_start"], b["g_tris"], b["g_plane"], np.zeros(1, np.int64),
                                 np.zeros(0, np.int64), np.zeros((0, HIST)))
     td = _tri_dist(sim, x2)
     for i in range(st.n):
