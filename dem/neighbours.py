@@ -310,31 +310,47 @@ def build_wall_list(x, radius, skin, poses, verts, tri_v, g_origin, g_cs, g_dims
     return start, wt, hist
 
 
+@njit(cache=True)
 def chunk_bounds(n_chunks, pstart, wstart):
-    """Contiguous particle ranges of about equal work (pair entries + 2 x wall entries + 1)."""
-    n = len(pstart) - 1
-    work = np.cumsum(np.diff(pstart) + 2 * np.diff(wstart) + 1)
-    total = work[-1] if n else 0
-    b = np.zeros(n_chunks + 1, dtype=np.int64)
+    """Contiguous particle ranges of about equal work (pair entries + 2 x wall entries + 1): bound
+    c is the first particle whose cumulative work reaches c / n_chunks of the total (compiled:
+    called at every rebuild)."""
+    n = pstart.shape[0] - 1
+    work = np.empty(n, np.int64)
+    acc = 0
+    for i in range(n):
+        acc += (pstart[i + 1] - pstart[i]) + 2 * (wstart[i + 1] - wstart[i]) + 1
+        work[i] = acc
+    total = work[n - 1] if n else 0
+    b = np.zeros(n_chunks + 1, np.int64)
     for c in range(1, n_chunks):
-        b[c] = int(np.searchsorted(work, total * c / n_chunks))
+        target = total * c / n_chunks
+        lo = 0
+        hi = n
+        while lo < hi:  # the first index with work >= target (np.searchsorted, side "left")
+            mid = (lo + hi) // 2
+            if work[mid] < target:
+                lo = mid + 1
+            else:
+                hi = mid
+        b[c] = lo
     b[n_chunks] = n
-    return np.maximum.accumulate(b)
+    for c in range(1, n_chunks + 1):
+        b[c] = max(b[c], b[c - 1])
+    return b
 
 
+@njit(cache=True)
 def chunk_spans(bounds, pstart, pj):
     """span[c]: the largest particle index chunk c (rows bounds[c]..bounds[c+1]-1 of the half
     list) touches, its own rows or a partner j > i (rows are sorted: the last entry is the
     largest); bounds[c] - 1 for an empty chunk."""
-    nch = len(bounds) - 1
-    span = np.empty(nch, dtype=np.int64)
+    nch = bounds.shape[0] - 1
+    span = np.empty(nch, np.int64)
     for c in range(nch):
-        a, b = int(bounds[c]), int(bounds[c + 1])
-        hi = b - 1
-        if b > a:
-            ends = pstart[a + 1:b + 1]
-            has = ends > pstart[a:b]
-            if np.any(has):
-                hi = max(hi, int(pj[ends[has] - 1].max()))
+        hi = bounds[c + 1] - 1
+        for i in range(bounds[c], bounds[c + 1]):
+            if pstart[i + 1] > pstart[i]:
+                hi = max(hi, pj[pstart[i + 1] - 1])
         span[c] = hi
     return span
