@@ -309,11 +309,14 @@ def reset_apart(hist, stamp, npass):
 
 
 @njit(cache=True, parallel=True)
-def kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, kick, drift, x_ref, poses_now, poses_ref,
+def kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, kick, drift, x_ref, poses_now, xref_m,
                disp, from_buf, sync=0.0):
     """from_buf: f = sum of chunk buffers + m g (else the stored f, tq); v += kick a,
     omega += kick alpha; x += drift v.
 
+    x_ref (n, 3) the positions at the last list build [m, world], xref_m (n_walls, n, 3) the same in
+    each wall's frame M then (:func:`frame_coords` of x_ref at the build's poses: fixed between
+    builds, so not transformed again every step).
     disp (n, 4): the inputs of the rebuild criterion (:func:`lists_stale`): disp[i, :3] particle
     i's displacement since the last list build [m] in wall 0's frame M (axes of M; the world
     frame when there is no wall), disp[i, 3] its largest squared displacement [m^2] over every
@@ -363,13 +366,9 @@ def kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, kick, drift, x_
             dd = 0.0
             for w in range(nw):
                 a0 = x0 - poses_now[w, 0]; a1 = x1 - poses_now[w, 1]; a2 = x2 - poses_now[w, 2]
-                b0 = r0 - poses_ref[w, 0]; b1 = r1 - poses_ref[w, 1]; b2 = r2 - poses_ref[w, 2]
-                e0 = (poses_now[w, 3] * a0 + poses_now[w, 6] * a1 + poses_now[w, 9] * a2) - \
-                    (poses_ref[w, 3] * b0 + poses_ref[w, 6] * b1 + poses_ref[w, 9] * b2)
-                e1 = (poses_now[w, 4] * a0 + poses_now[w, 7] * a1 + poses_now[w, 10] * a2) - \
-                    (poses_ref[w, 4] * b0 + poses_ref[w, 7] * b1 + poses_ref[w, 10] * b2)
-                e2 = (poses_now[w, 5] * a0 + poses_now[w, 8] * a1 + poses_now[w, 11] * a2) - \
-                    (poses_ref[w, 5] * b0 + poses_ref[w, 8] * b1 + poses_ref[w, 11] * b2)
+                e0 = (poses_now[w, 3] * a0 + poses_now[w, 6] * a1 + poses_now[w, 9] * a2) - xref_m[w, i, 0]
+                e1 = (poses_now[w, 4] * a0 + poses_now[w, 7] * a1 + poses_now[w, 10] * a2) - xref_m[w, i, 1]
+                e2 = (poses_now[w, 5] * a0 + poses_now[w, 8] * a1 + poses_now[w, 11] * a2) - xref_m[w, i, 2]
                 if w == 0:
                     disp[i, 0] = e0; disp[i, 1] = e1; disp[i, 2] = e2
                 s = e0 * e0 + e1 * e1 + e2 * e2
@@ -377,6 +376,22 @@ def kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, kick, drift, x_
                     dd = s
             disp[i, 3] = dd
     return ke
+
+
+@njit(cache=True)
+def frame_coords(x, poses):
+    """(n_walls, n, 3): the points x (n, 3) [m, world] in each wall's frame M, R^T (x - p), poses
+    (n_walls, 18) as in :func:`kick_drift` (which subtracts these from its own, same expression)."""
+    nw = poses.shape[0]
+    n = x.shape[0]
+    out = np.empty((nw, n, 3))
+    for w in range(nw):
+        for i in range(n):
+            a0 = x[i, 0] - poses[w, 0]; a1 = x[i, 1] - poses[w, 1]; a2 = x[i, 2] - poses[w, 2]
+            out[w, i, 0] = poses[w, 3] * a0 + poses[w, 6] * a1 + poses[w, 9] * a2
+            out[w, i, 1] = poses[w, 4] * a0 + poses[w, 7] * a1 + poses[w, 10] * a2
+            out[w, i, 2] = poses[w, 5] * a0 + poses[w, 8] * a1 + poses[w, 11] * a2
+    return out
 
 
 @njit(cache=True)
@@ -468,7 +483,7 @@ def reduce_walls_touched(wbuf, fimp, fflag, ftouch, dt, face_impulse, face_time,
 def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass, inertia, pstart, pj, phist, wstart, wtri,
               whist, wreg, wd2, wq, verts, tri_v, tri_n, tri_wall, tri_mu, tri_edges, edge_tris, edge_owner,
               vert_owner, vt_start, vt_idx, const, dt, bounds, span, fbuf, tbuf, wbuf, fimp, fflag, ftouch, ncnt,
-              ptouch, pstamp, wstamp, npass, gvec, x_ref, poses_ref, disp, skin2, face_impulse, face_time, wrench_step,
+              ptouch, pstamp, wstamp, npass, gvec, x_ref, xref_m, disp, skin2, face_impulse, face_time, wrench_step,
               wsum, wins, wwork):
     """Sub-steps k0, k0+1, ... of one advance (poses (n_sub, n_walls, 18) at every sub-step time),
     each: forces at poses[k], wall reduction, wsum += wrench, kick/drift to the next sub-step
@@ -491,7 +506,7 @@ def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass,
     n = x.shape[0]
     ipass = npass[0]  # force passes since the pair list's build (compute_forces' lazy history resets)
     if first_kick:
-        kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, 0.5 * dt, dt, x_ref, poses[0], poses_ref, disp,
+        kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, 0.5 * dt, dt, x_ref, poses[0], xref_m, disp,
                    False, 0.0)
     for k in range(k0, n_sub):
         pk = poses[k]
@@ -521,11 +536,11 @@ def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass,
             npp += ncnt[c, 0]
             npw += ncnt[c, 1]
         if k == n_sub - 1:
-            ke = kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, 0.5 * dt, 0.0, x_ref, pk, poses_ref,
+            ke = kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, 0.5 * dt, 0.0, x_ref, pk, xref_m,
                             disp, True, 0.5 * dt)
         else:
             ke = kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, dt, dt, x_ref, poses[k + 1],
-                            poses_ref, disp, True, 0.5 * dt)
+                            xref_m, disp, True, 0.5 * dt)
         wins[0] += ke
         wins[1] += npp
         wins[2] += npw

@@ -34,7 +34,7 @@ import numpy as np
 from numba import njit
 
 from robomould.dem.errors import DemInputError
-from robomould.dem.kernels import N_CHUNKS, compute_forces, kick_drift, reduce_walls, run_steps
+from robomould.dem.kernels import N_CHUNKS, compute_forces, frame_coords, kick_drift, reduce_walls, run_steps
 from robomould.dem.motion import WallTrajectory, pose_array
 from robomould.dem.neighbours import build_pair_list, build_triangle_bins, build_wall_list, chunk_bounds, chunk_spans
 from robomould.dem.params import DemParams
@@ -328,6 +328,7 @@ class DemSim:
         self._ftouch = np.zeros((N_CHUNKS, self.n_faces + 1), dtype=np.int64)
         self._ncnt = np.zeros((N_CHUNKS, 2), dtype=np.int64)
         self._disp = np.zeros((n, 4))  # kick_drift's displacements since the build (kernels.lists_stale)
+        self._xref_m = frame_coords(self.state.x_ref, self.state.wall_pose_ref[:len(self.walls)])
         self._ke_buf = np.zeros(n)
         self._wrench_step = np.zeros((nw, 6))
         self._scratch()
@@ -366,6 +367,7 @@ class DemSim:
             st.wstart = np.zeros(st.n + 1, dtype=np.int64)
         st.x_ref = st.x.copy()
         st.wall_pose_ref = st.wall_pose.copy()
+        self._xref_m = frame_coords(st.x_ref, st.wall_pose_ref)
         st.lists_valid = True
         self.n_rebuilds += 1
         self._scratch()
@@ -386,7 +388,7 @@ class DemSim:
         st = self.state
         self._forces(st.wall_pose, self.dt, st.phist.copy(), st.whist.copy())
         kick_drift(st.x, st.v, st.omega, st.force, st.torque, st.mass, st.inertia, self._fbuf, self._tbuf,
-                   self._g, 0.0, 0.0, st.x_ref, st.wall_pose, st.wall_pose_ref, self._disp, True)
+                   self._g, 0.0, 0.0, st.x_ref, st.wall_pose, self._xref_m, self._disp, True)
         reduce_walls(self._wbuf, self._fimp, self._fflag, 0.0, np.zeros(self.n_faces), np.zeros(self.n_faces),
                      self._wrench_step)
         st.wall_wrench = self._wrench_step[:len(self.walls)].copy()
@@ -463,7 +465,7 @@ class DemSim:
                           wp["vt_idx"], self._const, dt, self._bounds, self._span, self._fbuf, self._tbuf,
                           self._wbuf, self._fimp, self._fflag, self._ftouch, self._ncnt, self._ptouch, self._pstamp,
                           self._wstamp, self._npass, g, st.x_ref,
-                          st.wall_pose_ref, self._disp, skin2, st.face_impulse, st.face_contact_time, self._wrench_step, wsum,
+                          self._xref_m, self._disp, skin2, st.face_impulse, st.face_contact_time, self._wrench_step, wsum,
                           wins, wwork)
             first = False
             if k < n:  # lists out of date before sub-step k: rebuild at its poses, then go on

@@ -39,10 +39,10 @@ def test_kernels_match_reference():
     wh = {(i, int(s0.wtri[k])): s0.whist[k].copy() for i in range(n) for k in range(s0.wstart[i], s0.wstart[i + 1])}
     dt = p.time_step()
     sim._forces(poses, dt)
-    from robomould.dem.kernels import kick_drift, reduce_walls
+    from robomould.dem.kernels import frame_coords, kick_drift, reduce_walls
     st = sim.state
     kick_drift(st.x, st.v, st.omega, st.force, st.torque, st.mass, st.inertia, sim._fbuf, sim._tbuf,
-               np.zeros(3), 0.0, 0.0, st.x_ref, poses, poses, sim._disp, True)
+               np.zeros(3), 0.0, 0.0, st.x_ref, poses, frame_coords(st.x_ref, poses), sim._disp, True)
     w = np.zeros((2, 6))
     reduce_walls(sim._wbuf, sim._fimp, sim._fflag, dt, np.zeros(sim.n_faces), np.zeros(sim.n_faces), w)
     F, T, nph, nwh, wrench = reference_forces(p, s0, [box, cube], poses, ph, wh, dt)

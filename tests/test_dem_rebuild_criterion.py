@@ -16,7 +16,7 @@ import pytest
 
 from robomould.dem.contact import closest_point_triangle
 from robomould.dem.geometry import box_mesh
-from robomould.dem.kernels import kick_drift, lists_stale
+from robomould.dem.kernels import frame_coords, kick_drift, lists_stale
 from robomould.dem.motion import pose_array, quat_exp
 from robomould.dem.neighbours import HIST, ROW_CAP, build_pair_list, build_wall_list
 from robomould.dem.params import DemParams
@@ -168,7 +168,8 @@ def test_kick_drift_measures_displacements_in_the_walls_frame():
         x = (st.x_ref + shift_m) @ R.T + pose[:3]  # x = p + R (x_M + shift), x_M = x_ref at the build
         disp = np.zeros((st.n, 4))
         kick_drift(x, st.v.copy(), st.omega.copy(), st.force.copy(), st.torque.copy(), st.mass, st.inertia,
-                   sim._fbuf, sim._tbuf, np.zeros(3), 0.0, 0.0, st.x_ref, pose[None], st.wall_pose_ref, disp, False)
+                   sim._fbuf, sim._tbuf, np.zeros(3), 0.0, 0.0, st.x_ref, pose[None],
+                   frame_coords(st.x_ref, st.wall_pose_ref), disp, False)
         assert np.abs(disp[:, :3] - shift_m).max() < 1e-15
         assert np.linalg.norm(x - st.x_ref, axis=1).min() > 0.05  # far in the world
         assert not lists_stale(disp, SKIN ** 2)
