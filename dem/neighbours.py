@@ -3,9 +3,9 @@
 Both lists are CSR (row i = particle i, entries sorted by the partner index) and carry the
 contact history aligned with their entries (6 values: shear spring 3, rolling torque 3).
 A rebuild copies the history of every pair present before and after (merge of sorted rows),
-so history survives rebuilds.  Lists are rebuilt only when a particle has moved more than
-skin/2 since the last build, relative to the world (pairs) or to a wall's frame M (walls):
-then no pair or particle-triangle contact closer than the skin can have been missed.
+so history survives rebuilds.  Lists are rebuilt only when the displacements since the last
+build (in the walls' frames M) could have brought an unlisted pair or particle-triangle pair into
+contact: dem.kernels.lists_stale, which states the bound and its proof.
 Cost: linear in the number of particles (cells of size 2 r_max + skin).
 """
 from __future__ import annotations
