@@ -3,9 +3,9 @@
 Both lists are CSR (row i = particle i, entries sorted by the partner index) and carry the
 contact history aligned with their entries (6 values: shear spring 3, rolling torque 3).
 A rebuild copies the history of every pair present before and after (merge of sorted rows),
-so history survives rebuilds.  Lists are rebuilt only when a particle has moved more than
-skin/2 since the last build, relative to the world (pairs) or to a wall's frame M (walls):
-then no pair or particle-triangle contact closer than the skin can have been missed.
+so history survives rebuilds.  Lists are rebuilt only when the displacements since the last
+build (in the walls' frames M) could have brought an unlisted pair or particle-triangle pair into
+contact: dem.kernels.lists_stale, which states the bound and its proof.
 Cost: linear in the number of particles (cells of size 2 r_max + skin).
 """
 from __future__ import annotations
@@ -29,40 +29,37 @@ ROW_CAP = 24
 @njit(cache=True, inline="always")
 def _pair_scan(i, x, radius, skin, cell, dims, cstart, order, out, k0, cap):
     """Partners j > i of particle i closer than the cut-off: returns their number; the first
-    ``cap`` of them go to out[k0:]."""
+    ``cap`` of them go to out[k0:], in no particular order, and out[k0 + cap] is scratch (the
+    caller gives it a slot that nothing else uses)."""
     c = cell[i]
-    cx = c % dims[0]
-    cy = (c // dims[0]) % dims[1]
-    cz = c // (dims[0] * dims[1])
-    k = k0
-    for dz in range(-1, 2):
-        z = cz + dz
-        if z < 0 or z >= dims[2]:
-            continue
-        for dy in range(-1, 2):
-            y = cy + dy
-            if y < 0 or y >= dims[1]:
-                continue
-            for dx in range(-1, 2):
-                xx = cx + dx
-                if xx < 0 or xx >= dims[0]:
-                    continue
-                cc = (z * dims[1] + y) * dims[0] + xx
-                # a cell lists its particles in increasing index: walk it down to the first j <= i
-                # (the rows are sorted after the scan, so the order found does not matter)
-                for q in range(cstart[cc + 1] - 1, cstart[cc] - 1, -1):
-                    j = order[q]
-                    if j <= i:
-                        break
-                    rc = radius[i] + radius[j] + skin
-                    d0 = x[i, 0] - x[j, 0]
-                    d1 = x[i, 1] - x[j, 1]
-                    d2 = x[i, 2] - x[j, 2]
-                    if d0 * d0 + d1 * d1 + d2 * d2 < rc * rc:
-                        if k - k0 < cap:
-                            out[k] = j
-                        k += 1
-    return k - k0
+    nx = dims[0]
+    ny = dims[1]
+    cx = c % nx
+    cy = (c // nx) % ny
+    cz = c // (nx * ny)
+    # the three cells along x of one (y, z) are consecutive in the cell numbering, so their
+    # particles are one run of ``order``: nine runs instead of 27 cells (short loops of
+    # unpredictable length were most of the scan's time), and each candidate appended with no
+    # branch on the outcome (written to the next slot, kept by advancing the count)
+    xlo = max(cx - 1, 0)
+    xhi = min(cx + 1, nx - 1)
+    xi0 = x[i, 0]
+    xi1 = x[i, 1]
+    xi2 = x[i, 2]
+    ri = radius[i] + skin
+    k = 0
+    for z in range(max(cz - 1, 0), min(cz + 2, dims[2])):
+        for y in range(max(cy - 1, 0), min(cy + 2, ny)):
+            base = (z * ny + y) * nx
+            for q in range(cstart[base + xlo], cstart[base + xhi + 1]):
+                j = order[q]
+                rc = ri + radius[j]
+                d0 = xi0 - x[j, 0]
+                d1 = xi1 - x[j, 1]
+                d2 = xi2 - x[j, 2]
+                out[k0 + min(k, cap)] = j
+                k += (d0 * d0 + d1 * d1 + d2 * d2 < rc * rc) & (j > i)
+    return k
 
 
 @njit(cache=True)
@@ -136,7 +133,7 @@ def build_pair_list(x, radius, skin, old_start, old_j, old_hist):
         return _empty_lists(0)
     cell, dims, cstart, order = _cell_grid(x, radius, skin)
     count = np.empty(n, np.int64)
-    tmp = np.empty((n, ROW_CAP), np.int64)
+    tmp = np.empty((n, ROW_CAP + 1), np.int64)
     for i in prange(n):
         count[i] = _pair_scan(i, x, radius, skin, cell, dims, cstart, order, tmp[i], 0, ROW_CAP)
     start = _prefix(count)
@@ -149,8 +146,11 @@ def build_pair_list(x, radius, skin, old_start, old_j, old_hist):
         if count[i] <= ROW_CAP:
             for q in range(count[i]):
                 nbj[a + q] = tmp[i, q]
-        else:  # a long row: scan again straight into the list
-            _pair_scan(i, x, radius, skin, cell, dims, cstart, order, nbj, a, count[i])
+        else:  # a long row: scan again (its scratch slot must not be the next row's first)
+            row = np.empty(count[i] + 1, np.int64)
+            _pair_scan(i, x, radius, skin, cell, dims, cstart, order, row, 0, count[i])
+            for q in range(count[i]):
+                nbj[a + q] = row[q]
         _row_sort_transfer(i, start, nbj, hist, old_start, old_j, old_hist, has_old)
     return start, nbj, hist
 
@@ -181,9 +181,11 @@ def _row_sort_transfer(i, start, nbj, hist, old_start, old_j, old_hist, has_old)
                     hist[p, h] = old_hist[q, h]
 
 
-def build_triangle_bins(verts, tri_v, tri_wall, n_walls, margin):
+def build_triangle_bins(verts, tri_v, tri_wall, n_walls, margin, tri_n):
     """Static bins per wall in its frame M: each triangle listed in every cell its AABB
-    (inflated by ``margin`` = r_max + skin) overlaps.  Returns flat arrays for the kernels."""
+    (inflated by ``margin`` = r_max + skin) overlaps.  Returns flat arrays for the kernels;
+    g_plane (entries, 4): each entry's triangle plane, unit normal n and offset n . v_a [m] (the
+    wall scan's first test reads them in the entries' order instead of gathering the vertices)."""
     origin = np.zeros((max(n_walls, 1), 3))
     csize = np.ones(max(n_walls, 1))
     dims = np.ones((max(n_walls, 1), 3), dtype=np.int64)
@@ -225,11 +227,14 @@ def build_triangle_bins(verts, tri_v, tri_wall, n_walls, margin):
     cell_start = np.concatenate(starts + [np.array([sum(len(li) for li in lists)])]).astype(np.int64) \
         if starts else np.zeros(1, np.int64)
     cell_tris = np.concatenate(lists).astype(np.int64) if lists else np.zeros(0, np.int64)
-    return dict(g_origin=origin, g_cs=csize, g_dims=dims, g_coff=coff, g_start=cell_start, g_tris=cell_tris)
+    nrm = np.asarray(tri_n, dtype=np.float64).reshape(-1, 3)[cell_tris]
+    plane = np.ascontiguousarray(np.column_stack([nrm, np.einsum("ij,ij->i", nrm, verts[tri_v[cell_tris, 0]])]))
+    return dict(g_origin=origin, g_cs=csize, g_dims=dims, g_coff=coff, g_start=cell_start, g_tris=cell_tris,
+                g_plane=plane.reshape(-1, 4))
 
 
 @njit(cache=True, inline="always")
-def _wall_scan(i, x, radius, skin, poses, verts, tri_v, tri_n, g_origin, g_cs, g_dims, g_coff, g_start, g_tris,
+def _wall_scan(i, x, radius, skin, poses, verts, tri_v, g_origin, g_cs, g_dims, g_coff, g_start, g_tris, g_plane,
                out, k0, cap):
     """Triangles closer than r_i + skin to particle i: returns their number; the first ``cap``
     go to out[k0:]."""
@@ -252,13 +257,13 @@ def _wall_scan(i, x, radius, skin, poses, verts, tri_v, tri_n, g_origin, g_cs, g
             continue
         c = g_coff[w] + (gz * g_dims[w, 1] + gy) * g_dims[w, 0] + gx
         for q in range(g_start[c], g_start[c + 1]):
-            t = g_tris[q]
-            a = tri_v[t, 0]
             # the distance to the triangle is at least the distance to its plane: skip the
             # closest-point search when the plane is farther than rc (margin for round-off)
-            pd = (m0 - verts[a, 0]) * tri_n[t, 0] + (m1 - verts[a, 1]) * tri_n[t, 1] + (m2 - verts[a, 2]) * tri_n[t, 2]
+            pd = m0 * g_plane[q, 0] + m1 * g_plane[q, 1] + m2 * g_plane[q, 2] - g_plane[q, 3]
             if pd * pd > rc2_far:
                 continue
+            t = g_tris[q]
+            a = tri_v[t, 0]
             b = tri_v[t, 1]
             cc = tri_v[t, 2]
             qx, qy, qz, reg = closest_point_triangle(m0, m1, m2, verts[a, 0], verts[a, 1], verts[a, 2],
@@ -275,7 +280,7 @@ def _wall_scan(i, x, radius, skin, poses, verts, tri_v, tri_n, g_origin, g_cs, g
 
 
 @njit(cache=True, parallel=True)
-def build_wall_list(x, radius, skin, poses, verts, tri_v, tri_n, g_origin, g_cs, g_dims, g_coff, g_start, g_tris,
+def build_wall_list(x, radius, skin, poses, verts, tri_v, g_origin, g_cs, g_dims, g_coff, g_start, g_tris, g_plane,
                     old_start, old_t, old_hist):
     """Per particle: triangles closer than r_i + skin (exact point-triangle distance, frame M).
 
@@ -286,8 +291,8 @@ def build_wall_list(x, radius, skin, poses, verts, tri_v, tri_n, g_origin, g_cs,
     count = np.empty(n, np.int64)
     tmp = np.empty((n, ROW_CAP), np.int64)
     for i in prange(n):
-        count[i] = _wall_scan(i, x, radius, skin, poses, verts, tri_v, tri_n, g_origin, g_cs, g_dims, g_coff, g_start,
-                              g_tris, tmp[i], 0, ROW_CAP)
+        count[i] = _wall_scan(i, x, radius, skin, poses, verts, tri_v, g_origin, g_cs, g_dims, g_coff, g_start,
+                              g_tris, g_plane, tmp[i], 0, ROW_CAP)
     start = _prefix(count)
     m = start[n]
     wt = np.empty(m, np.int64)
@@ -299,37 +304,53 @@ def build_wall_list(x, radius, skin, poses, verts, tri_v, tri_n, g_origin, g_cs,
             for q in range(count[i]):
                 wt[a + q] = tmp[i, q]
         else:
-            _wall_scan(i, x, radius, skin, poses, verts, tri_v, tri_n, g_origin, g_cs, g_dims, g_coff, g_start, g_tris,
+            _wall_scan(i, x, radius, skin, poses, verts, tri_v, g_origin, g_cs, g_dims, g_coff, g_start, g_tris, g_plane,
                        wt, a, count[i])
         _row_sort_transfer(i, start, wt, hist, old_start, old_t, old_hist, has_old)
     return start, wt, hist
 
 
+@njit(cache=True)
 def chunk_bounds(n_chunks, pstart, wstart):
-    """Contiguous particle ranges of about equal work (pair entries + 2 x wall entries + 1)."""
-    n = len(pstart) - 1
-    work = np.cumsum(np.diff(pstart) + 2 * np.diff(wstart) + 1)
-    total = work[-1] if n else 0
-    b = np.zeros(n_chunks + 1, dtype=np.int64)
+    """Contiguous particle ranges of about equal work (pair entries + 2 x wall entries + 1): bound
+    c is the first particle whose cumulative work reaches c / n_chunks of the total (compiled:
+    called at every rebuild)."""
+    n = pstart.shape[0] - 1
+    work = np.empty(n, np.int64)
+    acc = 0
+    for i in range(n):
+        acc += (pstart[i + 1] - pstart[i]) + 2 * (wstart[i + 1] - wstart[i]) + 1
+        work[i] = acc
+    total = work[n - 1] if n else 0
+    b = np.zeros(n_chunks + 1, np.int64)
     for c in range(1, n_chunks):
-        b[c] = int(np.searchsorted(work, total * c / n_chunks))
+        target = total * c / n_chunks
+        lo = 0
+        hi = n
+        while lo < hi:  # the first index with work >= target (np.searchsorted, side "left")
+            mid = (lo + hi) // 2
+            if work[mid] < target:
+                lo = mid + 1
+            else:
+                hi = mid
+        b[c] = lo
     b[n_chunks] = n
-    return np.maximum.accumulate(b)
+    for c in range(1, n_chunks + 1):
+        b[c] = max(b[c], b[c - 1])
+    return b
 
 
+@njit(cache=True)
 def chunk_spans(bounds, pstart, pj):
     """span[c]: the largest particle index chunk c (rows bounds[c]..bounds[c+1]-1 of the half
     list) touches, its own rows or a partner j > i (rows are sorted: the last entry is the
     largest); bounds[c] - 1 for an empty chunk."""
-    nch = len(bounds) - 1
-    span = np.empty(nch, dtype=np.int64)
+    nch = bounds.shape[0] - 1
+    span = np.empty(nch, np.int64)
     for c in range(nch):
-        a, b = int(bounds[c]), int(bounds[c + 1])
-        hi = b - 1
-        if b > a:
-            ends = pstart[a + 1:b + 1]
-            has = ends > pstart[a:b]
-            if np.any(has):
-                hi = max(hi, int(pj[ends[has] - 1].max()))
+        hi = bounds[c + 1] - 1
+        for i in range(bounds[c], bounds[c + 1]):
+            if pstart[i + 1] > pstart[i]:
+                hi = max(hi, pj[pstart[i + 1] - 1])
         span[c] = hi
     return span
