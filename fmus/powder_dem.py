@@ -41,8 +41,9 @@ ring mean; 0 before any contact) at the 36 mid-section ring points.
 Results file (``results.file``, HDF5): per accepted step ``steps/*`` (written in blocks of
 STEP_BLOCK rows); the cumulative per-face wall-contact map every ``results.map_interval``
 (``wall_contact/*``, with ``mesh/*``); particle snapshots every
-``results.snapshot_interval`` (0 = none).  Flushed with every map and snapshot, at least every
-FLUSH_S seconds of wall time and at terminate.  The row counts are part of the FMU state: a
+``results.snapshot_interval`` (0 = none).  Flushed with every snapshot, at least every FLUSH_S
+seconds of wall time, at every FMU state taken (a checkpoint's row counts are on disk) and at
+terminate.  The row counts are part of the FMU state: a
 restored state truncates the file to its rows, so a rolled-back step is written once.
 """
 from __future__ import annotations
@@ -415,7 +416,7 @@ class PowderDEM(RobomouldSlave):
                                     "but the file does not exist")
         self._out = ResultsFile(path, "r+", flush_s=FLUSH_S)
         for key, (grp, cols, block) in self._layout().items():
-            self._tables[key] = self._out.table(grp, names=list(cols), block=block, flush_on_write=key != "steps")
+            self._tables[key] = self._out.table(grp, names=list(cols), block=block, flush_on_write=key == "snaps")
         self._truncate()
 
     def _layout(self):
@@ -442,8 +443,10 @@ class PowderDEM(RobomouldSlave):
         for name, unit, what in (("x", "m", "positions"), ("v", "m/s", "velocities"),
                                  ("omega", "rad/s", "angular velocities")):
             snaps[name] = C((n, 3), unit, "world", f"particle {what}")
-        # per-step rows in blocks (a flush per 2 ms step cost more than the step's own writes);
-        # maps and snapshots at once, each with a flush
+        # per-step rows in blocks (a flush per 2 ms step cost more than the step's own writes); maps
+        # written at once and flushed with the file (at least every FLUSH_S of wall time, and at every
+        # FMU state taken: a flush costs milliseconds, and maps come every 0.1 s simulated);
+        # snapshots (rare, large) at once, each with a flush
         return {"steps": ("steps", steps, STEP_BLOCK), "maps": ("wall_contact", maps, 1),
                 "snaps": ("snapshots", snaps, 1)}
 
@@ -462,7 +465,7 @@ class PowderDEM(RobomouldSlave):
                     "vertex indices of each face (normals into the powder)")
         write_const(m, "face_area", np.asarray(self._mesh.area_faces), "m^2", "(nf,)", "-", "face areas")
         for key, (grp, cols, block) in self._layout().items():
-            self._tables[key] = self._out.table(grp, cols, block=block, flush_on_write=key != "steps")
+            self._tables[key] = self._out.table(grp, cols, block=block, flush_on_write=key == "snaps")
         f["wall_contact"].attrs["interval_s"] = self["results.map_interval"]
         f["snapshots"].attrs["interval_s"] = self["results.snapshot_interval"]
         write_const(f["snapshots"], "radius", self.sim.state.radius, "m", "(n,)", "-", "particle radii")
