@@ -264,3 +264,54 @@ def test_wall_region_keys_set_the_wall_and_refuse_bad_ranges():
     far = sc.with_values({"thermal.wall_region_axial_m": [5.0, 6.0]})
     with pytest.raises(ScenarioError, match="covers no face.*wall_region"):
         build_shell(far, m.vertices, m.faces)
+
+
+def _chaos_trials(R: int, trials: int, with_chaos: bool = True, seed: int = 11):
+    """Coverage and median half-width of the value's 95 % CI on a linear model whose runs scatter like a
+    chaotic flow: smooth (a few modes carry most of it, the sensitive one among them), independent from
+    run to run and from the part; R replicates of the nominal give the scatter's estimate."""
+    from types import SimpleNamespace
+
+    from robomould.master.detective.thickness import chaos_modes, fit_variant, smooth_basis
+    from robomould.scenario.thickness import Points
+    z, a = np.meshgrid(np.linspace(-0.1, 0.1, 5), np.arange(0, 360, 7.5), indexing="ij")
+    pts = Points(z.ravel(), a.ravel())
+    n = pts.axial_m.size
+    B = smooth_basis(pts)
+    rng = np.random.default_rng(seed)
+    th = np.radians(pts.angle_deg)
+    J = 0.3 * np.cos(th) * (1 + 4 * pts.axial_m) + 0.05 * np.sin(2 * th)   # thickness per unit value
+    sd_modes = 0.02 * np.ones(B.shape[1])
+    sd_modes[np.argsort(-np.abs(B.T @ J))[:2]] = 0.08                       # scatter where the value acts
+    sigma_e = 0.01
+    design = np.array([-1.0, 0.0, 1.0])
+    prm = SimpleNamespace(lo=-2.0, hi=2.0)
+    eps = lambda: B @ (sd_modes * rng.standard_normal(B.shape[1])) + 0.005 * rng.standard_normal(n)  # noqa: E731
+    fit, hold = np.arange(n) % 2 == 0, np.arange(n) % 2 == 1
+    cover, halves = 0, []
+    for _ in range(trials):
+        truth = rng.uniform(-0.8, 0.8)
+        Y = np.array([v * J + eps() for v in design])[:, None, :]           # (design, 1 offset, n)
+        y = truth * J + eps() + sigma_e * rng.standard_normal(n)
+        maps = [Y[1, 0]] + [eps() for _ in range(R)]                         # the nominal run, its replicates
+        c, rough, dof = chaos_modes(np.array(maps), B)
+        s2 = sigma_e ** 2 + rough + c.sum() / n
+        f = fit_variant(prm, design, Y, y, s2, np.array([0.0]), fit, hold, Y[1],
+                        (B, c, rough, dof) if with_chaos else None)
+        cover += abs(f.value - truth) <= f.half95
+        halves.append(f.half95)
+    return cover / trials, float(np.median(halves))
+
+
+def test_in_model_ci_counts_the_simulators_smooth_scatter():
+    """The part and the run it is compared with are two realisations of a chaotic flow: a CI from the
+    point noise alone (as if the scatter were independent from point to point) misses the truth most of
+    the time; the per-mode sandwich with Student's t on the replicates' degrees of freedom covers it at
+    about its nominal 95 %, and more replicates make it narrower."""
+    cov1, half1 = _chaos_trials(R=1, trials=300)
+    cov4, half4 = _chaos_trials(R=4, trials=300)
+    cov_pts, _ = _chaos_trials(R=1, trials=300, with_chaos=False)
+    assert cov1 >= 0.9 and cov4 >= 0.9, (cov1, cov4)
+    assert cov4 <= 0.995, cov4                 # not a CI made so wide that it cannot miss
+    assert half4 < 0.8 * half1, (half1, half4)
+    assert cov_pts < 0.75, cov_pts

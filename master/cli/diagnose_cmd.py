@@ -42,8 +42,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
                    help="thickness: cap on re-simulations of the in-model candidates (0 = thermal candidates only)")
     g.add_argument("--candidates", default=None, metavar="A,B",
                    help="thickness: only these candidates (comma-separated)")
-    g.add_argument("--replicate", default=None, metavar="RUN_DIR",
-                   help="thickness: a run of the same scenario with another seed (the simulator's scatter)")
+    g.add_argument("--replicate", action="append", default=None, metavar="RUN_DIR",
+                   help="thickness: a run of the same scenario with another seed (the simulator's scatter; "
+                        "repeat for more: each adds a degree of freedom to the CIs)")
     p.add_argument("--out", required=True, metavar="DIR", help="output directory (created)")
     p.add_argument("--no-figures", action="store_true", help="skip the figures")
     from robomould.master.cli.drum_cmd import add_cell_arguments

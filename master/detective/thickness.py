@@ -14,8 +14,8 @@ Stages (each a function below; ``diagnose_thickness`` chains them):
 3. **Noise** from the scan itself: local roughness of the residual r = scan - run (each point against
    a plane fitted to its k = 8 nearest neighbours on the unwrapped cylinder, scaled by the plane's
    leverage, robust MAD), so unknown instrument noise needs no input; the simulator's own scatter from
-   a replicate run of another seed where one is given (``replicate``: the difference of the two runs'
-   maps, per smooth mode).
+   replicate runs of other seeds where given (``replicate``: one run folder or several; per smooth
+   mode, the variance over the nominal and replicate runs, R = replicates degrees of freedom).
 4. **Detect**: the residual's energy in smooth modes (angle harmonics 0..3 x axial Legendre 0..2 over
    the scan's extent, rank-truncated for a partial scan) against its null distribution (noise and
    scatter per mode, the noise estimate's own spread), false-alarm rate ALPHA.
@@ -24,8 +24,13 @@ Stages (each a function below; ``diagnose_thickness`` chains them):
 6. **Explain**: each candidate variant (thickness_candidates.py) evaluated at a small design of values,
    a cubic interpolating surrogate per scan point, the value and delta that minimise the squared
    misfit (thermal variants: the fitted value is evaluated exactly, added to the design and the fit
-   repeated, up to REFINE_ROUNDS times); a 95 % CI from the surrogate's Jacobian (value and delta) with the larger of the noise and
-   the misfit variance; hold-out: alternate axial stations (alternate 30 deg sectors for a one-station
+   repeated, up to REFINE_ROUNDS times); a 95 % CI from the surrogate's Jacobian A (value and delta):
+   cov = M^-1 A^T Sigma A M^-1, M = A^T A, Sigma = the larger of the point noise and the misfit
+   variance on the diagonal plus, with replicates, the simulator's smooth scatter B diag(c) B^T (c
+   per mode: twice the run-to-run variance -- the part is one realisation of the flow, the run it is
+   compared with another), with Student's t on the Satterthwaite degrees of freedom of that sum
+   (each mode's variance known to R degrees of freedom: one replicate gives wide intervals, honestly);
+   hold-out: alternate axial stations (alternate 30 deg sectors for a one-station
    scan) fitted on one half, RMS on the other before/after.  Candidates whose misfits differ by less
    than the chi^2_1 95 % quantile (in noise units) are indistinguishable, with the measurement that
    separates them.
@@ -49,7 +54,7 @@ from robomould.scenario.schema import Scenario
 from robomould.scenario.thickness import KernelMap, Points
 
 __all__ = ["ThicknessRun", "load_thickness_run", "read_scan", "Sampler", "roughness_sigma", "smooth_basis",
-           "detect", "locate", "fit_variant", "diagnose_thickness", "ALPHA", "SEPARATE_THICKNESS"]
+           "detect", "chaos_modes", "locate", "fit_variant", "diagnose_thickness", "ALPHA", "SEPARATE_THICKNESS"]
 
 ALPHA = 0.05               # false-alarm rate of the detection
 CHI2_1_95 = 3.841          # chi^2 with 1 dof, 95 %: two candidates closer than this are indistinguishable
@@ -210,16 +215,33 @@ def smooth_basis(pts_m: Points) -> np.ndarray:
 
 def detect(r: np.ndarray, B: np.ndarray, sigma: float, n_eff_sigma: float, scatter: np.ndarray | None = None,
            alpha: float = ALPHA, seed: int = 0) -> tuple[bool, float, float]:
-    """Smooth-mode energy T = |B^T r|^2 / sigma^2 against its null: sum_k (1 + s_k^2/sigma^2) chi^2_1
-    (s_k: the simulator scatter's projection on mode k, from a replicate; 0 unknown) divided by the
-    noise estimate's own chi^2_nu / nu (nu = n_eff_sigma).  Returns (mismatch, p-value, T)."""
+    """Smooth-mode energy T = |B^T r|^2 / sigma^2 against its null: sum_k (1 + c_k/sigma^2) chi^2_1
+    (c_k, ``scatter``: the variance the simulator's scatter puts on the residual's mode k, from
+    replicates, :func:`chaos_modes`; None unknown) divided by the noise estimate's own chi^2_nu / nu
+    (nu = n_eff_sigma).  Returns (mismatch, p-value, T)."""
     c = B.T @ r
     T = float(c @ c / sigma ** 2)
-    w = np.ones(B.shape[1]) if scatter is None else 1.0 + (B.T @ scatter) ** 2 / sigma ** 2
+    w = np.ones(B.shape[1]) if scatter is None else 1.0 + np.asarray(scatter) / sigma ** 2
     rng = np.random.default_rng(seed)
     draws = (rng.chisquare(1, (20000, w.size)) @ w) / (rng.chisquare(n_eff_sigma, 20000) / n_eff_sigma)
     p = float((np.sum(draws >= T) + 1) / (draws.size + 1))
     return bool(p < alpha), p, T
+
+
+def chaos_modes(maps: np.ndarray, B: np.ndarray) -> tuple[np.ndarray, float, int]:
+    """The simulator's scatter from runs of one scenario on different seeds (``maps``: (R + 1, n), the
+    nominal run first) as it reaches a residual scan - run: per smooth mode k, c_k = 2 s_k^2 (s_k^2
+    the run-to-run variance of the mode's coefficient, ddof 1: the part and the run are two
+    independent realisations), and the same for the rest (the rough part, a mean over the points).
+    Returns (c (K,), rough variance, R degrees of freedom)."""
+    maps = np.asarray(maps, dtype=float)
+    if maps.ndim != 2 or maps.shape[0] < 2:
+        raise ValueError("chaos_modes needs the nominal run and at least one replicate")
+    coef = maps @ B                                    # (R + 1, K)
+    rough = maps - coef @ B.T
+    c = 2.0 * coef.var(axis=0, ddof=1)
+    rough_var = 2.0 * float(rough.var(axis=0, ddof=1).mean())
+    return c, rough_var, int(maps.shape[0] - 1)
 
 
 # ------------------------------------------------------------------------------ locate
@@ -392,8 +414,12 @@ def _nominal_fit(Y0: np.ndarray, y: np.ndarray, mask: np.ndarray):
 
 
 def fit_variant(param: Param1, design: np.ndarray, Y: np.ndarray, y: np.ndarray, s2: float, deltas: np.ndarray,
-                fit_mask: np.ndarray, hold_mask: np.ndarray, Y0: np.ndarray) -> VariantFit:
-    """Fit ``param`` on all points (value, CI) and on the fit half (hold-out RMS before/after)."""
+                fit_mask: np.ndarray, hold_mask: np.ndarray, Y0: np.ndarray, chaos=None) -> VariantFit:
+    """Fit ``param`` on all points (value, CI) and on the fit half (hold-out RMS before/after).
+
+    ``s2``: the per-point noise variance; ``chaos``: None, or (B, c, rough, R) -- the smooth basis,
+    the simulator scatter's variance per mode and on the rough rest, its degrees of freedom
+    (:func:`chaos_modes`) -- for the CI's sandwich covariance (module doc, stage 6)."""
     s = Surrogate(design, Y)
     allm = np.ones(y.size, bool)
     v, kf, ssr, at_bound = _best(s, y, allm, param.lo, param.hi)
@@ -409,12 +435,7 @@ def fit_variant(param: Param1, design: np.ndarray, Y: np.ndarray, y: np.ndarray,
     else:
         A = Jv[:, None]
     n = y.size
-    var = max(s2, ssr / max(n - A.shape[1] - 1, 1))
-    try:
-        cov = var * np.linalg.inv(A.T @ A)
-        half = float(1.96 * np.sqrt(max(cov[0, 0], 0.0)))
-    except np.linalg.LinAlgError:
-        half = float("inf")
+    half = _half95(A, s2, ssr, n, chaos)
     delta = float(np.interp(kf, np.arange(deltas.size), deltas))
     out = VariantFit(param, design, v, delta, half, ssr, float(np.sqrt(ssr / n)), bool(at_bound))
     # hold-out: fitted on one half of the stations, judged on the other
@@ -427,6 +448,31 @@ def fit_variant(param: Param1, design: np.ndarray, Y: np.ndarray, y: np.ndarray,
     out.fit_before = rms(y - before, fit_mask)
     out.fit_after = rms(y - after, fit_mask)
     return out
+
+
+def _half95(A: np.ndarray, s2: float, ssr: float, n: int, chaos) -> float:
+    """Half-width of the value's 95 % CI (column 0 of A): sandwich covariance with the point variance
+    (the larger of ``s2`` -- less the smooth scatter, counted per mode -- and the misfit variance) and,
+    with ``chaos``, the smooth scatter per mode; Student's t on the Satterthwaite degrees of freedom."""
+    from scipy.stats import t as student_t
+    try:
+        Minv = np.linalg.inv(A.T @ A)
+    except np.linalg.LinAlgError:
+        return float("inf")
+    dof_pts = max(n - A.shape[1] - 1, 1)
+    if chaos is None:
+        var = max(s2, ssr / dof_pts)
+        return float(1.96 * np.sqrt(max(var * Minv[0, 0], 0.0)))
+    B, c, _rough, R = chaos
+    var = max(s2 - float(np.sum(c)) / n, ssr / dof_pts)   # (s2's smooth share is in the modes below)
+    v_pts = var * Minv[0, 0]
+    g = (Minv @ A.T @ B)[0]                               # the value's sensitivity to each mode's coefficient
+    a = g ** 2 * np.asarray(c)
+    total = v_pts + float(a.sum())
+    if not total > 0:
+        return 0.0
+    nu = total ** 2 / (v_pts ** 2 / max(5.0, 0.5 * n) + float(np.sum(a ** 2)) / R)
+    return float(student_t.ppf(0.975, nu) * np.sqrt(total))
 
 
 def holdout_split(pts: Points) -> tuple[np.ndarray, np.ndarray]:
@@ -454,7 +500,8 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
     """Diagnose SCAN (a path) against RUN_DIR; with ``out`` write verdict.json, report.md, improved.toml,
     figures, and keep re-simulations there (resumable).  ``candidates``: names to consider (default
     all); ``max_resims``: cap on new co-simulations (0: thermal candidates only); ``replicate``: a run
-    folder of the same scenario with another seed (the simulator's scatter)."""
+    folder, or a list of them, of the same scenario on other seeds (the simulator's scatter: detection
+    and CIs; more replicates, narrower honest CIs)."""
     w0 = time.perf_counter()
     if not np.isfinite(angle_offset_deg):
         raise UserError(f"--angle-offset = {angle_offset_deg!r} deg: must be finite")
@@ -484,22 +531,27 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
     r0 = y - pred0
     sigma_e = roughness_sigma(pts, r0, run.sim.radius_m)
     sigma_e = max(sigma_e, 1e-9 * max(1.0, float(np.abs(y).mean())))
-    scatter = None
-    scatter_note = "unknown (no replicate run given)"
-    if replicate is not None:
-        rep = load_thickness_run(replicate)
-        if rep.faces.shape != run.faces.shape:
-            raise UserError(f"--replicate {replicate}: its mesh has {len(rep.faces)} faces, the run's {len(run.faces)}")
-        frep = Forward(rep)
-        D = _interp_k(sampler(frep.faces(rep.sc)), k_nom) - pred0
-        scatter = D
-        scatter_note = f"from the replicate {rep.path}: RMS difference of the two runs {np.sqrt(np.mean(D ** 2)):.3g} {unit}"
     B = smooth_basis(pts_m)
+    scatter = chaos = None
+    scatter_note = "unknown (no replicate run given): the CIs count the scan's noise only"
+    reps = [] if replicate is None else ([replicate] if isinstance(replicate, (str, Path)) else list(replicate))
+    if reps:
+        maps = [pred0]
+        for rp in reps:
+            rep = load_thickness_run(rp)
+            if rep.faces.shape != run.faces.shape:
+                raise UserError(f"--replicate {rp}: its mesh has {len(rep.faces)} faces, the run's {len(run.faces)}")
+            maps.append(_interp_k(sampler(Forward(rep).faces(rep.sc)), k_nom))
+        c_modes, rough_var, R = chaos_modes(np.array(maps), B)
+        scatter, chaos = c_modes, (B, c_modes, rough_var, R)
+        scatter_note = (f"from {R} replicate run{'s' * (R > 1)} ({', '.join(str(r) for r in reps)}): RMS scatter "
+                        f"of scan - run {np.sqrt(rough_var + c_modes.sum() / y.size):.3g} {unit}, "
+                        f"{R} degree{'s' * (R > 1)} of freedom per smooth mode")
     n_eff = max(5.0, 0.5 * y.size)        # neighbouring roughness residuals share points: about n/2 independent
     mismatch, p, T = detect(r0, B, sigma_e, n_eff, scatter)
     smooth = B @ (B.T @ r0)
     located = locate(pts_m, r0, smooth, run.sim.length_m, unit)
-    s2 = sigma_e ** 2 + (0.0 if scatter is None else float(np.mean(scatter ** 2)))
+    s2 = sigma_e ** 2 + (0.0 if chaos is None else rough_var + float(c_modes.sum()) / y.size)
     located.update(alpha=ALPHA, p_value=p, smooth_mode_statistic=T, modes=int(B.shape[1]),
                    noise_sigma=sigma_e, simulator_scatter=scatter_note,
                    registration={"given_offset_deg": float(angle_offset_deg), "mirror": bool(mirror),
@@ -537,17 +589,17 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
                         skipped[nm] = f"re-simulation failed: {str(e).splitlines()[0][:300]}"
                         continue
                     Y = np.array([sampler(m) for m in maps])
-                    fits.append(fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0))
+                    fits.append(fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0, chaos))
                     continue
                 Y = np.array([sampler(fwd.faces(run.sc.with_values(prm.overrides(v)))) for v in design])
-                f = fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0)
+                f = fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0, chaos)
                 for _ in range(REFINE_ROUNDS):   # a thermal value costs one cycle: add the fitted one, refit
                     if np.min(np.abs(design - f.value)) < 0.01 * (prm.hi - prm.lo):
                         break
                     yv = sampler(fwd.faces(run.sc.with_values(prm.overrides(f.value))))
                     order = np.argsort(np.append(design, f.value))
                     design, Y = np.append(design, f.value)[order], np.concatenate([Y, yv[None]])[order]
-                    f = fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0)
+                    f = fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0, chaos)
                 fits.append(f)
     # best variant per candidate, ranked by misfit
     crit = lambda f: f.ssr / s2 + 2.0 * f.param.extra_dof  # noqa: E731  (AIC: data-chosen numbers cost 2 each)
