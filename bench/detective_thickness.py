@@ -124,11 +124,12 @@ IN_MODEL = {"rocking_angle": ("motion.rocking_angle_deg", 0.08, 0.18),
 
 
 def in_model_scorecard(cases: int = 8, nulls: int = 2, seed: int = 0, work: str | Path | None = None,
-                       max_resims: int = 8, verbose: bool = True) -> dict:
+                       max_resims: int = 8, verbose: bool = True, replicates: int = 1) -> dict:
     """Concealed in-model effects: each part is a co-simulation of the tiny scenario with one motion or
     powder key changed (``IN_MODEL``: relative change drawn in the band, either sign, inside the
     candidate's range) on another DEM seed than the nominal run, scanned as the thermal cases are; the
-    diagnosis gets a replicate run (a third seed) for the simulator's scatter and re-simulates (the
+    diagnosis gets ``replicates`` runs of the nominal on further seeds for the simulator's scatter (its
+    CIs' degrees of freedom) and re-simulates (the
     design runs are shared between cases through one output folder, as a resumed diagnosis shares them).
     Nulls: the nominal scenario on further seeds.  Returns the scores and the cost."""
     from robomould.master.job.run import run_scenario
@@ -144,7 +145,10 @@ def in_model_scorecard(cases: int = 8, nulls: int = 2, seed: int = 0, work: str 
             run_scenario(sc, d, progress=False, fmu_dir=work / "fmus")
         return d
     nominal = run(base, "nominal")
-    replicate = run(base.with_values({"powder.seed": base.powder.seed + 1}), "replicate")
+    if not 1 <= replicates <= 9:
+        raise SystemExit(f"--replicates = {replicates}: allowed 1 .. 9 (the parts' seeds start 10 above the nominal's)")
+    replicate = [run(base.with_values({"powder.seed": base.powder.seed + 1 + r}), "replicate" + (f"{r}" if r else ""))
+                 for r in range(replicates)]
     t_run = time.perf_counter() - t0
     kinds = list(IN_MODEL)
     top1 = within = inside = down = n_ident = alarms = 0
@@ -200,7 +204,7 @@ def in_model_scorecard(cases: int = 8, nulls: int = 2, seed: int = 0, work: str 
     if verbose:
         print(f"in-model top-1 {top1}/{cases}, identifiable {n_ident}, of them within 15 % {within}/{n_ident}, "
               f"CI covers {inside}/{cases}, hold-out RMS down {down}/{cases}; nulls with a finding "
-              f"{alarms}/{nulls}; nominal + replicate {t_run:.0f} s, {resims} re-simulations in all, a diagnosis "
+              f"{alarms}/{nulls}; nominal + {replicates} replicate(s) {t_run:.0f} s, {resims} re-simulations in all, a diagnosis "
               f"{res['diagnosis_s_mean']:.0f} s on average (part runs included in the total), total "
               f"{res['total_s']:.0f} s")
     return res
@@ -252,6 +256,8 @@ def main(argv=None):
     ap.add_argument("--in-model", type=int, default=0, metavar="N",
                     help="also N concealed in-model cases (motion, powder friction; re-simulated)")
     ap.add_argument("--in-model-nulls", type=int, default=2)
+    ap.add_argument("--replicates", type=int, default=1,
+                    help="in-model cases: runs of the nominal on further seeds given to each diagnosis")
     ap.add_argument("--work", default=None, help="folder for the runs (a rerun re-uses what is there)")
     ap.add_argument("--default-scenario", action="store_true",
                     help="instead: one diagnosis on the default scenario (a part made at 1.12 x its rocking angle "
@@ -263,7 +269,7 @@ def main(argv=None):
     r = thickness_scorecard(a.cases, a.nulls, a.seed, run_dir=a.run)
     line = f"detective_thickness_top1: {r['top1']:.3f} fpr: {r['fpr']:.3f}"
     if a.in_model:
-        m = in_model_scorecard(a.in_model, a.in_model_nulls, a.seed, work=a.work)
+        m = in_model_scorecard(a.in_model, a.in_model_nulls, a.seed, work=a.work, replicates=a.replicates)
         line += f" in_model_top1: {m['top1']:.3f} in_model_fpr: {m['fpr']:.3f}"
     print(line)
 
