@@ -151,7 +151,7 @@ def in_model_scorecard(cases: int = 8, nulls: int = 2, seed: int = 0, work: str 
                  for r in range(replicates)]
     t_run = time.perf_counter() - t0
     kinds = list(IN_MODEL)
-    top1 = within = inside = down = n_ident = alarms = 0
+    top1 = within = inside = down = n_ident = alarms = unresolved = 0
     walls, resims = [], 0
     shared = work / "diagnosis"          # its resim/ folder holds the design runs every case re-uses
     for i in range(cases + nulls):
@@ -187,23 +187,27 @@ def in_model_scorecard(cases: int = 8, nulls: int = 2, seed: int = 0, work: str 
         ident = c is not None and 0.5 * (c["ci95"][1] - c["ci95"][0]) < 0.15 * change
         n_ident += ident
         within += ident and abs(c["value"] - truth) <= 0.15 * change
-        inside += c is not None and c["ci95"][0] <= truth <= c["ci95"][1]
+        resolved = c is not None and c.get("design_check", {}).get("resolved", True)
+        unresolved += c is not None and not resolved
+        inside += resolved and c["ci95"][0] <= truth <= c["ci95"][1]   # (an unresolved one's range covers by fiat)
         down += c is not None and c["holdout_rms_after"] < c["holdout_rms_before"]
         top1 += ok
         if verbose:
-            fit = (f"fitted {c['value']:.4g} CI {[round(x, 4) for x in c['ci95']]}, hold-out "
+            fit = (f"fitted {c['value']:.4g}{'' if resolved else ' (design unresolved)'} CI "
+                   f"{[round(x, 4) for x in c['ci95']]}, hold-out "
                    f"{c['holdout_rms_before']:.3g} -> {c['holdout_rms_after']:.3g}") if c else "not tried"
             print(f"in-model case {i}: {effect} {key} {nom:.4g} -> {truth:.4g}: top {top} "
                   f"{'ok' if ok else 'MISS'} {d['indistinguishable'] or ''}; {fit} "
                   f"[{walls[-1]:.0f} s, {d['cost']['resimulations']} re-simulations]", flush=True)
     res = {"cases": cases, "nulls": nulls, "top1": top1 / max(cases, 1), "identifiable": n_ident,
            "within_15pct_of_identifiable": within / max(n_ident, 1), "ci_covers": inside / max(cases, 1),
-           "holdout_down": down / max(cases, 1), "null_false_alarms": alarms, "fpr": alarms / max(nulls, 1),
+           "holdout_down": down / max(cases, 1), "designs_unresolved": unresolved, "null_false_alarms": alarms, "fpr": alarms / max(nulls, 1),
            "runs_s": t_run, "diagnosis_s_mean": float(np.mean(walls)) if walls else 0.0, "resimulations": resims,
            "total_s": time.perf_counter() - t0}
     if verbose:
         print(f"in-model top-1 {top1}/{cases}, identifiable {n_ident}, of them within 15 % {within}/{n_ident}, "
-              f"CI covers {inside}/{cases}, hold-out RMS down {down}/{cases}; nulls with a finding "
+              f"CI covers {inside}/{cases} (designs unresolved {unresolved}), hold-out RMS down {down}/{cases}; "
+              f"nulls with a finding "
               f"{alarms}/{nulls}; nominal + {replicates} replicate(s) {t_run:.0f} s, {resims} re-simulations in all, a diagnosis "
               f"{res['diagnosis_s_mean']:.0f} s on average (part runs included in the total), total "
               f"{res['total_s']:.0f} s")

@@ -315,3 +315,30 @@ def test_in_model_ci_counts_the_simulators_smooth_scatter():
     assert cov4 <= 0.995, cov4                 # not a CI made so wide that it cannot miss
     assert half4 < 0.8 * half1, (half1, half4)
     assert cov_pts < 0.75, cov_pts
+
+
+def test_a_design_that_does_not_resolve_its_key_is_told_apart_from_scatter_and_from_a_smooth_bend():
+    """design_check: the middle run of a 3-value design against the line through its neighbours.  A
+    response that bends back within the spacing (the middle map unlike either end, beyond the scatter)
+    is unresolved; a smooth response with a mild bend, and a middle run that departs only by the
+    runs' scatter, are resolved."""
+    from robomould.master.detective.thickness import chaos_modes, design_check, smooth_basis
+    from robomould.scenario.thickness import Points
+    z, a = np.meshgrid(np.linspace(-0.1, 0.1, 5), np.arange(0, 360, 7.5), indexing="ij")
+    pts = Points(z.ravel(), a.ravel())
+    B = smooth_basis(pts)
+    th = np.radians(pts.angle_deg)
+    rng = np.random.default_rng(3)
+    design = np.array([0.8, 1.0, 1.2])
+    eps = lambda sd: B @ (sd * rng.standard_normal(B.shape[1]))  # noqa: E731
+    chaos = (B,) + tuple(chaos_modes(np.array([eps(0.05) for _ in range(4)]), B))
+    smooth = np.array([(v - 1) * np.cos(th) + 0.3 * (v - 1) ** 2 * np.cos(2 * th) for v in design])
+    bent = np.array([np.cos(th), -np.cos(th) + np.sin(3 * th), np.cos(th)])   # the middle unlike both ends
+    noisy_flat = np.array([0.1 * (v - 1) * np.cos(th) + eps(0.05) for v in design])
+    assert design_check(design, smooth[:, None], 0, chaos)["resolved"]
+    assert design_check(design, noisy_flat[:, None], 0, chaos)["resolved"]
+    bad = design_check(design, bent[:, None], 0, chaos)
+    assert not bad["resolved"] and bad["at_value"] == 1.0 and bad["departure_rms"] > bad["change_rms"]
+    # without replicates only the bend-back rule judges
+    assert design_check(design, smooth[:, None], 0, None)["resolved"]
+    assert not design_check(design, bent[:, None], 0, None)["resolved"]

@@ -38,6 +38,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--mirror", action="store_true", help="thickness: the scan's angles run the other way round")
     g.add_argument("--registration-window", type=float, default=10.0, metavar="DEG",
                    help="thickness: the mark's uncertainty, fitted as a nuisance within +-DEG")
+    g.add_argument("--design-dem", type=int, default=3, metavar="N",
+                   help="thickness: values per re-simulated candidate, the run's own among them (N - 1 "
+                        "re-simulations each; 3..9)")
     g.add_argument("--max-resims", type=int, default=8, metavar="N",
                    help="thickness: cap on re-simulations of the in-model candidates (0 = thermal candidates only)")
     g.add_argument("--candidates", default=None, metavar="A,B",
@@ -155,7 +158,8 @@ def _thickness(args) -> int:
     names = [c.strip() for c in args.candidates.split(",") if c.strip()] if args.candidates else None
     v = diagnose_thickness(args.recording, args.run, out=args.out, angle_offset_deg=args.angle_offset,
                            mirror=args.mirror, window_deg=args.registration_window, max_resims=args.max_resims,
-                           candidates=names, replicate=args.replicate, figures=not args.no_figures)
+                           candidates=names, replicate=args.replicate, figures=not args.no_figures,
+                           design_dem=args.design_dem)
     d, c = v.data, v.data["cost"]
     if not d["mismatch"]:
         print(f"robomould diagnose: no mismatch beyond noise ({d['located']['p_value']:.3g} >= 0.05) -> "

@@ -54,7 +54,7 @@ from robomould.scenario.schema import Scenario
 from robomould.scenario.thickness import KernelMap, Points
 
 __all__ = ["ThicknessRun", "load_thickness_run", "read_scan", "Sampler", "roughness_sigma", "smooth_basis",
-           "detect", "chaos_modes", "locate", "fit_variant", "diagnose_thickness", "ALPHA", "SEPARATE_THICKNESS"]
+           "detect", "chaos_modes", "design_check", "locate", "fit_variant", "diagnose_thickness", "ALPHA", "SEPARATE_THICKNESS"]
 
 ALPHA = 0.05               # false-alarm rate of the detection
 CHI2_1_95 = 3.841          # chi^2 with 1 dof, 95 %: two candidates closer than this are indistinguishable
@@ -475,6 +475,37 @@ def _half95(A: np.ndarray, s2: float, ssr: float, n: int, chaos) -> float:
     return float(student_t.ppf(0.975, nu) * np.sqrt(total))
 
 
+def design_check(design: np.ndarray, Y: np.ndarray, k: int, chaos) -> dict:
+    """Whether a re-simulated design resolves its key's response: each interior design map against the
+    line through its neighbours (at registration offset index ``k``).  Unresolved where, at some
+    interior value, that departure is larger than the runs' scatter allows (chi^2 at 99 % on the
+    smooth modes, with replicates; not judged without) *and* than half the change across the two
+    neighbours -- the response then bends back within the design's spacing, and a cubic through
+    three such maps fits noise (the surrogate's minimum is then no estimate of the key).
+    Returns {"resolved", "departure_rms", "change_rms", "scatter_rms" (None without replicates)}."""
+    from scipy.stats import chi2
+    worst = None
+    for j in range(1, len(design) - 1):
+        w = (design[j] - design[j - 1]) / (design[j + 1] - design[j - 1])
+        line = (1 - w) * Y[j - 1, k] + w * Y[j + 1, k]
+        dep2 = float(np.mean((Y[j, k] - line) ** 2))
+        change2 = float(np.mean((Y[j + 1, k] - Y[j - 1, k]) ** 2))
+        if chaos is not None:
+            B, c, rough, _ = chaos
+            one = 0.5 * (rough + float(np.sum(c)) / Y.shape[-1])      # one realisation's variance per point
+            scat2 = (1 + w ** 2 + (1 - w) ** 2) * one
+            K = B.shape[1]
+            noisy = dep2 <= scat2 * chi2.ppf(0.99, K) / K
+        else:
+            scat2, noisy = None, False
+        bad = (not noisy) and dep2 > 0.25 * change2
+        row = {"resolved": not bad, "departure_rms": float(np.sqrt(dep2)), "change_rms": float(np.sqrt(change2)),
+               "scatter_rms": None if scat2 is None else float(np.sqrt(scat2)), "at_value": float(design[j])}
+        if worst is None or (bad and worst["resolved"]) or (bad == (not worst["resolved"]) and dep2 > worst["departure_rms"] ** 2):
+            worst = row
+    return worst or {"resolved": True, "departure_rms": None, "change_rms": None, "scatter_rms": None}
+
+
 def holdout_split(pts: Points) -> tuple[np.ndarray, np.ndarray]:
     """Fit / hold-out masks: alternate axial stations, or alternate 30 deg sectors for one station."""
     st = _stations(pts.axial_m)
@@ -509,6 +540,8 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
         raise UserError(f"--registration-window = {window_deg!r} deg: allowed [0, 45]")
     if max_resims < 0:
         raise UserError(f"--max-resims = {max_resims}: must be >= 0")
+    if not 3 <= int(design_dem) <= 9:
+        raise UserError(f"--design-dem = {design_dem}: allowed 3 .. 9 (values per re-simulated candidate)")
     names = list(THICKNESS_CANDIDATES) if candidates is None else list(candidates)
     for nm in names:
         if nm not in THICKNESS_CANDIDATES:
@@ -589,7 +622,9 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
                         skipped[nm] = f"re-simulation failed: {str(e).splitlines()[0][:300]}"
                         continue
                     Y = np.array([sampler(m) for m in maps])
-                    fits.append(fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0, chaos))
+                    f = fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0, chaos)
+                    f.extra["design_check"] = design_check(design, Y, int(round(k_nom)), chaos)
+                    fits.append(f)
                     continue
                 Y = np.array([sampler(fwd.faces(run.sc.with_values(prm.overrides(v)))) for v in design])
                 f = fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0, chaos)
@@ -608,7 +643,7 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
         if f.param.effect not in best or crit(f) < crit(best[f.param.effect]):
             best[f.param.effect] = f
     ranked = sorted(best.values(), key=crit)
-    findings, groups, hints, unexplained = [], [], [], None
+    findings, groups, hints, unexplained, unresolved = [], [], [], None, {}
     improved = None
     top = None
     if mismatch:
@@ -622,7 +657,10 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
             if same:
                 groups.append([top.param.effect] + same)
                 hints += [_sep(top.param.effect, o) for o in same]
-            improved = run.sc.with_values(top.param.overrides(top.value))
+            # a design that does not resolve its key names the effect (the residual is most like it) but
+            # not its value: no improved scenario from it
+            improved = (run.sc.with_values(top.param.overrides(top.value))
+                        if top.extra.get("design_check", {}).get("resolved", True) else None)
             still, p_after, _ = detect(y - _predict(top, sampler, fwd, run), B, sigma_e, n_eff, scatter)
             located["p_value_after"] = p_after
             if still:
@@ -630,6 +668,14 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
                                f"(p = {p_after:.3g})")
         else:
             unexplained = f"unexplained, located at {located['words']}"
+        unresolved = {f.param.effect: (f"its re-simulated design does not resolve the key's response (at "
+                                       f"{f.extra['design_check']['at_value']:.4g} the run departs from its "
+                                       f"neighbours' line by RMS {f.extra['design_check']['departure_rms']:.3g}, more "
+                                       f"than the scatter and half their change): its value {f.value:.4g} is not an "
+                                       "estimate (CI: the whole range; no improved.toml from it); a denser design "
+                                       "(--design-dem 5) or a narrower range would tell")
+                      for f in ranked if not f.extra.get("design_check", {}).get("resolved", True)
+                      and ssr0 / s2 - crit(f) > CHI2_1_95}
     cost = {"resimulations": fwd.resims, "resimulations_reused": fwd.resims_cached,
             "resimulation_wall_s": fwd.resim_s, "thermal_evaluations": fwd.thermal_evals,
             "thermal_wall_s": fwd.thermal_s, "wall_s": time.perf_counter() - w0, "max_resimulations": max_resims}
@@ -638,6 +684,7 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
     hold_nom = float(np.sqrt(np.mean((y - pred_fit)[hold_mask] ** 2)))
     data = {"schema_version": "1.0", "kind": "thickness", "mismatch": bool(mismatch), "located": located,
             "findings": findings, "indistinguishable": groups, "separating_motion": hints,
+            "unresolved_designs": unresolved,
             "unexplained": unexplained, "not_applicable": skipped,
             "holdout_rms_nominal": hold_nom,
             "holdout_rms_final": findings[0]["holdout_rms_after"] if findings else hold_nom,
@@ -668,19 +715,23 @@ def _predict(f: VariantFit, sampler: Sampler, fwd: Forward, run: ThicknessRun) -
 
 
 def _summary(f: VariantFit, ssr0: float, s2: float) -> dict:
+    resolved = f.extra.get("design_check", {}).get("resolved", True)
     return {"effect": f.param.effect, "variant": f.param.variant, "parameter": f.param.label, "value": f.value,
-            "ci95": [f.value - f.half95, f.value + f.half95], "misfit_gain_noise_units": (ssr0 - f.ssr) / s2,
+            "ci95": [f.value - f.half95, f.value + f.half95] if resolved else [f.param.lo, f.param.hi], "misfit_gain_noise_units": (ssr0 - f.ssr) / s2,
             "rms": f.rms, "holdout_rms_before": f.holdout_before, "holdout_rms_after": f.holdout_after,
-            "at_bound": f.at_bound, "registration_delta_deg": f.delta_deg, "design": [float(x) for x in f.design]}
+            "at_bound": f.at_bound, "registration_delta_deg": f.delta_deg, "design": [float(x) for x in f.design],
+            **({"design_check": f.extra["design_check"]} if "design_check" in f.extra else {})}
 
 
 def _finding(f: VariantFit, ssr0: float, s2: float, n: int) -> dict:
     p = f.param
     keys = p.overrides(f.value)
-    ident = bool(np.isfinite(f.half95) and not f.at_bound and
+    resolved = f.extra.get("design_check", {}).get("resolved", True)
+    ident = bool(resolved and np.isfinite(f.half95) and not f.at_bound and
                  f.half95 < 0.15 * max(abs(f.value - p.nominal), abs(p.hi - p.lo) / 2))
+    ci = [float(f.value - f.half95), float(f.value + f.half95)] if resolved else [float(p.lo), float(p.hi)]
     out = {"effect": p.effect, "parameters": {p.label: float(f.value)},
-           "ci95": {p.label: [float(f.value - f.half95), float(f.value + f.half95)]},
+           "ci95": {p.label: ci}, "value_resolved": bool(resolved),
            "identifiable": {p.label: ident}, "nominal": {p.label: float(p.nominal)},
            "scenario_keys": keys, "where": dict(p.where), "variant": p.variant,
            "criterion": float(f.ssr / s2), "criterion_gain": float((ssr0 - f.ssr) / s2),
@@ -750,6 +801,8 @@ def report_text(d: dict) -> str:
         lines.append(f"- indistinguishable on this scan: {' / '.join(g)}; separate them with {h}")
     if d["unexplained"]:
         lines.append(f"- {d['unexplained']}")
+    for nm, why in d.get("unresolved_designs", {}).items():
+        lines.append(f"- {nm}: {why}")
     lines += ["", "| candidate | parameter | value | 95 % CI | gain [noise units] | hold-out before -> after |",
               "|---|---|---|---|---|---|"]
     for c in d["candidates_tried"]:
