@@ -478,12 +478,12 @@ def _half95(A: np.ndarray, s2: float, ssr: float, n: int, chaos) -> float:
 def design_check(design: np.ndarray, Y: np.ndarray, k: int, chaos) -> dict:
     """Whether a re-simulated design resolves its key's response: each interior design map against the
     line through its neighbours (at registration offset index ``k``).  Unresolved where, at some
-    interior value, that departure is larger than the runs' scatter allows (chi^2 at 99 % on the
-    smooth modes, with replicates; not judged without) *and* than half the change across the two
+    interior value, that departure is larger than the runs' scatter allows (F at 99 % on the K smooth
+    modes against the scatter's R K degrees of freedom, with replicates; not judged without) *and* than half the change across the two
     neighbours -- the response then bends back within the design's spacing, and a cubic through
     three such maps fits noise (the surrogate's minimum is then no estimate of the key).
     Returns {"resolved", "departure_rms", "change_rms", "scatter_rms" (None without replicates)}."""
-    from scipy.stats import chi2
+    from scipy.stats import f as fisher_f
     worst = None
     for j in range(1, len(design) - 1):
         w = (design[j] - design[j - 1]) / (design[j + 1] - design[j - 1])
@@ -491,11 +491,11 @@ def design_check(design: np.ndarray, Y: np.ndarray, k: int, chaos) -> dict:
         dep2 = float(np.mean((Y[j, k] - line) ** 2))
         change2 = float(np.mean((Y[j + 1, k] - Y[j - 1, k]) ** 2))
         if chaos is not None:
-            B, c, rough, _ = chaos
+            B, c, rough, R = chaos
             one = 0.5 * (rough + float(np.sum(c)) / Y.shape[-1])      # one realisation's variance per point
             scat2 = (1 + w ** 2 + (1 - w) ** 2) * one
-            K = B.shape[1]
-            noisy = dep2 <= scat2 * chi2.ppf(0.99, K) / K
+            K = B.shape[1]   # the departure's K smooth modes against a scatter known to R K degrees of freedom
+            noisy = dep2 <= scat2 * fisher_f.ppf(0.99, K, R * K)
         else:
             scat2, noisy = None, False
         bad = (not noisy) and dep2 > 0.25 * change2
