@@ -214,16 +214,26 @@ def smooth_basis(pts_m: Points) -> np.ndarray:
 
 
 def detect(r: np.ndarray, B: np.ndarray, sigma: float, n_eff_sigma: float, scatter: np.ndarray | None = None,
-           alpha: float = ALPHA, seed: int = 0) -> tuple[bool, float, float]:
+           alpha: float = ALPHA, seed: int = 0, scatter_dof: int | None = None) -> tuple[bool, float, float]:
     """Smooth-mode energy T = |B^T r|^2 / sigma^2 against its null: sum_k (1 + c_k/sigma^2) chi^2_1
     (c_k, ``scatter``: the variance the simulator's scatter puts on the residual's mode k, from
     replicates, :func:`chaos_modes`; None unknown) divided by the noise estimate's own chi^2_nu / nu
-    (nu = n_eff_sigma).  Returns (mismatch, p-value, T)."""
+    (nu = n_eff_sigma).  ``scatter_dof`` R: each c_k is an estimate on R degrees of freedom, so every
+    Monte Carlo draw takes c_k R / chi^2_R (its posterior under the scale-invariant prior) -- one
+    replicate makes the null wide (measured: 3 of 10 null scans flagged with c_k taken as exact).
+    Returns (mismatch, p-value, T)."""
     c = B.T @ r
     T = float(c @ c / sigma ** 2)
-    w = np.ones(B.shape[1]) if scatter is None else 1.0 + np.asarray(scatter) / sigma ** 2
     rng = np.random.default_rng(seed)
-    draws = (rng.chisquare(1, (20000, w.size)) @ w) / (rng.chisquare(n_eff_sigma, 20000) / n_eff_sigma)
+    N = 20000
+    if scatter is None:
+        w = np.ones((1, B.shape[1]))
+    elif scatter_dof is None:
+        w = (1.0 + np.asarray(scatter) / sigma ** 2)[None]
+    else:
+        R = int(scatter_dof)
+        w = 1.0 + np.asarray(scatter)[None] / sigma ** 2 * (R / rng.chisquare(R, (N, B.shape[1])))
+    draws = (rng.chisquare(1, (N, B.shape[1])) * w).sum(axis=1) / (rng.chisquare(n_eff_sigma, N) / n_eff_sigma)
     p = float((np.sum(draws >= T) + 1) / (draws.size + 1))
     return bool(p < alpha), p, T
 
@@ -581,7 +591,8 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
                         f"of scan - run {np.sqrt(rough_var + c_modes.sum() / y.size):.3g} {unit}, "
                         f"{R} degree{'s' * (R > 1)} of freedom per smooth mode")
     n_eff = max(5.0, 0.5 * y.size)        # neighbouring roughness residuals share points: about n/2 independent
-    mismatch, p, T = detect(r0, B, sigma_e, n_eff, scatter)
+    R_scatter = None if chaos is None else chaos[3]
+    mismatch, p, T = detect(r0, B, sigma_e, n_eff, scatter, scatter_dof=R_scatter)
     smooth = B @ (B.T @ r0)
     located = locate(pts_m, r0, smooth, run.sim.length_m, unit)
     s2 = sigma_e ** 2 + (0.0 if chaos is None else rough_var + float(c_modes.sum()) / y.size)
@@ -661,7 +672,8 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
             # not its value: no improved scenario from it
             improved = (run.sc.with_values(top.param.overrides(top.value))
                         if top.extra.get("design_check", {}).get("resolved", True) else None)
-            still, p_after, _ = detect(y - _predict(top, sampler, fwd, run), B, sigma_e, n_eff, scatter)
+            still, p_after, _ = detect(y - _predict(top, sampler, fwd, run), B, sigma_e, n_eff, scatter,
+                                       scatter_dof=R_scatter)
             located["p_value_after"] = p_after
             if still:
                 unexplained = (f"partly unexplained: after {top.param.effect} the residual still exceeds the noise "
