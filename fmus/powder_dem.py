@@ -445,7 +445,8 @@ class PowderDEM(RobomouldSlave):
             snaps[name] = C((n, 3), unit, "world", f"particle {what}")
         # per-step rows in blocks (a flush per 2 ms step cost more than the step's own writes); maps
         # written at once and flushed with the file (at least every FLUSH_S of wall time, and at every
-        # FMU state taken: a flush costs milliseconds, and maps come every 0.1 s simulated);
+        # FMU state taken: on a busy machine a flush took ~7 ms and maps come every 0.1 s simulated;
+        # on a quiet one the difference was not measurable, docs/validation/performance.md);
         # snapshots (rare, large) at once, each with a flush
         return {"steps": ("steps", steps, STEP_BLOCK), "maps": ("wall_contact", maps, 1),
                 "snaps": ("snapshots", snaps, 1)}
