@@ -214,10 +214,11 @@ def in_model_scorecard(cases: int = 8, nulls: int = 2, seed: int = 0, work: str 
     return res
 
 
-def default_scenario_case(work=None, factor: float = 1.12):
+def default_scenario_case(work=None, factor: float = 1.12, replicates: int = 1):
     """The issue's cost case: a scan of a part made on the default scenario at ``factor`` x its
-    rocking angle, on another DEM seed, diagnosed against the default run with a replicate run and up
-    to 8 re-simulations.  Prints the verdict, the cost and ``thickness_diagnosis_s: X``."""
+    rocking angle, on another DEM seed, diagnosed against the default run with ``replicates`` runs of
+    it on further seeds and up to 8 re-simulations.  Prints the verdict, the cost and
+    ``thickness_diagnosis_s: X``."""
     import json
 
     from robomould.master.job.run import run_scenario
@@ -233,7 +234,11 @@ def default_scenario_case(work=None, factor: float = 1.12):
             print(f"{name} run {time.perf_counter() - t:.1f} s", flush=True)
         return d
     nominal = run(base, "nominal")
-    replicate = run(base.with_values({"powder.seed": base.powder.seed + 1}), "replicate")
+    if not 1 <= replicates <= 3:
+        raise SystemExit(f"--replicates = {replicates}: allowed 1 .. 3 with --default-scenario (the part's seed is 5 "
+                         "above the nominal's)")
+    replicate = [run(base.with_values({"powder.seed": base.powder.seed + 1 + r}), "replicate" + (f"{r}" if r else ""))
+                 for r in range(replicates)]
     truth = base.motion.rocking_angle_deg * factor
     part = run(base.with_values({"powder.seed": base.powder.seed + 5, "motion.rocking_angle_deg": truth}), "part")
     scan = G.make_scan(part, w / "scan.csv", None, seed=11, offset_deg=2.5, n=240)
@@ -261,14 +266,15 @@ def main(argv=None):
                     help="also N concealed in-model cases (motion, powder friction; re-simulated)")
     ap.add_argument("--in-model-nulls", type=int, default=2)
     ap.add_argument("--replicates", type=int, default=1,
-                    help="in-model cases: runs of the nominal on further seeds given to each diagnosis")
+                    help="in-model cases and --default-scenario: runs of the nominal on further seeds given to "
+                         "each diagnosis")
     ap.add_argument("--work", default=None, help="folder for the runs (a rerun re-uses what is there)")
     ap.add_argument("--default-scenario", action="store_true",
                     help="instead: one diagnosis on the default scenario (a part made at 1.12 x its rocking angle "
                          "on another seed; a replicate run; up to 8 re-simulations), with its cost")
     a = ap.parse_args(argv)
     if a.default_scenario:
-        default_scenario_case(a.work)
+        default_scenario_case(a.work, replicates=a.replicates)
         return
     r = thickness_scorecard(a.cases, a.nulls, a.seed, run_dir=a.run)
     line = f"detective_thickness_top1: {r['top1']:.3f} fpr: {r['fpr']:.3f}"

@@ -215,25 +215,24 @@ def smooth_basis(pts_m: Points) -> np.ndarray:
 
 def detect(r: np.ndarray, B: np.ndarray, sigma: float, n_eff_sigma: float, scatter: np.ndarray | None = None,
            alpha: float = ALPHA, seed: int = 0, scatter_dof: int | None = None) -> tuple[bool, float, float]:
-    """Smooth-mode energy T = |B^T r|^2 / sigma^2 against its null: sum_k (1 + c_k/sigma^2) chi^2_1
-    (c_k, ``scatter``: the variance the simulator's scatter puts on the residual's mode k, from
-    replicates, :func:`chaos_modes`; None unknown) divided by the noise estimate's own chi^2_nu / nu
-    (nu = n_eff_sigma).  ``scatter_dof`` R: each c_k is an estimate on R degrees of freedom, so every
-    Monte Carlo draw takes c_k R / chi^2_R (its posterior under the scale-invariant prior) -- one
-    replicate makes the null wide (measured: 3 of 10 null scans flagged with c_k taken as exact).
-    Returns (mismatch, p-value, T)."""
-    c = B.T @ r
-    T = float(c @ c / sigma ** 2)
+    """Smooth-mode energy, studentised by the variance each mode is expected to carry: T = sum_k
+    (B^T r)_k^2 / (sigma^2 + c_k) (c_k, ``scatter``: the variance the simulator's scatter puts on
+    the residual's mode k, from replicates, :func:`chaos_modes`; None or 0: unknown), against its null
+    by parametric bootstrap -- each draw a fresh residual (sigma^2 + c_k) chi^2_1 per mode over fresh
+    estimates of both, sigma^2 chi^2_nu / nu (nu = n_eff_sigma) and c_k chi^2_R / R (R =
+    ``scatter_dof``, the replicates) -- so the estimates' own spread is in the null.  Without
+    replicates T = |B^T r|^2 / sigma^2 over chi^2_K / (chi^2_nu / nu).  Returns (mismatch, p-value, T)."""
+    K = B.shape[1]
+    c_k = np.zeros(K) if scatter is None else np.asarray(scatter, dtype=float)
+    R = int(scatter_dof) if scatter_dof else None
+    cr = B.T @ r
+    T = float(np.sum(cr ** 2 / (sigma ** 2 + c_k)))
     rng = np.random.default_rng(seed)
     N = 20000
-    if scatter is None:
-        w = np.ones((1, B.shape[1]))
-    elif scatter_dof is None:
-        w = (1.0 + np.asarray(scatter) / sigma ** 2)[None]
-    else:
-        R = int(scatter_dof)
-        w = 1.0 + np.asarray(scatter)[None] / sigma ** 2 * (R / rng.chisquare(R, (N, B.shape[1])))
-    draws = (rng.chisquare(1, (N, B.shape[1])) * w).sum(axis=1) / (rng.chisquare(n_eff_sigma, N) / n_eff_sigma)
+    coef2 = (sigma ** 2 + c_k)[None] * rng.chisquare(1, (N, K))
+    s2 = sigma ** 2 * rng.chisquare(n_eff_sigma, N)[:, None] / n_eff_sigma
+    chat = c_k[None] * (rng.chisquare(R, (N, K)) / R if R else 1.0)
+    draws = (coef2 / (s2 + chat)).sum(axis=1)
     p = float((np.sum(draws >= T) + 1) / (draws.size + 1))
     return bool(p < alpha), p, T
 
