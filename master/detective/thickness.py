@@ -725,10 +725,15 @@ def _predict(f: VariantFit, sampler: Sampler, fwd: Forward, run: ThicknessRun) -
     return _at(Surrogate(f.design, np.array([sampler(m) for m in maps])), f.value, kf)
 
 
+def _ci(f: VariantFit) -> list[float]:
+    """The value's 95 % CI within the candidate's range (a wall cannot be thinner than its range allows)."""
+    return [float(max(f.value - f.half95, f.param.lo)), float(min(f.value + f.half95, f.param.hi))]
+
+
 def _summary(f: VariantFit, ssr0: float, s2: float) -> dict:
     resolved = f.extra.get("design_check", {}).get("resolved", True)
     return {"effect": f.param.effect, "variant": f.param.variant, "parameter": f.param.label, "value": f.value,
-            "ci95": [f.value - f.half95, f.value + f.half95] if resolved else [f.param.lo, f.param.hi], "misfit_gain_noise_units": (ssr0 - f.ssr) / s2,
+            "ci95": _ci(f) if resolved else [f.param.lo, f.param.hi], "misfit_gain_noise_units": (ssr0 - f.ssr) / s2,
             "rms": f.rms, "holdout_rms_before": f.holdout_before, "holdout_rms_after": f.holdout_after,
             "at_bound": f.at_bound, "registration_delta_deg": f.delta_deg, "design": [float(x) for x in f.design],
             **({"design_check": f.extra["design_check"]} if "design_check" in f.extra else {})}
@@ -740,7 +745,7 @@ def _finding(f: VariantFit, ssr0: float, s2: float, n: int) -> dict:
     resolved = f.extra.get("design_check", {}).get("resolved", True)
     ident = bool(resolved and np.isfinite(f.half95) and not f.at_bound and
                  f.half95 < 0.15 * max(abs(f.value - p.nominal), abs(p.hi - p.lo) / 2))
-    ci = [float(f.value - f.half95), float(f.value + f.half95)] if resolved else [float(p.lo), float(p.hi)]
+    ci = _ci(f) if resolved else [float(p.lo), float(p.hi)]
     out = {"effect": p.effect, "parameters": {p.label: float(f.value)},
            "ci95": {p.label: ci}, "value_resolved": bool(resolved),
            "identifiable": {p.label: ident}, "nominal": {p.label: float(p.nominal)},
