@@ -54,7 +54,8 @@ from robomould.scenario.schema import Scenario
 from robomould.scenario.thickness import KernelMap, Points
 
 __all__ = ["ThicknessRun", "load_thickness_run", "read_scan", "Sampler", "roughness_sigma", "smooth_basis",
-           "detect", "chaos_modes", "design_check", "locate", "fit_variant", "diagnose_thickness", "ALPHA", "SEPARATE_THICKNESS"]
+           "detect", "chaos_modes", "design_check", "locate", "fit_variant", "diagnose_thickness", "ALPHA",
+           "SEPARATE_THICKNESS"]
 
 ALPHA = 0.05               # false-alarm rate of the detection
 CHI2_1_95 = 3.841          # chi^2 with 1 dof, 95 %: two candidates closer than this are indistinguishable
@@ -356,6 +357,12 @@ class VariantFit:
     confirmed_rms: float | None = None
     extra: dict = field(default_factory=dict)
 
+    @property
+    def resolved(self) -> bool:
+        """False where the re-simulated design does not resolve the key (:func:`design_check`): the
+        value is then no estimate."""
+        return self.extra.get("design_check", {}).get("resolved", True)
+
 
 class Surrogate:
     """Cubic interpolation in the value of the sampled maps Y (m design values, K offsets, n points)."""
@@ -488,12 +495,14 @@ def design_check(design: np.ndarray, Y: np.ndarray, k: int, chaos) -> dict:
     """Whether a re-simulated design resolves its key's response: each interior design map against the
     line through its neighbours (at registration offset index ``k``).  Unresolved where, at some
     interior value, that departure is larger than the runs' scatter allows (F at 99 % on the K smooth
-    modes against the scatter's R K degrees of freedom, with replicates; not judged without) *and* than half the change across the two
-    neighbours -- the response then bends back within the design's spacing, and a cubic through
-    three such maps fits noise (the surrogate's minimum is then no estimate of the key).
-    Returns {"resolved", "departure_rms", "change_rms", "scatter_rms" (None without replicates)}."""
+    modes against the scatter's R K degrees of freedom, with replicates; not judged without) *and*
+    than half the change across the two neighbours -- the response then bends back within the
+    design's spacing, and a cubic through three such maps fits noise (the surrogate's minimum is then
+    no estimate of the key).  Returns the worst interior value's {"resolved", "departure_rms",
+    "change_rms", "scatter_rms" (None without replicates), "at_value"}: an unresolved one first, then
+    the largest departure."""
     from scipy.stats import f as fisher_f
-    worst = None
+    rows = []
     for j in range(1, len(design) - 1):
         w = (design[j] - design[j - 1]) / (design[j + 1] - design[j - 1])
         line = (1 - w) * Y[j - 1, k] + w * Y[j + 1, k]
@@ -508,11 +517,11 @@ def design_check(design: np.ndarray, Y: np.ndarray, k: int, chaos) -> dict:
         else:
             scat2, noisy = None, False
         bad = (not noisy) and dep2 > 0.25 * change2
-        row = {"resolved": not bad, "departure_rms": float(np.sqrt(dep2)), "change_rms": float(np.sqrt(change2)),
-               "scatter_rms": None if scat2 is None else float(np.sqrt(scat2)), "at_value": float(design[j])}
-        if worst is None or (bad and worst["resolved"]) or (bad == (not worst["resolved"]) and dep2 > worst["departure_rms"] ** 2):
-            worst = row
-    return worst or {"resolved": True, "departure_rms": None, "change_rms": None, "scatter_rms": None}
+        rows.append({"resolved": not bad, "departure_rms": float(np.sqrt(dep2)), "change_rms": float(np.sqrt(change2)),
+                     "scatter_rms": None if scat2 is None else float(np.sqrt(scat2)), "at_value": float(design[j])})
+    if not rows:
+        return {"resolved": True, "departure_rms": None, "change_rms": None, "scatter_rms": None, "at_value": None}
+    return max(rows, key=lambda r: (not r["resolved"], r["departure_rms"]))
 
 
 def holdout_split(pts: Points) -> tuple[np.ndarray, np.ndarray]:
@@ -557,6 +566,11 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
             raise UserError(f"candidate {nm!r}: allowed {', '.join(THICKNESS_CANDIDATES)}")
     run = load_thickness_run(run_dir)
     pts, y = read_scan(scan, run)
+    reps = [] if replicate is None else ([replicate] if isinstance(replicate, (str, Path)) else list(replicate))
+    rep_runs = [load_thickness_run(rp) for rp in reps]
+    for rp, rr in zip(reps, rep_runs):
+        if rr.faces.shape != run.faces.shape:
+            raise UserError(f"--replicate {rp}: its mesh has {len(rr.faces)} faces, the run's {len(run.faces)}")
     unit = "mm" if run.absolute else "(relative)"
     if not run.absolute:
         y = y / y.mean()
@@ -574,24 +588,19 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
     sigma_e = roughness_sigma(pts, r0, run.sim.radius_m)
     sigma_e = max(sigma_e, 1e-9 * max(1.0, float(np.abs(y).mean())))
     B = smooth_basis(pts_m)
-    scatter = chaos = None
+    chaos = None
+    scat = {}           # detect's scatter arguments
     scatter_note = "unknown (no replicate run given): the CIs count the scan's noise only"
-    reps = [] if replicate is None else ([replicate] if isinstance(replicate, (str, Path)) else list(replicate))
-    if reps:
-        maps = [pred0]
-        for rp in reps:
-            rep = load_thickness_run(rp)
-            if rep.faces.shape != run.faces.shape:
-                raise UserError(f"--replicate {rp}: its mesh has {len(rep.faces)} faces, the run's {len(run.faces)}")
-            maps.append(_interp_k(sampler(Forward(rep).faces(rep.sc)), k_nom))
+    if rep_runs:
+        maps = [pred0] + [_interp_k(sampler(Forward(rr).faces(rr.sc)), k_nom) for rr in rep_runs]
         c_modes, rough_var, R = chaos_modes(np.array(maps), B)
-        scatter, chaos = c_modes, (B, c_modes, rough_var, R)
+        chaos = (B, c_modes, rough_var, R)
+        scat = {"scatter": c_modes, "scatter_dof": R}
         scatter_note = (f"from {R} replicate run{'s' * (R > 1)} ({', '.join(str(r) for r in reps)}): RMS scatter "
                         f"of scan - run {np.sqrt(rough_var + c_modes.sum() / y.size):.3g} {unit}, "
                         f"{R} degree{'s' * (R > 1)} of freedom per smooth mode")
     n_eff = max(5.0, 0.5 * y.size)        # neighbouring roughness residuals share points: about n/2 independent
-    R_scatter = None if chaos is None else chaos[3]
-    mismatch, p, T = detect(r0, B, sigma_e, n_eff, scatter, scatter_dof=R_scatter)
+    mismatch, p, T = detect(r0, B, sigma_e, n_eff, **scat)
     smooth = B @ (B.T @ r0)
     located = locate(pts_m, r0, smooth, run.sim.length_m, unit)
     s2 = sigma_e ** 2 + (0.0 if chaos is None else rough_var + float(c_modes.sum()) / y.size)
@@ -669,10 +678,8 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
                 hints += [_sep(top.param.effect, o) for o in same]
             # a design that does not resolve its key names the effect (the residual is most like it) but
             # not its value: no improved scenario from it
-            improved = (run.sc.with_values(top.param.overrides(top.value))
-                        if top.extra.get("design_check", {}).get("resolved", True) else None)
-            still, p_after, _ = detect(y - _predict(top, sampler, fwd, run), B, sigma_e, n_eff, scatter,
-                                       scatter_dof=R_scatter)
+            improved = run.sc.with_values(top.param.overrides(top.value)) if top.resolved else None
+            still, p_after, _ = detect(y - _predict(top, sampler, fwd, run), B, sigma_e, n_eff, **scat)
             located["p_value_after"] = p_after
             if still:
                 unexplained = (f"partly unexplained: after {top.param.effect} the residual still exceeds the noise "
@@ -685,8 +692,7 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
                                        f"than the scatter and half their change): its value {f.value:.4g} is not an "
                                        "estimate (CI: the whole range; no improved.toml from it); a denser design "
                                        "(--design-dem 5) or a narrower range would tell")
-                      for f in ranked if not f.extra.get("design_check", {}).get("resolved", True)
-                      and ssr0 / s2 - crit(f) > CHI2_1_95}
+                      for f in ranked if not f.resolved and ssr0 / s2 - crit(f) > CHI2_1_95}
     cost = {"resimulations": fwd.resims, "resimulations_reused": fwd.resims_cached,
             "resimulation_wall_s": fwd.resim_s, "thermal_evaluations": fwd.thermal_evals,
             "thermal_wall_s": fwd.thermal_s, "wall_s": time.perf_counter() - w0, "max_resimulations": max_resims}
@@ -726,14 +732,16 @@ def _predict(f: VariantFit, sampler: Sampler, fwd: Forward, run: ThicknessRun) -
 
 
 def _ci(f: VariantFit) -> list[float]:
-    """The value's 95 % CI within the candidate's range (a wall cannot be thinner than its range allows)."""
+    """The value's 95 % CI within the candidate's range (a wall cannot be thinner than its range
+    allows); the whole range where the design does not resolve the key."""
+    if not f.resolved:
+        return [float(f.param.lo), float(f.param.hi)]
     return [float(max(f.value - f.half95, f.param.lo)), float(min(f.value + f.half95, f.param.hi))]
 
 
 def _summary(f: VariantFit, ssr0: float, s2: float) -> dict:
-    resolved = f.extra.get("design_check", {}).get("resolved", True)
     return {"effect": f.param.effect, "variant": f.param.variant, "parameter": f.param.label, "value": f.value,
-            "ci95": _ci(f) if resolved else [f.param.lo, f.param.hi], "misfit_gain_noise_units": (ssr0 - f.ssr) / s2,
+            "ci95": _ci(f), "misfit_gain_noise_units": (ssr0 - f.ssr) / s2,
             "rms": f.rms, "holdout_rms_before": f.holdout_before, "holdout_rms_after": f.holdout_after,
             "at_bound": f.at_bound, "registration_delta_deg": f.delta_deg, "design": [float(x) for x in f.design],
             **({"design_check": f.extra["design_check"]} if "design_check" in f.extra else {})}
@@ -742,12 +750,10 @@ def _summary(f: VariantFit, ssr0: float, s2: float) -> dict:
 def _finding(f: VariantFit, ssr0: float, s2: float, n: int) -> dict:
     p = f.param
     keys = p.overrides(f.value)
-    resolved = f.extra.get("design_check", {}).get("resolved", True)
-    ident = bool(resolved and np.isfinite(f.half95) and not f.at_bound and
+    ident = bool(f.resolved and np.isfinite(f.half95) and not f.at_bound and
                  f.half95 < 0.15 * max(abs(f.value - p.nominal), abs(p.hi - p.lo) / 2))
-    ci = _ci(f) if resolved else [float(p.lo), float(p.hi)]
     out = {"effect": p.effect, "parameters": {p.label: float(f.value)},
-           "ci95": {p.label: ci}, "value_resolved": bool(resolved),
+           "ci95": {p.label: _ci(f)}, "value_resolved": bool(f.resolved),
            "identifiable": {p.label: ident}, "nominal": {p.label: float(p.nominal)},
            "scenario_keys": keys, "where": dict(p.where), "variant": p.variant,
            "criterion": float(f.ssr / s2), "criterion_gain": float((ssr0 - f.ssr) / s2),
