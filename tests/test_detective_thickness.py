@@ -137,6 +137,16 @@ def test_bad_input_is_one_line_errors(nominal, tmp_path, capsys):
     rc = main(["diagnose", "thickness", str(good), "--run", str(nominal), "--out", str(tmp_path / "g"),
                "--candidates", "heater_zone,cohesion"])
     assert rc == 2 and "candidate 'cohesion'" in capsys.readouterr().err
+    # the options this kind added: a design size out of range, a replicate that is no run
+    rc = main(["diagnose", "thickness", str(good), "--run", str(nominal), "--out", str(tmp_path / "h"),
+               "--design-dem", "12"])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "--design-dem = 12: allowed 3 .. 9" in err, err
+    rc = main(["diagnose", "thickness", str(good), "--run", str(nominal), "--out", str(tmp_path / "i"),
+               "--replicate", str(nominal), "--replicate", str(empty)])
+    err = capsys.readouterr().err.strip()
+    assert rc == 2 and len(err.splitlines()) == 1 and "has no thickness.csv" in err, err
+    assert not (tmp_path / "h").exists() and not (tmp_path / "i").exists()   # nothing written
 
 
 def _fake_resim(scale_per_deg):
@@ -339,6 +349,43 @@ def test_a_design_that_does_not_resolve_its_key_is_told_apart_from_scatter_and_f
     assert design_check(design, noisy_flat[:, None], 0, chaos)["resolved"]
     bad = design_check(design, bent[:, None], 0, chaos)
     assert not bad["resolved"] and bad["at_value"] == 1.0 and bad["departure_rms"] > bad["change_rms"]
+    # the rule's edge (departure over half the change), both sides beyond the scatter: a middle run off
+    # the line by 0.75 of the change (the response turns back inside the spacing) and by 0.25 of it
+    ends = np.array([-0.2 * np.cos(th), 0.2 * np.cos(th)])
+    for b_mid, resolved in ((0.3, False), (0.1, True)):
+        Y = np.array([ends[0], b_mid * np.cos(2 * th), ends[1]])[:, None]
+        assert design_check(design, Y, 0, chaos)["resolved"] is resolved, b_mid
     # without replicates only the bend-back rule judges
     assert design_check(design, smooth[:, None], 0, None)["resolved"]
     assert not design_check(design, bent[:, None], 0, None)["resolved"]
+
+
+def _null_alarms(R: int, trials: int, effect: float = 0.0, seed: int = 5) -> float:
+    """Share of scans flagged by detect when scan - run is the flow's smooth scatter (two realisations,
+    a few modes carrying most of it) plus point noise, the scatter known from R replicates; ``effect``
+    adds a smooth change of that size on one mode the scatter leaves quiet."""
+    from robomould.master.detective.thickness import chaos_modes, detect, smooth_basis
+    from robomould.scenario.thickness import Points
+    z, a = np.meshgrid(np.linspace(-0.1, 0.1, 5), np.arange(0, 360, 7.5), indexing="ij")
+    pts = Points(z.ravel(), a.ravel())
+    n = pts.axial_m.size
+    B = smooth_basis(pts)
+    rng = np.random.default_rng(seed)
+    sd = np.full(B.shape[1], 0.01)
+    sd[:4] = 0.1
+    real = lambda: B @ (sd * rng.standard_normal(sd.size))  # noqa: E731
+    sigma = 0.02
+    flagged = 0
+    for _ in range(trials):
+        nominal = real()
+        r = real() - nominal + sigma * rng.standard_normal(n) + effect * B[:, -1]
+        c, _, dof = chaos_modes(np.array([nominal] + [real() for _ in range(R)]), B)
+        flagged += detect(r, B, sigma, 0.5 * n, c, scatter_dof=dof)[0]
+    return flagged / trials
+
+
+def test_detection_counts_the_spread_of_a_scatter_estimated_from_few_replicates():
+    """Modes studentised by noise + scatter, the null redrawing both estimates: with two replicates the
+    false-alarm rate stays near its 5 %, and a change where the flow is quiet is still found."""
+    assert _null_alarms(R=2, trials=200) <= 0.09
+    assert _null_alarms(R=2, trials=100, effect=0.3) >= 0.8
