@@ -360,6 +360,59 @@ def test_a_design_that_does_not_resolve_its_key_is_told_apart_from_scatter_and_f
     assert not design_check(design, bent[:, None], 0, None)["resolved"]
 
 
+def _curved_trials(curvature: float, trials: int = 120, seed: int = 7):
+    """Coverage of the value's 95 % CI with and without the surrogate's interpolation term, and the
+    median interpolation half-width, on a response that saturates in the value (thickness ~ (1 -
+    exp(-curvature v)) times a fixed pattern), three design values -1, 0, 1, the truth between the
+    two upper ones, the runs' smooth scatter known from two replicates.  Returns (coverage, coverage of
+    the statistical half-width alone, median interpolation half-width, median error)."""
+    from types import SimpleNamespace
+
+    from robomould.master.detective.thickness import chaos_modes, fit_variant, smooth_basis
+    from robomould.scenario.thickness import Points
+    z, a = np.meshgrid(np.linspace(-0.1, 0.1, 5), np.arange(0, 360, 7.5), indexing="ij")
+    pts = Points(z.ravel(), a.ravel())
+    n = pts.axial_m.size
+    B = smooth_basis(pts)
+    rng = np.random.default_rng(seed)
+    th = np.radians(pts.angle_deg)
+    J = 0.3 * np.cos(th) * (1 + 4 * pts.axial_m) + 0.05 * np.sin(2 * th)
+    g = lambda v: (1 - np.exp(-curvature * v)) / curvature if curvature else v  # noqa: E731  (slope 1 at 0)
+    eps = lambda: B @ (0.01 * rng.standard_normal(B.shape[1])) + 0.003 * rng.standard_normal(n)  # noqa: E731
+    design = np.array([-1.0, 0.0, 1.0])
+    prm = SimpleNamespace(lo=-2.0, hi=2.0)
+    fit, hold = np.arange(n) % 2 == 0, np.arange(n) % 2 == 1
+    both = stat = 0
+    interp, err = [], []
+    for _ in range(trials):
+        truth = rng.uniform(0.15, 0.85)
+        Y = np.array([g(v) * J + eps() for v in design])[:, None, :]
+        y = g(truth) * J + eps() + 0.005 * rng.standard_normal(n)
+        c, rough, dof = chaos_modes(np.array([Y[1, 0], eps(), eps()]), B)
+        f = fit_variant(prm, design, Y, y, 0.005 ** 2 + rough + c.sum() / n, np.array([0.0]), fit, hold, Y[1],
+                        (B, c, rough, dof))
+        both += abs(f.value - truth) <= f.half95
+        stat += abs(f.value - truth) <= f.extra["half95_statistical"]
+        interp.append(f.extra["half95_interpolation"])
+        err.append(abs(f.value - truth))
+    return both / trials, stat / trials, float(np.median(interp)), float(np.median(err))
+
+
+def test_in_model_ci_counts_the_surrogates_interpolation_error():
+    """Three re-simulated values and a cubic spline through them: where the response bends, the spline
+    misses the value between the design points by more than the scatter allows, and a CI of the
+    scatter alone rarely holds the truth.  The CI's interpolation term (the fit's shift when the maps
+    are interpolated linearly instead) restores most of the coverage; on a straight response it is
+    only the scatter's share and leaves the CI as it was."""
+    cov, cov_stat, half_interp, err = _curved_trials(curvature=1.0)
+    assert cov_stat < 0.5, cov_stat
+    assert cov >= 0.85, (cov, cov_stat)
+    assert half_interp < 0.25 and err < half_interp    # within a quarter of the design spacing (1): not a blanket
+    cov0, cov0_stat, half0, _ = _curved_trials(curvature=0.0)
+    assert cov0_stat >= 0.85 and cov0 == cov0_stat
+    assert half0 < 0.05 * half_interp, (half0, half_interp)
+
+
 def _null_alarms(R: int, trials: int, effect: float = 0.0, seed: int = 5) -> float:
     """Share of scans flagged by detect when scan - run is the flow's smooth scatter (two realisations,
     a few modes carrying most of it) plus point noise, the scatter known from R replicates; ``effect``

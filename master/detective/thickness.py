@@ -365,13 +365,18 @@ class VariantFit:
 
 
 class Surrogate:
-    """Cubic interpolation in the value of the sampled maps Y (m design values, K offsets, n points)."""
+    """Interpolation in the value of the sampled maps Y (m design values, K offsets, n points): a
+    natural cubic spline (``kind="cubic"``, the fit's), or piecewise linear (``"linear"``, the
+    other reasonable interpolant :func:`interpolation_half` compares it with)."""
 
-    def __init__(self, design: np.ndarray, Y: np.ndarray):
-        from scipy.interpolate import CubicSpline, PchipInterpolator
+    def __init__(self, design: np.ndarray, Y: np.ndarray, kind: str = "cubic"):
+        from scipy.interpolate import CubicSpline, PchipInterpolator, make_interp_spline
         self.design, self.Y = design, Y
-        self.f = (CubicSpline(design, Y, axis=0, bc_type="natural") if design.size >= 3
-                  else PchipInterpolator(design, Y, axis=0))
+        if kind == "linear":
+            self.f = make_interp_spline(design, Y, k=1, axis=0)
+        else:
+            self.f = (CubicSpline(design, Y, axis=0, bc_type="natural") if design.size >= 3
+                      else PchipInterpolator(design, Y, axis=0))
 
     def __call__(self, v):
         return self.f(v)
@@ -451,9 +456,12 @@ def fit_variant(param: Param1, design: np.ndarray, Y: np.ndarray, y: np.ndarray,
     else:
         A = Jv[:, None]
     n = y.size
-    half = _half95(A, s2, ssr, n, chaos)
+    half_stat = _half95(A, s2, ssr, n, chaos)
+    half_interp = interpolation_half(s, design, Y, y, param, v, k0, chaos)
+    half = float(np.hypot(half_stat, half_interp))
     delta = float(np.interp(kf, np.arange(deltas.size), deltas))
     out = VariantFit(param, design, v, delta, half, ssr, float(np.sqrt(ssr / n)), bool(at_bound))
+    out.extra.update(half95_statistical=float(half_stat), half95_interpolation=float(half_interp))
     # hold-out: fitted on one half of the stations, judged on the other
     vf, kff, _, _ = _best(s, y, fit_mask, param.lo, param.hi)
     _, _, before = _nominal_fit(Y0, y, fit_mask)
@@ -464,6 +472,32 @@ def fit_variant(param: Param1, design: np.ndarray, Y: np.ndarray, y: np.ndarray,
     out.fit_before = rms(y - before, fit_mask)
     out.fit_after = rms(y - after, fit_mask)
     return out
+
+
+def interpolation_half(s: Surrogate, design: np.ndarray, Y: np.ndarray, y: np.ndarray, param: Param1,
+                       v: float, k: int, chaos=None) -> float:
+    """The surrogate's own error in the fitted value: how far the fit moves when the design maps are
+    interpolated piecewise linearly instead of by the cubic spline.  Both pass through every design
+    map; between them they differ by the response's curvature (the linear one's error is ~ h^2 f''/8
+    for spacing h, the spline's of the same order with three values), which the design resolves
+    only at its values.  Counted as a 95 % half-width, added in quadrature to the statistical one:
+    zero for a response linear in the value, and it shrinks as the design is refined near the fit.
+    With ``chaos`` (re-simulated maps that scatter) the difference is scaled by the share of the
+    interior maps' departure from their neighbours' line that exceeds the scatter's expectation
+    (registration offset index ``k``).  Blind where the design values happen to lie on a line."""
+    if design.size < 3:
+        return 0.0
+    lin = Surrogate(design, Y, kind="linear")
+    v_lin, _, _, _ = _best(lin, y, np.ones(y.size, bool), param.lo, param.hi)
+    d = abs(v_lin - v)
+    rows = _interior_departures(design, Y, k, chaos)
+    if chaos is not None and rows:
+        # re-simulated maps scatter: part of their departure from a line is the scatter, which the
+        # statistical half-width already counts; only the excess is curvature
+        dep2 = sum(r[1] for r in rows)
+        scat2 = sum(r[3] for r in rows)
+        d *= np.sqrt(max(0.0, 1.0 - scat2 / dep2)) if dep2 > 0 else 0.0
+    return float(d)
 
 
 def _half95(A: np.ndarray, s2: float, ssr: float, n: int, chaos) -> float:
@@ -491,6 +525,25 @@ def _half95(A: np.ndarray, s2: float, ssr: float, n: int, chaos) -> float:
     return float(student_t.ppf(0.975, nu) * np.sqrt(total))
 
 
+def _interior_departures(design: np.ndarray, Y: np.ndarray, k: int, chaos):
+    """Per interior design value j: (j, mean square departure of its map from the line through its
+    neighbours', mean square change across the neighbours, the departure's mean square expected from
+    the runs' scatter alone -- None without replicates), at registration offset index ``k``."""
+    rows = []
+    for j in range(1, len(design) - 1):
+        w = (design[j] - design[j - 1]) / (design[j + 1] - design[j - 1])
+        line = (1 - w) * Y[j - 1, k] + w * Y[j + 1, k]
+        dep2 = float(np.mean((Y[j, k] - line) ** 2))
+        change2 = float(np.mean((Y[j + 1, k] - Y[j - 1, k]) ** 2))
+        scat2 = None
+        if chaos is not None:
+            _B, c, rough, _R = chaos
+            one = 0.5 * (rough + float(np.sum(c)) / Y.shape[-1])      # one realisation's variance per point
+            scat2 = (1 + w ** 2 + (1 - w) ** 2) * one
+        rows.append((j, dep2, change2, scat2))
+    return rows
+
+
 def design_check(design: np.ndarray, Y: np.ndarray, k: int, chaos) -> dict:
     """Whether a re-simulated design resolves its key's response: each interior design map against the
     line through its neighbours (at registration offset index ``k``).  Unresolved where, at some
@@ -503,19 +556,13 @@ def design_check(design: np.ndarray, Y: np.ndarray, k: int, chaos) -> dict:
     the largest departure."""
     from scipy.stats import f as fisher_f
     rows = []
-    for j in range(1, len(design) - 1):
-        w = (design[j] - design[j - 1]) / (design[j + 1] - design[j - 1])
-        line = (1 - w) * Y[j - 1, k] + w * Y[j + 1, k]
-        dep2 = float(np.mean((Y[j, k] - line) ** 2))
-        change2 = float(np.mean((Y[j + 1, k] - Y[j - 1, k]) ** 2))
-        if chaos is not None:
-            B, c, rough, R = chaos
-            one = 0.5 * (rough + float(np.sum(c)) / Y.shape[-1])      # one realisation's variance per point
-            scat2 = (1 + w ** 2 + (1 - w) ** 2) * one
+    for j, dep2, change2, scat2 in _interior_departures(design, Y, k, chaos):
+        if scat2 is not None:
+            B, _c, _rough, R = chaos
             K = B.shape[1]   # the departure's K smooth modes against a scatter known to R K degrees of freedom
             noisy = dep2 <= scat2 * fisher_f.ppf(0.99, K, R * K)
         else:
-            scat2, noisy = None, False
+            noisy = False
         bad = (not noisy) and dep2 > 0.25 * change2
         rows.append({"resolved": not bad, "departure_rms": float(np.sqrt(dep2)), "change_rms": float(np.sqrt(change2)),
                      "scatter_rms": None if scat2 is None else float(np.sqrt(scat2)), "at_value": float(design[j])})
@@ -744,6 +791,9 @@ def _summary(f: VariantFit, ssr0: float, s2: float) -> dict:
             "ci95": _ci(f), "misfit_gain_noise_units": (ssr0 - f.ssr) / s2,
             "rms": f.rms, "holdout_rms_before": f.holdout_before, "holdout_rms_after": f.holdout_after,
             "at_bound": f.at_bound, "registration_delta_deg": f.delta_deg, "design": [float(x) for x in f.design],
+            **({"ci95_half_parts": {"statistical": f.extra["half95_statistical"],
+                                    "interpolation": f.extra["half95_interpolation"]}}
+               if "half95_statistical" in f.extra else {}),
             **({"design_check": f.extra["design_check"]} if "design_check" in f.extra else {})}
 
 
