@@ -413,6 +413,30 @@ def test_in_model_ci_counts_the_surrogates_interpolation_error():
     assert half0 < 0.05 * half_interp, (half0, half_interp)
 
 
+def test_the_interpolation_term_takes_the_scatter_off_re_simulated_designs_only():
+    """A thermal design's maps share one DEM run, so their bend is all curvature; a re-simulated
+    design's bend is partly the runs' scatter, which the statistical half-width already counts."""
+    from types import SimpleNamespace
+
+    from robomould.master.detective.thickness import Surrogate, interpolation_half, smooth_basis
+    from robomould.scenario.thickness import Points
+    z, a = np.meshgrid(np.linspace(-0.1, 0.1, 5), np.arange(0, 360, 7.5), indexing="ij")
+    pts = Points(z.ravel(), a.ravel())
+    B = smooth_basis(pts)
+    J = np.cos(np.radians(pts.angle_deg))
+    design = np.array([-1.0, 0.0, 1.0])
+    Y = np.array([(1 - np.exp(-v)) * J for v in design])[:, None, :]
+    y = (1 - np.exp(-0.5)) * J
+    s = Surrogate(design, Y)
+    v = 0.5
+    chaos = (B, np.full(B.shape[1], 1.0), 1e-3, 3)          # a scatter near the bend's size
+    args = (s, design, Y, y)
+    thermal = interpolation_half(*args, SimpleNamespace(lo=-2.0, hi=2.0, dem=False), v, 0, chaos)
+    resim = interpolation_half(*args, SimpleNamespace(lo=-2.0, hi=2.0, dem=True), v, 0, chaos)
+    assert thermal == interpolation_half(*args, SimpleNamespace(lo=-2.0, hi=2.0, dem=True), v, 0, None) > 0.05
+    assert resim < 0.9 * thermal, (resim, thermal)
+
+
 def _null_alarms(R: int, trials: int, effect: float = 0.0, seed: int = 5) -> float:
     """Share of scans flagged by detect when scan - run is the flow's smooth scatter (two realisations,
     a few modes carrying most of it) plus point noise, the scatter known from R replicates; ``effect``

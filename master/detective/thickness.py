@@ -491,9 +491,10 @@ def interpolation_half(s: Surrogate, design: np.ndarray, Y: np.ndarray, y: np.nd
     v_lin, _, _, _ = _best(lin, y, np.ones(y.size, bool), param.lo, param.hi)
     d = abs(v_lin - v)
     rows = _interior_departures(design, Y, k, chaos)
-    if chaos is not None and rows:
+    if chaos is not None and rows and getattr(param, "dem", True):
         # re-simulated maps scatter: part of their departure from a line is the scatter, which the
-        # statistical half-width already counts; only the excess is curvature
+        # statistical half-width already counts; only the excess is curvature (a thermal design's
+        # maps share one DEM run: their departure is all curvature)
         dep2 = sum(r[1] for r in rows)
         scat2 = sum(r[3] for r in rows)
         d *= np.sqrt(max(0.0, 1.0 - scat2 / dep2)) if dep2 > 0 else 0.0
