@@ -103,9 +103,41 @@ def test_null_scans_give_no_finding(nominal, tmp_path):
                          offset_deg=float(np.random.default_rng(seed).uniform(-6, 6)))
         d = diagnose_thickness(scan, nominal, max_resims=0, figures=False, candidates=[]).data
         flagged.append(d["mismatch"])
+        assert d["located"]["outliers"]["count"] == 0     # Gaussian scan noise: no reading screened out
         if not d["mismatch"]:
             assert d["findings"] == [] and d["unexplained"] is None
     assert sum(flagged) <= 1, flagged
+
+
+def test_bad_readings_are_screened_out_listed_and_change_nothing_else(nominal, tmp_path):
+    """Three gross readings (a gauge that lost coupling reads near zero, one that doubled, a typed 10
+    mm too many) in the hotter-zone scan: exactly those three are listed and left out, and the
+    diagnosis is that of the clean scan; kept in (--outlier-sigmas 0), they inflate the noise."""
+    from robomould.master.detective.thickness import diagnose_thickness
+    clean = make_scan(nominal, tmp_path / "clean.csv", {"thermal.zone2_power_W": [520.0]}, seed=1)
+    lines = clean.read_text().splitlines()
+    bad_rows = {7: lambda x: 0.02 * x, 50: lambda x: 2.0 * x, 120: lambda x: x + 10.0}
+    for i, f in bad_rows.items():
+        z, a, x = lines[1 + i].split(",")
+        lines[1 + i] = f"{z},{a},{f(float(x)):.5f}"
+    dirty = tmp_path / "dirty.csv"
+    dirty.write_text("\n".join(lines) + "\n")
+    kw = dict(max_resims=0, figures=False, candidates=["heater_zone"])
+    d0 = diagnose_thickness(clean, nominal, **kw).data
+    d1 = diagnose_thickness(dirty, nominal, **kw).data
+    o = d1["located"]["outliers"]
+    assert o["count"] == 3 and d0["located"]["outliers"]["count"] == 0
+    got = sorted((round(q["axial_m"], 5), round(q["angle_deg"], 3)) for q in o["points"])
+    want = sorted((float(lines[1 + i].split(",")[0]), float(lines[1 + i].split(",")[1])) for i in bad_rows)
+    assert got == want
+    assert d1["recording"]["points"] == d0["recording"]["points"] - 3
+    assert d1["findings"][0]["effect"] == d0["findings"][0]["effect"] == "heater_zone"
+    (k, v1), = d1["findings"][0]["parameters"].items()
+    lo, hi = d0["findings"][0]["ci95"][k]
+    assert lo <= v1 <= hi
+    kept = diagnose_thickness(dirty, nominal, outlier_z=0, **kw).data
+    assert kept["located"]["outliers"]["count"] == 0
+    assert kept["located"]["noise_sigma"] > 3 * d1["located"]["noise_sigma"]
 
 
 def test_bad_input_is_one_line_errors(nominal, tmp_path, capsys):
@@ -146,7 +178,12 @@ def test_bad_input_is_one_line_errors(nominal, tmp_path, capsys):
                "--replicate", str(nominal), "--replicate", str(empty)])
     err = capsys.readouterr().err.strip()
     assert rc == 2 and len(err.splitlines()) == 1 and "has no thickness.csv" in err, err
-    assert not (tmp_path / "h").exists() and not (tmp_path / "i").exists()   # nothing written
+    for z in ("2", "nan"):
+        rc = main(["diagnose", "thickness", str(good), "--run", str(nominal), "--out", str(tmp_path / "j"),
+                   "--outlier-sigmas", z])
+        err = capsys.readouterr().err.strip()
+        assert rc == 2 and len(err.splitlines()) == 1 and "--outlier-sigmas" in err and "3 .. 20" in err, err
+    assert not any((tmp_path / x).exists() for x in "hij")   # nothing written
 
 
 def _fake_resim(scale_per_deg):

@@ -41,6 +41,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--design-dem", type=int, default=3, metavar="N",
                    help="thickness: values per re-simulated candidate, the run's own among them (N - 1 "
                         "re-simulations each; 3..9)")
+    g.add_argument("--outlier-sigmas", type=float, default=5.0, metavar="Z",
+                   help="thickness: readings beyond Z robust sigmas of their neighbours are screened out and "
+                        "listed (at most 5 %% of the points; 0 = keep every reading; 3..20)")
     g.add_argument("--max-resims", type=int, default=8, metavar="N",
                    help="thickness: cap on re-simulations of the in-model candidates (0 = thermal candidates only)")
     g.add_argument("--candidates", default=None, metavar="A,B",
@@ -159,8 +162,13 @@ def _thickness(args) -> int:
     v = diagnose_thickness(args.recording, args.run, out=args.out, angle_offset_deg=args.angle_offset,
                            mirror=args.mirror, window_deg=args.registration_window, max_resims=args.max_resims,
                            candidates=names, replicate=args.replicate, figures=not args.no_figures,
-                           design_dem=args.design_dem)
+                           design_dem=args.design_dem, outlier_z=args.outlier_sigmas)
     d, c = v.data, v.data["cost"]
+    o = d["located"]["outliers"]
+    if o["count"]:
+        print(f"robomould diagnose: {o['count']} reading(s) screened out as outliers ({o['rule']}): "
+              + ", ".join(f"axial {q['axial_m']:+.3f} m angle {q['angle_deg']:.1f} deg" for q in o["points"][:5])
+              + (" ..." if o["count"] > 5 else ""))
     if not d["mismatch"]:
         print(f"robomould diagnose: no mismatch beyond noise ({d['located']['p_value']:.3g} >= 0.05) -> "
               f"{args.out}/verdict.json")

@@ -13,7 +13,9 @@ Stages (each a function below; ``diagnose_thickness`` chains them):
    a free offset would hide a swap of thick and thin sides.
 3. **Noise** from the scan itself: local roughness of the residual r = scan - run (each point against
    a plane fitted to its k = 8 nearest neighbours on the unwrapped cylinder, scaled by the plane's
-   leverage, robust MAD), so unknown instrument noise needs no input; the simulator's own scatter from
+   leverage; the RMS), so unknown instrument noise needs no input; readings beyond OUTLIER_Z robust
+   sigmas of that plane (MAD) are screened out first, one at a time, at most OUTLIER_MAX_SHARE of the
+   points (reported in ``located.outliers``); the simulator's own scatter from
    replicate runs of other seeds where given (``replicate``: one run folder or several; per smooth
    mode, the variance over the nominal and replicate runs, R = replicates degrees of freedom).
 4. **Detect**: the residual's energy in smooth modes (angle harmonics 0..3 x axial Legendre 0..2 over
@@ -55,12 +57,15 @@ from robomould.scenario.thickness import KernelMap, Points
 
 __all__ = ["ThicknessRun", "load_thickness_run", "read_scan", "Sampler", "roughness_sigma", "smooth_basis",
            "detect", "chaos_modes", "design_check", "locate", "fit_variant", "diagnose_thickness", "ALPHA",
+           "screen_outliers", "local_residuals", "interpolation_half",
            "SEPARATE_THICKNESS"]
 
 ALPHA = 0.05               # false-alarm rate of the detection
 CHI2_1_95 = 3.841          # chi^2 with 1 dof, 95 %: two candidates closer than this are indistinguishable
 MIN_POINTS = 12
 REFINE_ROUNDS = 2          # thermal variants: fitted values added to the design and refitted
+OUTLIER_Z = 5.0            # a reading beyond this many robust sigmas of its neighbours' plane is screened out
+OUTLIER_MAX_SHARE = 0.05   # ... at most this share of the scan's points
 
 #: the measurement that separates two candidates that fit a scan equally (the pair, sorted)
 SEPARATE_THICKNESS = {
@@ -176,6 +181,36 @@ def roughness_sigma(pts: Points, values, radius_m: float, k: int = 8) -> float:
     sigma^2 for independent noise; sigma^2 = their mean square (a noise that grows with the
     thickness counts at its mean level, as the smooth modes see it).  A smooth field leaves only its
     curvature over a neighbourhood (conservative: it raises sigma)."""
+    return float(np.sqrt(np.mean(local_residuals(pts, values, radius_m, k) ** 2)))
+
+
+def screen_outliers(pts: Points, values, radius_m: float, z: float = OUTLIER_Z,
+                    max_share: float = OUTLIER_MAX_SHARE, k: int = 8) -> np.ndarray:
+    """Readings unlike their neighbours (a gauge that lost coupling, a typing slip): boolean mask of
+    the points whose local residual (:func:`local_residuals`) exceeds ``z`` robust sigmas (1.4826 x
+    the median absolute residual), taken one at a time, the worst first, each removal followed by a
+    new pass (an outlier inflates its neighbours' residuals too); at most ``max_share`` of the points
+    -- beyond that the noise is heavy-tailed, not a few bad readings, and nothing more is removed.
+    ``z`` = 0: no screening."""
+    y = np.asarray(values, float)
+    out = np.zeros(y.size, bool)
+    if not z:
+        return out
+    cap = int(max_share * y.size)
+    while out.sum() < cap:
+        keep = np.flatnonzero(~out)
+        e = local_residuals(Points(pts.axial_m[keep], pts.angle_deg[keep]), y[keep], radius_m, k)
+        sig = 1.4826 * float(np.median(np.abs(e)))
+        i = int(np.argmax(np.abs(e)))
+        if not (sig > 0 and abs(e[i]) > z * sig):
+            break
+        out[keep[i]] = True
+    return out
+
+
+def local_residuals(pts: Points, values, radius_m: float, k: int = 8) -> np.ndarray:
+    """Each value against the plane fitted to its ``k`` nearest neighbours, scaled by
+    1 / sqrt(1 + leverage) (variance sigma^2 for independent noise of sigma): (n,)."""
     from scipy.spatial import cKDTree
     y = np.asarray(values, float)
     n = y.size
@@ -196,7 +231,7 @@ def roughness_sigma(pts: Points, values, radius_m: float, k: int = 8) -> float:
         beta = np.linalg.solve(G, X.T @ y[nb])
         lev = np.linalg.solve(G, np.eye(G.shape[0])[0])[0]
         e[i] = (y[i] - beta[0]) / np.sqrt(1.0 + lev)
-    return float(np.sqrt(np.mean(e ** 2)))
+    return e
 
 
 def smooth_basis(pts_m: Points) -> np.ndarray:
@@ -593,12 +628,13 @@ class ThicknessVerdict(VerdictView):
 def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, mirror: bool = False,
                        window_deg: float = 10.0, max_resims: int = 8, candidates=None, replicate=None,
                        figures: bool = True, resim_fn=None, design_thermal: int = 4,
-                       design_dem: int = 3) -> ThicknessVerdict:
+                       design_dem: int = 3, outlier_z: float = OUTLIER_Z) -> ThicknessVerdict:
     """Diagnose SCAN (a path) against RUN_DIR; with ``out`` write verdict.json, report.md, improved.toml,
     figures, and keep re-simulations there (resumable).  ``candidates``: names to consider (default
     all); ``max_resims``: cap on new co-simulations (0: thermal candidates only); ``replicate``: a run
     folder, or a list of them, of the same scenario on other seeds (the simulator's scatter: detection
-    and CIs; more replicates, narrower honest CIs)."""
+    and CIs; more replicates, narrower honest CIs); ``outlier_z``: readings screened out beyond this
+    many robust sigmas of their neighbours (0: none)."""
     w0 = time.perf_counter()
     if not np.isfinite(angle_offset_deg):
         raise UserError(f"--angle-offset = {angle_offset_deg!r} deg: must be finite")
@@ -606,6 +642,8 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
         raise UserError(f"--registration-window = {window_deg!r} deg: allowed [0, 45]")
     if max_resims < 0:
         raise UserError(f"--max-resims = {max_resims}: must be >= 0")
+    if not (outlier_z == 0 or (np.isfinite(outlier_z) and 3.0 <= outlier_z <= 20.0)):
+        raise UserError(f"--outlier-sigmas = {outlier_z!r}: allowed 0 (off) or 3 .. 20")
     if not 3 <= int(design_dem) <= 9:
         raise UserError(f"--design-dem = {design_dem}: allowed 3 .. 9 (values per re-simulated candidate)")
     names = list(THICKNESS_CANDIDATES) if candidates is None else list(candidates)
@@ -620,6 +658,7 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
         if rr.faces.shape != run.faces.shape:
             raise UserError(f"--replicate {rp}: its mesh has {len(rr.faces)} faces, the run's {len(run.faces)}")
     unit = "mm" if run.absolute else "(relative)"
+    y_read = y
     if not run.absolute:
         y = y / y.mean()
     outp = Path(out) if out is not None else None
@@ -629,6 +668,22 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
     sampler = Sampler(run, pts, angle_offset_deg, mirror, window_deg)
     Y0 = sampler(fwd.faces(run.sc))                    # nominal, every offset (K, n)
     k_nom, ssr0, pred0 = _nominal_fit(Y0, y, np.ones(y.size, bool))
+    bad = screen_outliers(pts, y - pred0, run.sim.radius_m, outlier_z)
+    outliers = {"rule": f"local residual beyond {outlier_z:g} robust sigmas of the neighbours' plane, at most "
+                        f"{OUTLIER_MAX_SHARE:.0%} of the points" if outlier_z else "off (--outlier-sigmas 0)",
+                "count": int(bad.sum()),
+                "points": [{"axial_m": float(pts.axial_m[i]), "angle_deg": float(pts.angle_deg[i]),
+                            "thickness": float(y_read[i]), "residual": float((y - pred0)[i])}
+                           for i in np.flatnonzero(bad)]}
+    if bad.any():   # the diagnosis goes on without them
+        if MIN_POINTS > int((~bad).sum()):
+            raise UserError(f"{scan}: {int((~bad).sum())} points left after screening {int(bad.sum())} "
+                            f"outliers; a diagnosis needs at least {MIN_POINTS}")
+        pts = Points(pts.axial_m[~bad], pts.angle_deg[~bad])
+        y = y_read[~bad] if run.absolute else y_read[~bad] / y_read[~bad].mean()
+        sampler = Sampler(run, pts, angle_offset_deg, mirror, window_deg)
+        Y0 = sampler(fwd.faces(run.sc))
+        k_nom, ssr0, pred0 = _nominal_fit(Y0, y, np.ones(y.size, bool))
     delta0 = float(np.interp(k_nom, np.arange(sampler.deltas.size), sampler.deltas))
     ang_m = to_mould_angle(pts.angle_deg, angle_offset_deg + (-delta0 if mirror else delta0), mirror)
     pts_m = Points(pts.axial_m, ang_m, "scan (frame M)")
@@ -652,7 +707,7 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
     smooth = B @ (B.T @ r0)
     located = locate(pts_m, r0, smooth, run.sim.length_m, unit)
     s2 = sigma_e ** 2 + (0.0 if chaos is None else rough_var + float(c_modes.sum()) / y.size)
-    located.update(alpha=ALPHA, p_value=p, smooth_mode_statistic=T, modes=int(B.shape[1]),
+    located.update(outliers=outliers, alpha=ALPHA, p_value=p, smooth_mode_statistic=T, modes=int(B.shape[1]),
                    noise_sigma=sigma_e, simulator_scatter=scatter_note,
                    registration={"given_offset_deg": float(angle_offset_deg), "mirror": bool(mirror),
                                  "window_deg": float(window_deg), "fitted_delta_deg": delta0})
@@ -855,6 +910,9 @@ def report_text(d: dict) -> str:
              f"against run {d['model']['run']}", "",
              f"- noise sigma (scan roughness) {loc['noise_sigma']:.3g} {loc['unit']}; simulator scatter "
              f"{loc['simulator_scatter']}",
+             f"- outliers screened out ({loc['outliers']['rule']}): {loc['outliers']['count']}"
+             + "".join(f"; axial {q['axial_m']:+.3f} m angle {q['angle_deg']:.1f} deg read {q['thickness']:.4g} "
+                       f"(residual {q['residual']:+.3g})" for q in loc["outliers"]["points"]),
              f"- registration: given offset {loc['registration']['given_offset_deg']:g} deg, fitted nuisance "
              f"{loc['registration']['fitted_delta_deg']:+.1f} deg (window +-{loc['registration']['window_deg']:g}); "
              f"diagnostic best alignment (not applied) {loc['registration'].get('best_offset_deg')}",
