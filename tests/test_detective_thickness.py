@@ -140,6 +140,29 @@ def test_bad_readings_are_screened_out_listed_and_change_nothing_else(nominal, t
     assert kept["located"]["noise_sigma"] > 3 * d1["located"]["noise_sigma"]
 
 
+def test_a_gauge_that_reads_six_percent_thick_is_named_as_the_recording(nominal, tmp_path, capsys):
+    """The nominal part, every reading x 1.06 (a gauge set to another sound velocity): the physics
+    candidates redistribute a fixed powder mass and cannot raise every wall at once; gauge_scale is
+    named, about the recording, its factor bracketed, and no improved scenario is written."""
+    from robomould.master.cli.main import main
+    from robomould.master.detective.show import validate
+    scan = make_scan(nominal, tmp_path / "scan.csv", None, seed=4)
+    lines = scan.read_text().splitlines()
+    body = [ln.rsplit(",", 1) for ln in lines[1:]]
+    scan.write_text(lines[0] + "\n" + "".join(f"{a},{1.06 * float(x):.5f}\n" for a, x in body))
+    rc = main(["diagnose", "thickness", str(scan), "--run", str(nominal), "--out", str(tmp_path / "d"),
+               "--max-resims", "0", "--no-figures"])
+    assert rc == 0, capsys.readouterr()
+    d = json.loads((tmp_path / "d" / "verdict.json").read_text())
+    validate(d)
+    assert d["mismatch"] and d["findings"][0]["effect"] == "gauge_scale", d["candidates_tried"]
+    f = d["findings"][0]
+    assert f["about"] == "recording" and f["scenario_keys"] == {}
+    lo, hi = f["ci95"]["gauge.scale_factor"]
+    assert lo <= 1.06 <= hi and hi - lo < 0.1
+    assert not (tmp_path / "d" / "improved.toml").exists()
+
+
 def test_bad_input_is_one_line_errors(nominal, tmp_path, capsys):
     import shutil
 

@@ -77,6 +77,10 @@ SEPARATE_THICKNESS = {
     ("rocking_angle", "roll_speed"): "a second part made with another motion (the rocking angle moves the "
                                      "thick band axially, the roll speed the circumference)",
     ("motion_timing", "roll_speed"): "a part made with another roll speed at the same turns per half-rock",
+    **{tuple(sorted(("gauge_scale", o))): "the gauge on a reference block of the part's HDPE of known thickness "
+                                           "(or a cut-out of known area weighed against the shot weight)"
+       for o in ("heater_zone", "tack_temperature", "mould_wall", "motion_timing", "rocking_angle", "roll_speed",
+                 "powder_friction")},
 }
 
 
@@ -748,12 +752,12 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
                     f.extra["design_check"] = design_check(design, Y, int(round(k_nom)), chaos)
                     fits.append(f)
                     continue
-                Y = np.array([sampler(fwd.faces(run.sc.with_values(prm.overrides(v)))) for v in design])
+                Y = np.array([sampler(prm.wall(fwd, run.sc, v)) for v in design])
                 f = fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0, chaos)
                 for _ in range(REFINE_ROUNDS):   # a thermal value costs one cycle: add the fitted one, refit
                     if np.min(np.abs(design - f.value)) < 0.01 * (prm.hi - prm.lo):
                         break
-                    yv = sampler(fwd.faces(run.sc.with_values(prm.overrides(f.value))))
+                    yv = sampler(prm.wall(fwd, run.sc, f.value))
                     order = np.argsort(np.append(design, f.value))
                     design, Y = np.append(design, f.value)[order], np.concatenate([Y, yv[None]])[order]
                     f = fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0, chaos)
@@ -781,7 +785,9 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
                 hints += [_sep(top.param.effect, o) for o in same]
             # a design that does not resolve its key names the effect (the residual is most like it) but
             # not its value: no improved scenario from it
-            improved = run.sc.with_values(top.param.overrides(top.value)) if top.resolved else None
+            # a measurement nuisance (the gauge) changes no key: nothing to improve in the run
+            improved = (run.sc.with_values(top.param.overrides(top.value))
+                        if top.resolved and top.param.reading is None else None)
             still, p_after, _ = detect(y - _predict(top, sampler, fwd, run), B, sigma_e, n_eff, **scat)
             located["p_value_after"] = p_after
             if still:
@@ -828,7 +834,7 @@ def _predict(f: VariantFit, sampler: Sampler, fwd: Forward, run: ThicknessRun) -
     surrogate) at its fitted registration offset."""
     kf = float(np.interp(f.delta_deg, sampler.deltas, np.arange(sampler.deltas.size)))
     if not f.param.dem:
-        return _interp_k(sampler(fwd.faces(run.sc.with_values(f.param.overrides(f.value)))), kf)
+        return _interp_k(sampler(f.param.wall(fwd, run.sc, f.value)), kf)
     maps = [fwd.faces(run.sc) if v == f.param.nominal else
             fwd.resim(run.sc.with_values(f.param.overrides(v)), f"{f.param.label}={v:.6g}") for v in f.design]
     return _at(Surrogate(f.design, np.array([sampler(m) for m in maps])), f.value, kf)
@@ -862,6 +868,7 @@ def _finding(f: VariantFit, ssr0: float, s2: float, n: int) -> dict:
            "ci95": {p.label: _ci(f)}, "value_resolved": bool(f.resolved),
            "identifiable": {p.label: ident}, "nominal": {p.label: float(p.nominal)},
            "scenario_keys": keys, "where": dict(p.where), "variant": p.variant,
+           "about": "recording" if p.reading is not None else "model",
            "criterion": float(f.ssr / s2), "criterion_gain": float((ssr0 - f.ssr) / s2),
            "fit_rms_before": float(np.sqrt(ssr0 / n)), "fit_rms_after": f.rms,
            "holdout_rms_before": f.holdout_before, "holdout_rms_after": f.holdout_after,

@@ -8,7 +8,9 @@ a value and its bounds.  Two families:
   heating cycle (robomould.scenario.thermal.run_cycle) on the run's stored contact fractions -- no DEM;
 - in-model (``motion_timing``, ``rocking_angle``, ``roll_speed``, ``powder_friction``): a value needs a
   new co-simulation (master/job/run.run_scenario), cached in the diagnosis folder so a killed
-  diagnosis resumes.
+  diagnosis resumes;
+- measurement (``gauge_scale``): the scan, not the run, is off; the run's wall is mapped as the
+  instrument reads it (``Param1.reading``) and no scenario key changes.
 
 Every variant's forward model returns the wall per mesh face (frame M): the final layer thickness [m]
 (absolute basis, the run has the thermal model) or the compressive impulse per area [N s/m^2]
@@ -47,6 +49,17 @@ class Param1:
     where: dict = field(default_factory=dict)
     dem: bool = False
     extra_dof: int = 0   # numbers chosen from the data beyond the value (a located region's ends): AIC penalty
+    #: a measurement nuisance, not the run's physics: value v maps the run's wall per face as the
+    #: instrument reads it (None: the physics candidates, whose value goes through ``overrides``);
+    #: its finding writes no improved scenario
+    reading: Callable[[float, np.ndarray], np.ndarray] | None = None
+
+    def wall(self, fwd: "Forward", sc: Scenario, v: float) -> np.ndarray:
+        """The wall per face for value ``v`` of a variant evaluated without re-simulation (thermal or
+        measurement): the thermal cycle at the overridden keys, or the run's wall as read."""
+        if self.reading is not None:
+            return self.reading(v, fwd.faces(sc))
+        return fwd.faces(sc.with_values(self.overrides(v)))
 
     def design(self, n: int) -> np.ndarray:
         """``n`` values over [lo, hi] with the nominal among them (it costs nothing: the run itself)."""
@@ -252,6 +265,27 @@ class MouldWall(ThicknessCandidate):
             p.where.update(region=name, axial_m=[float(x) for x in ax], angle_deg=[float(x) for x in an] or None)
             out.append(p)
         return out
+
+
+@thickness_candidate
+class GaugeScale(ThicknessCandidate):
+    """The scan reads every wall thicker or thinner by one factor (0.8..1.25): an ultrasonic gauge set
+    to another sound velocity than the part's (HDPE's varies by grade and temperature by several per
+    cent), or a shot weight other than the run's.  A measurement nuisance: it maps the run's wall as
+    read, re-evaluates nothing, and a finding of it changes no scenario key -- the physics candidates
+    redistribute a fixed powder mass, this one changes all of it at once."""
+
+    name = "gauge_scale"
+    doc = "the scan reads every thickness x a factor (gauge sound velocity, or the shot weight)"
+
+    def applicable(self, run):
+        if not run.absolute:
+            return "a relative run compares shapes (normalised by the mean): a common factor is invisible"
+        return None
+
+    def variants(self, run, located):
+        return [Param1(self.name, "", "gauge.scale_factor", 0.8, 1.25, 1.0, lambda v: {},
+                       reading=lambda v, wall: float(v) * wall)]
 
 
 def _feasible_lo(run, overrides, lo: float, nominal: float) -> float | None:
