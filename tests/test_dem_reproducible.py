@@ -17,6 +17,8 @@ import subprocess
 import sys
 from pathlib import Path
 
+import pytest
+
 ROOT = Path(__file__).resolve().parents[1]
 
 # the default liner's bed: fill with the scenario's seed, then single steps (the sequence that diverged)
@@ -51,18 +53,26 @@ def _run(cache: Path, threads: int, *flags: str) -> str:
 
 
 def test_compiled_and_cached_kernels_give_the_same_run(tmp_path):
-    compiled = _run(tmp_path / "numba_cache", 1)   # empty cache: this process compiles
-    assert any((tmp_path / "numba_cache").rglob("*.nbi")), "the kernels were not cached"
-    cached = _run(tmp_path / "numba_cache", 1)     # the same kernels loaded from the cache
-    two_threads = _run(tmp_path / "numba_cache", 2)
+    """One cold compile serves every check (each costs ~50 s on 2 cores): the main job's early start
+    (start_warmup compiles in a child while the robot and FMUs are set up; ensure_cached waits for
+    it) on an empty cache; then a process that loads the kernels, on one and two threads, and the
+    early start on the warm cache (it starts nothing).  The cold path without the early start is
+    the slow test below."""
+    cache = tmp_path / "numba_cache"
+    compiled = _run(cache, 1, "ahead", "cold")     # empty cache: the warm-up child compiles
+    assert any(cache.rglob("*.nbi")), "the kernels were not cached"
+    cached = _run(cache, 1)                         # the same kernels loaded from the cache
+    two_threads = _run(cache, 2)
+    ahead_warm = _run(cache, 1, "ahead")            # warm: start_warmup starts nothing
     assert compiled == cached, "a process that compiles the kernels and one that loads them disagree"
     assert cached == two_threads, "the run depends on the number of threads"
+    assert ahead_warm == cached
     assert int(compiled.split()[2]) > 0  # the sequence crossed neighbour-list rebuilds
 
 
-def test_kernels_compiled_ahead_by_the_main_jobs_early_start_give_the_same_run(tmp_path):
-    """start_warmup (the main job's first step: the cold cache compiles in a child while the robot
-    and FMUs are set up) and ensure_cached waiting for that child: the run loads cached kernels."""
-    ahead = _run(tmp_path / "numba_cache", 1, "ahead", "cold")
-    cached = _run(tmp_path / "numba_cache", 1, "ahead")   # warm: start_warmup starts nothing
-    assert ahead == cached
+@pytest.mark.slow
+def test_a_cold_cache_without_the_early_start_gives_the_same_run(tmp_path):
+    """DemSim's own ensure_cached on an empty cache (no start_warmup before it): the same run."""
+    compiled = _run(tmp_path / "numba_cache", 1)
+    cached = _run(tmp_path / "numba_cache", 1)
+    assert compiled == cached
