@@ -1,8 +1,9 @@
-"""The thickness detective's scorecard: concealed thermal effects at random values, and nulls.
+"""The thickness detective's scorecard: concealed thermal effects and gauge errors at random values, and nulls.
 
 Cases on a small scenario (tests/thickness_gen.TINY: one tiny co-simulation is the nominal run): a
 heater zone (random zone, power factor 0.7..0.85 or 1.15..1.4), the tack temperature (nominal +-8..25
-degC) or a zone panel's wall thickness (0.5..0.75 or 1.3..1.6 x nominal), each in a scan of scattered
+degC), a zone panel's wall thickness (0.5..0.75 or 1.3..1.6 x nominal) or a gauge that reads every wall
+x 0.9..0.96 or 1.04..1.12 (the nominal part), each in a scan of scattered
 points with proportional and additive noise and a mark misplaced by up to 6 deg (tests/thickness_gen.
 make_scan: the project's thermal model, not the diagnosis's sampler); nulls: the nominal physics with
 other noise and offsets.  Scores: top-1 (the first finding is the truth, or an indistinguishable set
@@ -46,6 +47,9 @@ def _case(rng, sc: Scenario, kind: str):
         d = float(rng.uniform(8, 25)) * float(rng.choice([-1, 1]))
         t = min(t0 + d, sc.thermal.melt_degC - 1.0)
         return {"thermal.tack_degC": t}, kind, "thermal.tack_degC", t, t0
+    if kind == "gauge_scale":   # the scan, not the part: every reading x a factor
+        f = float(rng.choice([rng.uniform(0.9, 0.96), rng.uniform(1.04, 1.12)]))
+        return {"gauge_scale": f}, kind, "gauge.scale_factor", f, 1.0
     k = int(rng.integers(1, 4))
     e0 = sc.thermal.wall_thickness_m
     e = e0 * float(rng.choice([rng.uniform(0.5, 0.75), rng.uniform(1.3, 1.6)]))
@@ -53,9 +57,9 @@ def _case(rng, sc: Scenario, kind: str):
              "thermal.wall_region_thickness_m": e}, "mould_wall", "thermal.wall_region_thickness_m", e, e0)
 
 
-def thickness_scorecard(cases: int = 9, nulls: int = 10, seed: int = 0, work: str | Path | None = None,
+def thickness_scorecard(cases: int = 12, nulls: int = 10, seed: int = 0, work: str | Path | None = None,
                         run_dir: str | Path | None = None, verbose: bool = True) -> dict:
-    """Diagnose ``cases`` concealed thermal effects (the three kinds in turn) and ``nulls`` null scans
+    """Diagnose ``cases`` concealed thermal effects and gauge errors (the four kinds in turn) and ``nulls`` null scans
     against the tiny nominal run (made in ``work`` unless ``run_dir`` is given); returns the scores."""
     from robomould.master.job.run import run_scenario
     warnings.simplefilter("ignore")
@@ -68,13 +72,14 @@ def thickness_scorecard(cases: int = 9, nulls: int = 10, seed: int = 0, work: st
     t_run = time.perf_counter() - t0
     sc = Scenario.load(run_dir / "scenario.toml")
     rng = np.random.default_rng(seed)
-    kinds = ["heater_zone", "tack_temperature", "mould_wall"]
+    kinds = ["heater_zone", "tack_temperature", "mould_wall", "gauge_scale"]
     top1 = within = inside = down = n_ident = 0
     walls = []
     for i in range(cases):
-        over, effect, label, truth, nom = _case(rng, sc, kinds[i % 3])
-        scan = G.make_scan(run_dir, work / f"case{i}.csv", over, seed=1000 + i,
-                           offset_deg=float(rng.uniform(-6, 6)))
+        over, effect, label, truth, nom = _case(rng, sc, kinds[i % len(kinds)])
+        gauge = over.pop("gauge_scale", 1.0)
+        scan = G.make_scan(run_dir, work / f"case{i}.csv", over or None, seed=1000 + i,
+                           offset_deg=float(rng.uniform(-6, 6)), gauge_scale=gauge)
         w = time.perf_counter()
         d = diagnose_thickness(scan, run_dir, max_resims=0, figures=False).data
         walls.append(time.perf_counter() - w)
@@ -258,7 +263,7 @@ def default_scenario_case(work=None, factor: float = 1.12, replicates: int = 1):
 
 def main(argv=None):
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
-    ap.add_argument("--cases", type=int, default=9)
+    ap.add_argument("--cases", type=int, default=12)
     ap.add_argument("--nulls", type=int, default=10)
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--run", default=None, help="an existing nominal run of tests/thickness_gen.TINY")

@@ -23,9 +23,10 @@ TINY = {"powder.particle_radius_m": 0.03, "powder.mass_kg": 1.0, "powder.restitu
 
 
 def make_scan(run_dir, path, overrides=None, seed=0, offset_deg=3.0, rel_noise=0.04, abs_noise_mm=0.05,
-              n=180, min_mm=0.5):
+              n=180, min_mm=0.5, gauge_scale=1.0):
     """A scan of the part the scenario + ``overrides`` makes on the run's contact map: scattered points,
-    measured from a mark ``offset_deg`` off (the part's angle a lies at a + offset in M)."""
+    measured from a mark ``offset_deg`` off (the part's angle a lies at a + offset in M), by a gauge
+    that reads every wall x ``gauge_scale``."""
     import h5py
 
     from robomould.master.job.thermal import thickness_mm
@@ -43,7 +44,7 @@ def make_scan(run_dir, path, overrides=None, seed=0, offset_deg=3.0, rel_noise=0
     mm = thickness_mm(cycle, (v, fa), Points(z, a + offset_deg), sc.mould.liner_radius_m)
     keep = np.flatnonzero(mm > min_mm)[:n]     # the scanned part of the wall: where there is a layer
     z, a, mm = z[keep], a[keep], mm[keep]
-    mm = mm * (1 + rel_noise * rng.standard_normal(mm.size)) + abs_noise_mm * rng.standard_normal(mm.size)
+    mm = gauge_scale * mm * (1 + rel_noise * rng.standard_normal(mm.size)) + abs_noise_mm * rng.standard_normal(mm.size)
     path.write_text("axial_m,angle_deg,thickness_mm\n" + "".join(f"{p:.5f},{q:.3f},{x:.5f}\n"
                                                                   for p, q, x in zip(z, a, np.abs(mm))))
     return path
