@@ -73,7 +73,7 @@ def thickness_scorecard(cases: int = 12, nulls: int = 10, seed: int = 0, work: s
     sc = Scenario.load(run_dir / "scenario.toml")
     rng = np.random.default_rng(seed)
     kinds = ["heater_zone", "tack_temperature", "mould_wall", "gauge_scale"]
-    top1 = within = inside = down = n_ident = 0
+    top1 = within = inside = down = n_ident = extra = 0
     walls = []
     for i in range(cases):
         over, effect, label, truth, nom = _case(rng, sc, kinds[i % len(kinds)])
@@ -94,12 +94,14 @@ def thickness_scorecard(cases: int = 12, nulls: int = 10, seed: int = 0, work: s
         ci = good and c["ci95"][0] <= truth <= c["ci95"][1]
         dn = good and c["holdout_rms_after"] < c["holdout_rms_before"]
         top1 += ok
+        extra += len(d["findings"]) > 1      # one effect was concealed: a second finding is a false one
         within += w15
         inside += ci
         down += dn
         if verbose:
             print(f"case {i}: {effect} {label} = {truth:.4g} -> top {d['findings'][0]['effect'] if d['findings'] else None}"
-                  f", fitted {c['value'] if good else float('nan'):.4g} CI "
+                  + "".join(f" then {x['effect']}" for x in d["findings"][1:])
+                  + f", fitted {c['value'] if good else float('nan'):.4g} CI "
                   f"{[round(x, 4) for x in c['ci95']] if good else None}, hold-out "
                   f"{c['holdout_rms_before'] if good else float('nan'):.3g} -> "
                   f"{c['holdout_rms_after'] if good else float('nan'):.3g} mm [{walls[-1]:.1f} s]", flush=True)
@@ -111,14 +113,59 @@ def thickness_scorecard(cases: int = 12, nulls: int = 10, seed: int = 0, work: s
         walls.append(time.perf_counter() - w)
         alarms += bool(d["mismatch"])   # any alarm counts, a finding or not
     res = {"cases": cases, "nulls": nulls, "top1": top1 / max(cases, 1), "identifiable": n_ident, "within_15pct_of_identifiable": within / max(n_ident, 1),
-           "ci_covers": inside / max(cases, 1), "holdout_down": down / max(cases, 1),
+           "ci_covers": inside / max(cases, 1), "holdout_down": down / max(cases, 1), "second_findings": extra,
            "null_false_alarms": alarms, "fpr": alarms / max(nulls, 1), "nominal_run_s": t_run,
-           "diagnosis_s_mean": float(np.mean(walls)) if walls else 0.0, "total_s": time.perf_counter() - t0}
+           "diagnosis_s_mean": float(np.mean(walls)) if walls else 0.0, "total_s": time.perf_counter() - t0,
+           "run_dir": str(run_dir)}
     if verbose:
         print(f"top-1 {top1}/{cases}, identifiable (CI half-width < 15 % of the change) {n_ident}, of them within "
               f"15 % {within}/{n_ident}, CI covers {inside}/{cases}, "
-              f"hold-out RMS down {down}/{cases}; nulls with a finding {alarms}/{nulls}; nominal run "
+              f"hold-out RMS down {down}/{cases}, a (false) second finding {extra}/{cases}; nulls with a finding "
+              f"{alarms}/{nulls}; nominal run "
               f"{t_run:.1f} s, a diagnosis {res['diagnosis_s_mean']:.1f} s on average, total {res['total_s']:.0f} s")
+    return res
+
+
+def pairs_scorecard(cases: int, run_dir, seed: int = 0, verbose: bool = True) -> dict:
+    """A thermal effect (the three kinds in turn, drawn as in the single cases) and a gauge error (x
+    0.9..0.96 or 1.04..1.12) in one scan of a *finished* part (the nominal run with a cycle long enough
+    to exhaust the pool: thermal changes then redistribute a fixed mass).  Scores: both named (the two
+    findings are the two effects), both CIs holding their truths, the residual explained after both."""
+    import shutil
+    warnings.simplefilter("ignore")
+    t0 = time.perf_counter()
+    fin = Path(tempfile.mkdtemp(prefix="thickness_pairs_")) / "run"
+    shutil.copytree(run_dir, fin)
+    sc = Scenario.load(fin / "scenario.toml").with_values({"thermal.max_cycle_s": 14400.0})
+    (fin / "scenario.toml").write_text(sc.to_toml())
+    rng = np.random.default_rng(seed + 77)
+    kinds = ["heater_zone", "tack_temperature", "mould_wall"]
+    both = covers = explained = 0
+    for i in range(cases):
+        over, effect, label, truth, _ = _case(rng, sc, kinds[i % 3])
+        g = float(rng.choice([rng.uniform(0.9, 0.96), rng.uniform(1.04, 1.12)]))
+        scan = G.make_scan(fin, fin.parent / f"pair{i}.csv", over, seed=3000 + i, offset_deg=float(rng.uniform(-6, 6)),
+                           gauge_scale=g)
+        w = time.perf_counter()
+        d = diagnose_thickness(scan, fin, max_resims=0, figures=False).data
+        got = {f["effect"]: f for f in d["findings"]}
+        ok = set(got) == {effect, "gauge_scale"}
+        ci = ok and all(got[e]["ci95"][k][0] <= t <= got[e]["ci95"][k][1]
+                        for e, k, t in ((effect, label, truth), ("gauge_scale", "gauge.scale_factor", g)))
+        both += ok
+        covers += bool(ci)
+        explained += d["unexplained"] is None
+        if verbose:
+            found = ", ".join(f"{f['effect']} {list(f['parameters'].values())[0]:.4g} CI "
+                              f"{[round(x, 4) for x in list(f['ci95'].values())[0]]}" for f in d["findings"])
+            print(f"pair {i}: {effect} {label} = {truth:.4g} + gauge x {g:.4g} -> {found or 'nothing'}; "
+                  f"{'explained' if d['unexplained'] is None else d['unexplained']} [{time.perf_counter() - w:.1f} s]",
+                  flush=True)
+    res = {"pairs": cases, "both_named": both, "both_cis_cover": covers, "explained": explained,
+           "total_s": time.perf_counter() - t0}
+    if verbose:
+        print(f"pairs (thermal effect + gauge, finished part): both named {both}/{cases}, both CIs cover "
+              f"{covers}/{cases}, residual explained {explained}/{cases}; total {res['total_s']:.0f} s")
     return res
 
 
@@ -270,6 +317,8 @@ def main(argv=None):
     ap.add_argument("--in-model", type=int, default=0, metavar="N",
                     help="also N concealed in-model cases (motion, powder friction; re-simulated)")
     ap.add_argument("--in-model-nulls", type=int, default=2)
+    ap.add_argument("--pairs", type=int, default=0, metavar="N",
+                    help="also N scans of a finished part with a thermal effect and a gauge error at once")
     ap.add_argument("--replicates", type=int, default=1,
                     help="in-model cases and --default-scenario: runs of the nominal on further seeds given to "
                          "each diagnosis")
@@ -283,6 +332,9 @@ def main(argv=None):
         return
     r = thickness_scorecard(a.cases, a.nulls, a.seed, run_dir=a.run)
     line = f"detective_thickness_top1: {r['top1']:.3f} fpr: {r['fpr']:.3f}"
+    if a.pairs:
+        pr = pairs_scorecard(a.pairs, r["run_dir"], a.seed)
+        line += f" pairs_both_named: {pr['both_named'] / a.pairs:.3f}"
     if a.in_model:
         m = in_model_scorecard(a.in_model, a.in_model_nulls, a.seed, work=a.work, replicates=a.replicates)
         line += f" in_model_top1: {m['top1']:.3f} in_model_fpr: {m['fpr']:.3f}"

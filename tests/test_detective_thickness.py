@@ -163,6 +163,49 @@ def test_a_gauge_that_reads_six_percent_thick_is_named_as_the_recording(nominal,
     assert not (tmp_path / "d" / "improved.toml").exists()
 
 
+@pytest.fixture(scope="module")
+def finished(nominal, tmp_path_factory):
+    """The nominal run with a heating cycle long enough to exhaust the pool (a finished part: the
+    tiny run's own hour leaves 11 % of the powder loose, so every thermal change there also changes
+    the mass on the wall).  The thermal model does not act back on the DEM: the same folder with a
+    longer cap is a consistent run."""
+    import shutil
+    run = tmp_path_factory.mktemp("thickness_finished") / "run"
+    shutil.copytree(nominal, run)
+    sc = Scenario.load(run / "scenario.toml").with_values({"thermal.max_cycle_s": 14400.0})
+    (run / "scenario.toml").write_text(sc.to_toml())
+    return run
+
+
+def test_a_gauge_error_beside_a_cooler_zone_both_are_named(finished, tmp_path):
+    """A finished part with zone 1 at 0.8 of its power, read by a gauge x 1.08: the gauge is named
+    first (it moves every reading), and the second stage -- each other exact candidate fitted with the
+    first's change in place, then both refitted in turn -- names the zone; both values bracketed, the
+    improved scenario carrying the zone's power only."""
+    from robomould.master.detective.show import validate
+    from robomould.master.detective.thickness import diagnose_thickness
+    scan = make_scan(finished, tmp_path / "scan.csv", {"thermal.zone1_power_W": [320.0]}, seed=1, gauge_scale=1.08)
+    v = diagnose_thickness(scan, finished, out=tmp_path / "d", max_resims=0, figures=False)
+    d = v.data
+    validate(d)
+    got = {f["effect"]: f for f in d["findings"]}
+    assert set(got) == {"heater_zone", "gauge_scale"}, d["findings"]
+    assert d["findings"][1]["on_top_of"] == d["findings"][0]["effect"]
+    for eff, key, truth in (("heater_zone", "zone1.power_factor", 0.8), ("gauge_scale", "gauge.scale_factor", 1.08)):
+        lo, hi = got[eff]["ci95"][key]
+        assert lo <= truth <= hi, (eff, got[eff]["parameters"], (lo, hi))
+    assert got["heater_zone"]["where"]["zone"] == "thermal.zone1"
+    assert d["findings"][1]["holdout_rms_after"] < d["findings"][1]["holdout_rms_before"]
+    assert d["unexplained"] is None
+    fac = got["heater_zone"]["parameters"]["zone1.power_factor"]
+    assert v.improved is not None and v.improved.thermal.zone1_power_W == pytest.approx([400.0 * fac])
+    assert v.improved.thermal.zone2_power_W == [400.0]
+    # one effect alone stays one finding
+    alone = diagnose_thickness(make_scan(finished, tmp_path / "one.csv", {"thermal.zone1_power_W": [320.0]},
+                                         seed=2), finished, max_resims=0, figures=False).data
+    assert [f["effect"] for f in alone["findings"]] == ["heater_zone"], alone["findings"]
+
+
 def test_bad_input_is_one_line_errors(nominal, tmp_path, capsys):
     import shutil
 

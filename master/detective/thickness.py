@@ -64,6 +64,7 @@ ALPHA = 0.05               # false-alarm rate of the detection
 CHI2_1_95 = 3.841          # chi^2 with 1 dof, 95 %: two candidates closer than this are indistinguishable
 MIN_POINTS = 12
 REFINE_ROUNDS = 2          # thermal variants: fitted values added to the design and refitted
+JOINT_ROUNDS = 2           # two findings at once: their values refitted in turn, each with the other in place
 OUTLIER_Z = 5.0            # a reading beyond this many robust sigmas of its neighbours' plane is screened out
 OUTLIER_MAX_SHARE = 0.05   # ... at most this share of the scan's points
 
@@ -500,7 +501,8 @@ def fit_variant(param: Param1, design: np.ndarray, Y: np.ndarray, y: np.ndarray,
     half = float(np.hypot(half_stat, half_interp))
     delta = float(np.interp(kf, np.arange(deltas.size), deltas))
     out = VariantFit(param, design, v, delta, half, ssr, float(np.sqrt(ssr / n)), bool(at_bound))
-    out.extra.update(half95_statistical=float(half_stat), half95_interpolation=float(half_interp))
+    out.extra.update(half95_statistical=float(half_stat), half95_interpolation=float(half_interp),
+                     jacobian=A, offset_index=k0)
     # hold-out: fitted on one half of the stations, judged on the other
     vf, kff, _, _ = _best(s, y, fit_mask, param.lo, param.hi)
     _, _, before = _nominal_fit(Y0, y, fit_mask)
@@ -540,8 +542,8 @@ def interpolation_half(s: Surrogate, design: np.ndarray, Y: np.ndarray, y: np.nd
     return float(d)
 
 
-def _half95(A: np.ndarray, s2: float, ssr: float, n: int, chaos) -> float:
-    """Half-width of the value's 95 % CI (column 0 of A): sandwich covariance with the point variance
+def _half95(A: np.ndarray, s2: float, ssr: float, n: int, chaos, col: int = 0) -> float:
+    """Half-width of the value's 95 % CI (column ``col`` of A): sandwich covariance with the point variance
     (the larger of ``s2`` -- less the smooth scatter, counted per mode -- and the misfit variance) and,
     with ``chaos``, the smooth scatter per mode; Student's t on the Satterthwaite degrees of freedom."""
     from scipy.stats import t as student_t
@@ -552,11 +554,11 @@ def _half95(A: np.ndarray, s2: float, ssr: float, n: int, chaos) -> float:
     dof_pts = max(n - A.shape[1] - 1, 1)
     if chaos is None:
         var = max(s2, ssr / dof_pts)
-        return float(1.96 * np.sqrt(max(var * Minv[0, 0], 0.0)))
+        return float(1.96 * np.sqrt(max(var * Minv[col, col], 0.0)))
     B, c, _rough, R = chaos
     var = max(s2 - float(np.sum(c)) / n, ssr / dof_pts)   # (s2's smooth share is in the modes below)
-    v_pts = var * Minv[0, 0]
-    g = (Minv @ A.T @ B)[0]                               # the value's sensitivity to each mode's coefficient
+    v_pts = var * Minv[col, col]
+    g = (Minv @ A.T @ B)[col]                             # the value's sensitivity to each mode's coefficient
     a = g ** 2 * np.asarray(c)
     total = v_pts + float(a.sum())
     if not total > 0:
@@ -723,6 +725,21 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
     located["registration"].update({k: v for k, v in ba.items()})
     fit_mask, hold_mask = holdout_split(pts)
     fits, skipped = [], {}
+
+    def exact(prm: Param1, design: np.ndarray) -> VariantFit:
+        """A variant evaluated without re-simulation: its design, then its fitted value evaluated and
+        added to the design, refitted (a thermal value costs one cycle)."""
+        Y = np.array([sampler(prm.wall(fwd, run.sc, v)) for v in design])
+        f = fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0, chaos)
+        for _ in range(REFINE_ROUNDS):
+            if np.min(np.abs(design - f.value)) < 0.01 * (prm.hi - prm.lo):
+                break
+            yv = sampler(prm.wall(fwd, run.sc, f.value))
+            order = np.argsort(np.append(design, f.value))
+            design, Y = np.append(design, f.value)[order], np.concatenate([Y, yv[None]])[order]
+            f = fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0, chaos)
+        return f
+
     resim_budget = max_resims
     if mismatch:
         for nm in names:
@@ -752,16 +769,7 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
                     f.extra["design_check"] = design_check(design, Y, int(round(k_nom)), chaos)
                     fits.append(f)
                     continue
-                Y = np.array([sampler(prm.wall(fwd, run.sc, v)) for v in design])
-                f = fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0, chaos)
-                for _ in range(REFINE_ROUNDS):   # a thermal value costs one cycle: add the fitted one, refit
-                    if np.min(np.abs(design - f.value)) < 0.01 * (prm.hi - prm.lo):
-                        break
-                    yv = sampler(prm.wall(fwd, run.sc, f.value))
-                    order = np.argsort(np.append(design, f.value))
-                    design, Y = np.append(design, f.value)[order], np.concatenate([Y, yv[None]])[order]
-                    f = fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0, chaos)
-                fits.append(f)
+                fits.append(exact(prm, design))
     # best variant per candidate, ranked by misfit
     crit = lambda f: f.ssr / s2 + 2.0 * f.param.extra_dof  # noqa: E731  (AIC: data-chosen numbers cost 2 each)
     best: dict[str, VariantFit] = {}
@@ -771,7 +779,7 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
     ranked = sorted(best.values(), key=crit)
     findings, groups, hints, unexplained, unresolved = [], [], [], None, {}
     improved = None
-    top = None
+    top = second = None
     if mismatch:
         ok = [f for f in ranked if ssr0 / s2 - crit(f) > CHI2_1_95 and f.holdout_after < f.holdout_before]
         if ok:
@@ -790,8 +798,60 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
                         if top.resolved and top.param.reading is None else None)
             still, p_after, _ = detect(y - _predict(top, sampler, fwd, run), B, sigma_e, n_eff, **scat)
             located["p_value_after"] = p_after
+            second = None
+            if still and not top.param.dem:
+                # a second effect beside the first (a gauge error and a physics one, two thermal errors):
+                # each other exact candidate fitted with the first's change in place; the pair's values
+                # then refitted in turn (JOINT_ROUNDS), since the first was fitted as if alone
+                tried2 = []
+                for nm in names:
+                    cand = THICKNESS_CANDIDATES[nm]
+                    if cand.dem or nm == top.param.effect or cand.applicable(run) is not None:
+                        continue
+                    for prm in cand.variants(run, located):
+                        both = _on_top_of(top.param, top.value, prm)
+                        if both is not None:
+                            f2 = exact(both, prm.design(design_thermal))
+                            f2.extra["own_param"] = prm
+                            tried2.append(f2)
+                gain2 = lambda f: (top.ssr - f.ssr) / s2 - 2.0 * f.param.extra_dof  # noqa: E731
+                ok2 = sorted((f for f in tried2 if gain2(f) > CHI2_1_95 and f.holdout_after < top.holdout_after),
+                             key=lambda f: -gain2(f))
+                if ok2:
+                    p1, p2 = top.param, ok2[0].extra["own_param"]
+                    f1, f2 = top, ok2[0]
+                    for _ in range(JOINT_ROUNDS):
+                        f1 = exact(_on_top_of(p2, f2.value, p1), p1.design(design_thermal))
+                        f2 = exact(_on_top_of(p1, f1.value, p2), p2.design(design_thermal))
+                    # the pair's CIs from their joint Jacobian (each was fitted with the other held: its
+                    # own CI alone would leave out their correlation)
+                    A2 = f2.extra["jacobian"]
+                    A = np.column_stack([f1.extra["jacobian"][:, 0], A2])   # (value 1, value 2, delta)
+                    for col, f in ((0, f1), (1, f2)):
+                        hs = _half95(A, s2, f2.ssr, y.size, chaos, col=col)
+                        f.extra["half95_statistical"] = hs
+                        f.half95 = float(np.hypot(hs, f.extra["half95_interpolation"]))
+                    second = f2
+                    alone2 = best.get(p2.effect)     # the second's effect fitted alone, stage 1
+                    findings[0] = _finding(f1, alone2.ssr if alone2 is not None else ssr0, s2, y.size)
+                    findings[0]["scenario_keys"] = p1.overrides(f1.value)
+                    fd = _finding(f2, top.ssr, s2, y.size)
+                    fd["scenario_keys"] = p2.overrides(f2.value)
+                    fd["on_top_of"] = p1.effect
+                    fd["holdout_rms_before"] = top.holdout_after     # "before": with the first finding alone
+                    fd["confirmed_rms"] = float(np.sqrt(np.mean((y - _predict(f2, sampler, fwd, run)) ** 2)))
+                    findings.append(fd)
+                    if p1.reading is not None and p2.reading is None:      # gauge + physics: the physics' keys
+                        improved = run.sc.with_values(p2.overrides(f2.value))
+                    elif p2.reading is not None:                            # physics + gauge
+                        improved = run.sc.with_values(p1.overrides(f1.value))
+                    else:
+                        improved = run.sc.with_values({**p1.overrides(f1.value), **p2.overrides(f2.value)})
+                    still, p_after, _ = detect(y - _predict(f2, sampler, fwd, run), B, sigma_e, n_eff, **scat)
+                    located["p_value_after"] = p_after
             if still:
-                unexplained = (f"partly unexplained: after {top.param.effect} the residual still exceeds the noise "
+                what = top.param.effect + ("" if second is None else f" and {second.param.effect}")
+                unexplained = (f"partly unexplained: after {what} the residual still exceeds the noise "
                                f"(p = {p_after:.3g})")
         else:
             unexplained = f"unexplained, located at {located['words']}"
@@ -813,7 +873,7 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
             "unresolved_designs": unresolved,
             "unexplained": unexplained, "not_applicable": skipped,
             "holdout_rms_nominal": hold_nom,
-            "holdout_rms_final": findings[0]["holdout_rms_after"] if findings else hold_nom,
+            "holdout_rms_final": findings[-1]["holdout_rms_after"] if findings else hold_nom,
             "candidates_tried": [_summary(f, ssr0, s2) for f in ranked],
             "recording": {"source": str(scan), "points": int(y.size), "basis": "absolute" if run.absolute else "relative",
                           "unit": unit, "rms_nominal": rms_nom},
@@ -821,12 +881,26 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
     table = {"axial_m": pts.axial_m, "angle_deg": pts.angle_deg, "angle_m_deg": ang_m, "measured": y,
              "nominal": pred0, "residual": r0}
     if top is not None:
-        table["fitted"] = _predict(top, sampler, fwd, run)
+        table["fitted"] = _predict(second if second is not None else top, sampler, fwd, run)
     v = ThicknessVerdict(data, table, improved)
     if outp is not None:
         write_thickness_outputs(v, outp, figures=figures)
     cost["wall_s"] = time.perf_counter() - w0
     return v
+
+
+def _on_top_of(t: Param1, tv: float, p: Param1) -> Param1 | None:
+    """``p`` evaluated with ``t`` at value ``tv`` in place: both scenario changes, and a gauge's
+    reading over either; None where the pair cannot be combined exactly (a re-simulated one, the same
+    effect, two gauges)."""
+    from dataclasses import replace
+    if t.dem or p.dem or t.effect == p.effect or (t.reading is not None and p.reading is not None):
+        return None
+    keys = t.overrides(tv)
+    over = (lambda v, k=keys, f=p.overrides: {**k, **f(v)})
+    if t.reading is not None:
+        return replace(p, overrides=over, reading=lambda v, w, r=t.reading: r(tv, w))
+    return replace(p, overrides=over)
 
 
 def _predict(f: VariantFit, sampler: Sampler, fwd: Forward, run: ThicknessRun) -> np.ndarray:

@@ -56,10 +56,9 @@ class Param1:
 
     def wall(self, fwd: "Forward", sc: Scenario, v: float) -> np.ndarray:
         """The wall per face for value ``v`` of a variant evaluated without re-simulation (thermal or
-        measurement): the thermal cycle at the overridden keys, or the run's wall as read."""
-        if self.reading is not None:
-            return self.reading(v, fwd.faces(sc))
-        return fwd.faces(sc.with_values(self.overrides(v)))
+        measurement): the thermal cycle at the overridden keys, then as the instrument reads it."""
+        w = fwd.faces(sc.with_values(self.overrides(v)))
+        return w if self.reading is None else self.reading(v, w)
 
     def design(self, n: int) -> np.ndarray:
         """``n`` values over [lo, hi] with the nominal among them (it costs nothing: the run itself)."""
