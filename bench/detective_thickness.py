@@ -266,11 +266,13 @@ def in_model_scorecard(cases: int = 8, nulls: int = 2, seed: int = 0, work: str 
     return res
 
 
-def default_scenario_case(work=None, factor: float = 1.12, replicates: int = 1):
+def default_scenario_case(work=None, factor: float = 1.12, replicates: int = 1, design_dem: int = 3,
+                          candidates=None, out_name: str = "diagnosis"):
     """The issue's cost case: a scan of a part made on the default scenario at ``factor`` x its
     rocking angle, on another DEM seed, diagnosed against the default run with ``replicates`` runs of
     it on further seeds and up to 8 re-simulations.  Prints the verdict, the cost and
-    ``thickness_diagnosis_s: X``."""
+    ``thickness_diagnosis_s: X``.  ``design_dem``, ``candidates``: as the diagnosis's (a denser
+    design of the rocking angle alone re-uses the 3-value design's runs: same folder names)."""
     import json
 
     from robomould.master.job.run import run_scenario
@@ -295,7 +297,8 @@ def default_scenario_case(work=None, factor: float = 1.12, replicates: int = 1):
     part = run(base.with_values({"powder.seed": base.powder.seed + 5, "motion.rocking_angle_deg": truth}), "part")
     scan = G.make_scan(part, w / "scan.csv", None, seed=11, offset_deg=2.5, n=240)
     t = time.perf_counter()
-    v = diagnose_thickness(scan, nominal, out=w / "diagnosis", max_resims=8, replicate=replicate, figures=False)
+    v = diagnose_thickness(scan, nominal, out=w / out_name, max_resims=8, replicate=replicate, figures=False,
+                           design_dem=design_dem, candidates=candidates)
     wall = time.perf_counter() - t
     d = v.data
     print(f"truth: motion.rocking_angle_deg = {truth:.4g} (nominal {base.motion.rocking_angle_deg:g})")
@@ -323,12 +326,17 @@ def main(argv=None):
                     help="in-model cases and --default-scenario: runs of the nominal on further seeds given to "
                          "each diagnosis")
     ap.add_argument("--work", default=None, help="folder for the runs (a rerun re-uses what is there)")
+    ap.add_argument("--design-dem", type=int, default=3, help="--default-scenario: values per re-simulated candidate")
+    ap.add_argument("--candidates", default=None, help="--default-scenario: only these candidates (comma-separated)")
     ap.add_argument("--default-scenario", action="store_true",
                     help="instead: one diagnosis on the default scenario (a part made at 1.12 x its rocking angle "
                          "on another seed; a replicate run; up to 8 re-simulations), with its cost")
     a = ap.parse_args(argv)
     if a.default_scenario:
-        default_scenario_case(a.work, replicates=a.replicates)
+        default_scenario_case(a.work, replicates=a.replicates, design_dem=a.design_dem,
+                              candidates=a.candidates.split(",") if a.candidates else None,
+                              out_name="diagnosis" if a.design_dem == 3 and not a.candidates
+                              else f"diagnosis_d{a.design_dem}_{(a.candidates or 'all').replace(',', '+')}")
         return
     r = thickness_scorecard(a.cases, a.nulls, a.seed, run_dir=a.run)
     line = f"detective_thickness_top1: {r['top1']:.3f} fpr: {r['fpr']:.3f}"
