@@ -15,15 +15,29 @@ def test_the_tree_imports_in_one_direction():
     assert violations(ROOT) == []
 
 
-@pytest.fixture
-def tree_copy(tmp_path):
+@pytest.fixture(scope="module")
+def clean_copy(tmp_path_factory):
+    """One copy of the tree for the module and its violations (none; a scan of it takes ~1 s)."""
+    root = tmp_path_factory.mktemp("tree")
     for folder in FOLDERS:
-        shutil.copytree(ROOT / folder, tmp_path / folder, ignore=shutil.ignore_patterns("__pycache__"))
-    return tmp_path
+        shutil.copytree(ROOT / folder, root / folder, ignore=shutil.ignore_patterns("__pycache__"))
+    return root, violations(root)
 
 
-def _plant(root: Path, rel: str, line: str) -> None:
+@pytest.fixture
+def tree_copy(clean_copy):
+    """The module's copy, every file a test plants into restored afterwards."""
+    root, before = clean_copy
+    saved: dict[Path, str] = {}
+    yield root, before, saved
+    for p, text in saved.items():
+        p.write_text(text)
+
+
+def _plant(tree, rel: str, line: str) -> None:
+    root, _, saved = tree
     p = root / rel
+    saved.setdefault(p, p.read_text())
     p.write_text(p.read_text() + "\n\ndef _planted():\n    " + line + "\n")
 
 
@@ -41,18 +55,18 @@ def _plant(root: Path, rel: str, line: str) -> None:
     ("master/job/run.py", "import dem.simulate", "old global name"),
 ])
 def test_a_planted_upward_import_is_caught(tree_copy, rel, line, rule):
-    before = violations(tree_copy)
+    root, before, _ = tree_copy
     _plant(tree_copy, rel, line)
-    new = [v for v in violations(tree_copy) if v not in before]
+    new = [v for v in violations(root) if v not in before]
     assert len(new) == 1 and new[0].startswith(rel + ":") and rule in new[0], new
 
 
 def test_allowed_imports_are_not_flagged(tree_copy):
-    before = violations(tree_copy)
+    root, before, _ = tree_copy
     _plant(tree_copy, "fmus/robot_arm.py", "from robomould.scenario.build import make_robot")
     _plant(tree_copy, "master/cli/main.py", "from robomould.master.studies import sweep")
     _plant(tree_copy, "dem/walls.py", "from . import geometry")
-    assert violations(tree_copy) == before
+    assert violations(root) == before
 
 
 def test_every_package_of_the_tree_is_installed():
