@@ -379,6 +379,13 @@ def test_wall_region_keys_set_the_wall_and_refuse_bad_ranges():
         build_shell(far, m.vertices, m.faces)
 
 
+def _grid_points():
+    """A synthetic scan's points: 5 axial stations over +-0.1 m x every 7.5 deg."""
+    from robomould.scenario.thickness import Points
+    z, a = np.meshgrid(np.linspace(-0.1, 0.1, 5), np.arange(0, 360, 7.5), indexing="ij")
+    return Points(z.ravel(), a.ravel())
+
+
 def _chaos_trials(R: int, trials: int, with_chaos: bool = True, seed: int = 11):
     """Coverage and median half-width of the value's 95 % CI on a linear model whose runs scatter like a
     chaotic flow: smooth (a few modes carry most of it, the sensitive one among them), independent from
@@ -386,9 +393,7 @@ def _chaos_trials(R: int, trials: int, with_chaos: bool = True, seed: int = 11):
     from types import SimpleNamespace
 
     from robomould.master.detective.thickness import chaos_modes, fit_variant, smooth_basis
-    from robomould.scenario.thickness import Points
-    z, a = np.meshgrid(np.linspace(-0.1, 0.1, 5), np.arange(0, 360, 7.5), indexing="ij")
-    pts = Points(z.ravel(), a.ravel())
+    pts = _grid_points()
     n = pts.axial_m.size
     B = smooth_basis(pts)
     rng = np.random.default_rng(seed)
@@ -436,9 +441,7 @@ def test_a_design_that_does_not_resolve_its_key_is_told_apart_from_scatter_and_f
     is unresolved; a smooth response with a mild bend, and a middle run that departs only by the
     runs' scatter, are resolved."""
     from robomould.master.detective.thickness import chaos_modes, design_check, smooth_basis
-    from robomould.scenario.thickness import Points
-    z, a = np.meshgrid(np.linspace(-0.1, 0.1, 5), np.arange(0, 360, 7.5), indexing="ij")
-    pts = Points(z.ravel(), a.ravel())
+    pts = _grid_points()
     B = smooth_basis(pts)
     th = np.radians(pts.angle_deg)
     rng = np.random.default_rng(3)
@@ -472,9 +475,7 @@ def _curved_trials(curvature: float, trials: int = 120, seed: int = 7):
     from types import SimpleNamespace
 
     from robomould.master.detective.thickness import chaos_modes, fit_variant, smooth_basis
-    from robomould.scenario.thickness import Points
-    z, a = np.meshgrid(np.linspace(-0.1, 0.1, 5), np.arange(0, 360, 7.5), indexing="ij")
-    pts = Points(z.ravel(), a.ravel())
+    pts = _grid_points()
     n = pts.axial_m.size
     B = smooth_basis(pts)
     rng = np.random.default_rng(seed)
@@ -522,9 +523,7 @@ def test_the_interpolation_term_takes_the_scatter_off_re_simulated_designs_only(
     from types import SimpleNamespace
 
     from robomould.master.detective.thickness import Surrogate, interpolation_half, smooth_basis
-    from robomould.scenario.thickness import Points
-    z, a = np.meshgrid(np.linspace(-0.1, 0.1, 5), np.arange(0, 360, 7.5), indexing="ij")
-    pts = Points(z.ravel(), a.ravel())
+    pts = _grid_points()
     B = smooth_basis(pts)
     J = np.cos(np.radians(pts.angle_deg))
     design = np.array([-1.0, 0.0, 1.0])
@@ -545,9 +544,7 @@ def _null_alarms(R: int, trials: int, effect: float = 0.0, seed: int = 5) -> flo
     a few modes carrying most of it) plus point noise, the scatter known from R replicates; ``effect``
     adds a smooth change of that size on one mode the scatter leaves quiet."""
     from robomould.master.detective.thickness import chaos_modes, detect, smooth_basis
-    from robomould.scenario.thickness import Points
-    z, a = np.meshgrid(np.linspace(-0.1, 0.1, 5), np.arange(0, 360, 7.5), indexing="ij")
-    pts = Points(z.ravel(), a.ravel())
+    pts = _grid_points()
     n = pts.axial_m.size
     B = smooth_basis(pts)
     rng = np.random.default_rng(seed)
