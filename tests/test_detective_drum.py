@@ -207,6 +207,7 @@ def test_bond_number_rule_follows_the_engine_contact_laws():
     ("rpm,daor_deg\n10,0\n30,36\n", "daor_deg = 0: allowed (0, 90)"),
     ("rpm,daor_deg\n10,35\n30,90\n", "daor_deg = 90: allowed (0, 90)"),
     ("rpm,daor_deg,flowability\n10,35,1\n30,36,2\n", "unknown column(s) 'flowability'"),
+    ("rpm,daor_deg,daor_std_deg\n10,35,1.2\n30,36,0\n", "daor_std_deg = 0: allowed > 0"),
 ])
 def test_bad_tables_are_one_line_errors(text, message, tmp_path):
     p = tmp_path / "t.csv"

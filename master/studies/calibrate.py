@@ -116,6 +116,10 @@ def read_measured(path, strict: bool = False) -> Measured:
                                 f"{'(0, 90)' if strict else '[0, 90)'}")
             if c in ("daor_std_deg", "cohesive_index") and v < 0:
                 raise UserError(f"measured DAOR file {p}, line {n}: {c} = {cell}: allowed >= 0")
+            if strict and c == "daor_std_deg" and v == 0:   # the diagnosis compares spreads on a log scale
+                raise UserError(f"measured DAOR file {p}, line {n}: daor_std_deg = {cell}: allowed > 0 (a flowing "
+                                "bed's angle varies from image to image; leave the column out where the spread "
+                                "was not measured)")
             data[c].append(v)
     if not data["rpm"]:
         raise UserError(f"measured DAOR file {p}: header only, no measured speeds")
