@@ -302,12 +302,20 @@ def test_in_model_candidate_fitted_on_precomputed_maps_and_resumed(nominal, tmp_
                                                                   for p, q, x in zip(z[keep], a[keep], mm)))
     kw = dict(out=tmp_path / "d", figures=False, candidates=["rocking_angle", "tack_temperature"], resim_fn=resim)
     d = diagnose_thickness(scan, nominal, **kw).data
-    assert fake.calls == 2 and d["cost"]["resimulations"] == 2 and d["cost"]["resimulations_reused"] == 0
+    # the 3-value design (2 runs), then one run at the named candidate's fit, refitted with it
+    assert fake.calls == 3 and d["cost"]["resimulations"] == 3 and d["cost"]["resimulations_reused"] == 0
     assert d["findings"][0]["effect"] == "rocking_angle" and d["findings"][0]["re_simulated"]
-    _check_value(d, "rocking_angle", "motion.rocking_angle_deg", 11.5)
+    f = _check_value(d, "rocking_angle", "motion.rocking_angle_deg", 11.5)
+    assert f["refined_at"] == pytest.approx(f["value_before_refinement"], rel=1e-3) and len(f["design"]) == 4
+    assert f["refined_at"] in f["design"]
     d2 = diagnose_thickness(scan, nominal, **kw).data
-    assert fake.calls == 2 and d2["cost"]["resimulations"] == 0 and d2["cost"]["resimulations_reused"] == 2
+    assert fake.calls == 3 and d2["cost"]["resimulations"] == 0 and d2["cost"]["resimulations_reused"] == 3
     assert d2["findings"][0]["parameters"] == d["findings"][0]["parameters"]
+    # a cap of the design's two runs leaves no run for the refinement: the 3-value fit stands
+    d4 = diagnose_thickness(scan, nominal, out=tmp_path / "d4", figures=False, candidates=["rocking_angle"],
+                            resim_fn=resim, max_resims=2).data
+    t = d4["candidates_tried"][0]
+    assert "refined_at" not in t and len(t["design"]) == 3 and d4["cost"]["resimulations"] == 2
     # the cap: one re-simulation allowed is too few for a 3-value design; the candidate is skipped, said so
     d3 = diagnose_thickness(scan, nominal, out=tmp_path / "d3", figures=False, candidates=["rocking_angle"],
                             resim_fn=resim, max_resims=1).data
@@ -345,7 +353,7 @@ def test_a_refused_resimulation_skips_its_candidate_and_says_why(nominal, tmp_pa
 @pytest.mark.slow
 def test_rocking_angle_concealed_in_a_real_resimulation(nominal, tmp_path):
     """The in-model path with the DEM: a part made at 11.5 deg rocking (the run: 10 deg), diagnosed with
-    rocking_angle's 3-value design (8, 10, 12 deg; two co-simulations)."""
+    rocking_angle's 3-value design (8, 10, 12 deg; two co-simulations) and one co-simulation at its fit."""
     from robomould.master.detective.thickness import diagnose_thickness
     from robomould.master.job.run import run_scenario
     truth = tmp_path / "truth"
@@ -355,7 +363,7 @@ def test_rocking_angle_concealed_in_a_real_resimulation(nominal, tmp_path):
     d = diagnose_thickness(scan, nominal, out=tmp_path / "d", figures=False,
                            candidates=["rocking_angle", "tack_temperature"]).data
     print(json.dumps(d["candidates_tried"], indent=1), d["cost"])
-    assert d["cost"]["resimulations"] == 2
+    assert d["cost"]["resimulations"] == 2 + (d["findings"][0]["effect"] == "rocking_angle")
     assert d["mismatch"] and _named(d, "rocking_angle")
 
 

@@ -632,7 +632,7 @@ class ThicknessVerdict(VerdictView):
 
 
 def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, mirror: bool = False,
-                       window_deg: float = 10.0, max_resims: int = 8, candidates=None, replicate=None,
+                       window_deg: float = 10.0, max_resims: int = 9, candidates=None, replicate=None,
                        figures: bool = True, resim_fn=None, design_thermal: int = 4,
                        design_dem: int = 3, outlier_z: float = OUTLIER_Z) -> ThicknessVerdict:
     """Diagnose SCAN (a path) against RUN_DIR; with ``out`` write verdict.json, report.md, improved.toml,
@@ -767,6 +767,7 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
                     Y = np.array([sampler(m) for m in maps])
                     f = fit_variant(prm, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0, chaos)
                     f.extra["design_check"] = design_check(design, Y, int(round(k_nom)), chaos)
+                    f.extra["maps"] = Y
                     fits.append(f)
                     continue
                 fits.append(exact(prm, design))
@@ -784,6 +785,14 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
         ok = [f for f in ranked if ssr0 / s2 - crit(f) > CHI2_1_95 and f.holdout_after < f.holdout_before]
         if ok:
             top = ok[0]
+            if top.param.dem and top.resolved and resim_budget >= 1:
+                top, note = _refine_resimulated(top, fwd, run, sampler, y, s2, fit_mask, hold_mask, Y0, chaos,
+                                                int(round(k_nom)))
+                resim_budget -= note == "refined"
+                if note not in ("refined", "on a design value"):
+                    skipped[top.param.effect + " refinement"] = note
+                best[top.param.effect] = top
+                ranked = sorted(best.values(), key=crit)
             if not top.param.dem:   # re-evaluate the fitted value exactly (no surrogate)
                 top.confirmed_rms = float(np.sqrt(np.mean((y - _predict(top, sampler, fwd, run)) ** 2)))
             findings.append(_finding(top, ssr0, s2, y.size))
@@ -889,6 +898,29 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
     return v
 
 
+def _refine_resimulated(f: VariantFit, fwd: Forward, run: ThicknessRun, sampler: Sampler, y: np.ndarray, s2: float,
+                        fit_mask: np.ndarray, hold_mask: np.ndarray, Y0: np.ndarray, chaos, k: int):
+    """The named in-model candidate re-simulated once more, at its fitted value (4 significant digits),
+    and refitted with that run in its design: between design values the surrogate is an interpolation
+    of the DEM's response (the default scenario's rocking angle, fitted at 57.55 deg for 56 through
+    40 / 50 / 60, lands at 55.82 with 45 and 55 added), and the run at the fit is the one that tells
+    most.  Returns (the fit, "refined" | "on a design value" | why not)."""
+    p = f.param
+    v = float(f"{f.value:.4g}")
+    if np.min(np.abs(f.design - v)) < 0.01 * (p.hi - p.lo):
+        return f, "on a design value"
+    try:
+        m = fwd.resim(run.sc.with_values(p.overrides(v)), f"{p.label}={v:.6g}")
+    except ValueError as e:   # UserError, FMUError: the run at the fit refused; the 3-value fit stands
+        return f, f"re-simulation at the fitted value failed: {str(e).splitlines()[0][:300]}"
+    order = np.argsort(np.append(f.design, v))
+    design = np.append(f.design, v)[order]
+    Y = np.concatenate([f.extra["maps"], sampler(m)[None]])[order]
+    g = fit_variant(p, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0, chaos)
+    g.extra.update(design_check=design_check(design, Y, k, chaos), maps=Y, refined_at=v, value_before_refinement=f.value)
+    return g, "refined"
+
+
 def _on_top_of(t: Param1, tv: float, p: Param1) -> Param1 | None:
     """``p`` evaluated with ``t`` at value ``tv`` in place: both scenario changes, and a gauge's
     reading over either; None where the pair cannot be combined exactly (a re-simulated one, the same
@@ -930,7 +962,9 @@ def _summary(f: VariantFit, ssr0: float, s2: float) -> dict:
             **({"ci95_half_parts": {"statistical": f.extra["half95_statistical"],
                                     "interpolation": f.extra["half95_interpolation"]}}
                if "half95_statistical" in f.extra else {}),
-            **({"design_check": f.extra["design_check"]} if "design_check" in f.extra else {})}
+            **({"design_check": f.extra["design_check"]} if "design_check" in f.extra else {}),
+            **({"refined_at": f.extra["refined_at"], "value_before_refinement": f.extra["value_before_refinement"]}
+               if "refined_at" in f.extra else {})}
 
 
 def _finding(f: VariantFit, ssr0: float, s2: float, n: int) -> dict:
