@@ -176,7 +176,7 @@ IN_MODEL = {"rocking_angle": ("motion.rocking_angle_deg", 0.08, 0.18),
 
 
 def in_model_scorecard(cases: int = 8, nulls: int = 2, seed: int = 0, work: str | Path | None = None,
-                       max_resims: int = 9, verbose: bool = True, replicates: int = 1) -> dict:
+                       max_resims: int = 10, verbose: bool = True, replicates: int = 1) -> dict:
     """Concealed in-model effects: each part is a co-simulation of the tiny scenario with one motion or
     powder key changed (``IN_MODEL``: relative change drawn in the band, either sign, inside the
     candidate's range) on another DEM seed than the nominal run, scanned as the thermal cases are; the
@@ -270,7 +270,7 @@ def default_scenario_case(work=None, factor: float = 1.12, replicates: int = 1, 
                           candidates=None, out_name: str = "diagnosis"):
     """The issue's cost case: a scan of a part made on the default scenario at ``factor`` x its
     rocking angle, on another DEM seed, diagnosed against the default run with ``replicates`` runs of
-    it on further seeds and up to 9 re-simulations (8 for the designs, 1 at the fit).  Prints the verdict, the cost and
+    it on further seeds and up to 10 re-simulations (8 for the designs, 2 to make the named one's twice as dense).  Prints the verdict, the cost and
     ``thickness_diagnosis_s: X``.  ``design_dem``, ``candidates``: as the diagnosis's (a denser
     design of the rocking angle alone re-uses the 3-value design's runs: same folder names)."""
     import json
@@ -297,7 +297,7 @@ def default_scenario_case(work=None, factor: float = 1.12, replicates: int = 1, 
     part = run(base.with_values({"powder.seed": base.powder.seed + 5, "motion.rocking_angle_deg": truth}), "part")
     scan = G.make_scan(part, w / "scan.csv", None, seed=11, offset_deg=2.5, n=240)
     t = time.perf_counter()
-    v = diagnose_thickness(scan, nominal, out=w / out_name, max_resims=9, replicate=replicate, figures=False,
+    v = diagnose_thickness(scan, nominal, out=w / out_name, max_resims=10, replicate=replicate, figures=False,
                            design_dem=design_dem, candidates=candidates)
     wall = time.perf_counter() - t
     d = v.data
@@ -330,7 +330,7 @@ def main(argv=None):
     ap.add_argument("--candidates", default=None, help="--default-scenario: only these candidates (comma-separated)")
     ap.add_argument("--default-scenario", action="store_true",
                     help="instead: one diagnosis on the default scenario (a part made at 1.12 x its rocking angle "
-                         "on another seed; a replicate run; up to 9 re-simulations), with its cost")
+                         "on another seed; a replicate run; up to 10 re-simulations), with its cost")
     a = ap.parse_args(argv)
     if a.default_scenario:
         default_scenario_case(a.work, replicates=a.replicates, design_dem=a.design_dem,

@@ -302,20 +302,20 @@ def test_in_model_candidate_fitted_on_precomputed_maps_and_resumed(nominal, tmp_
                                                                   for p, q, x in zip(z[keep], a[keep], mm)))
     kw = dict(out=tmp_path / "d", figures=False, candidates=["rocking_angle", "tack_temperature"], resim_fn=resim)
     d = diagnose_thickness(scan, nominal, **kw).data
-    # the 3-value design (2 runs), then one run at the named candidate's fit, refitted with it
-    assert fake.calls == 3 and d["cost"]["resimulations"] == 3 and d["cost"]["resimulations_reused"] == 0
+    # the 3-value design (2 runs), then the named candidate's design made twice as dense (2 midpoints)
+    assert fake.calls == 4 and d["cost"]["resimulations"] == 4 and d["cost"]["resimulations_reused"] == 0
     assert d["findings"][0]["effect"] == "rocking_angle" and d["findings"][0]["re_simulated"]
     f = _check_value(d, "rocking_angle", "motion.rocking_angle_deg", 11.5)
-    assert f["refined_at"] == pytest.approx(f["value_before_refinement"], rel=1e-3) and len(f["design"]) == 4
-    assert f["refined_at"] in f["design"]
+    assert f["design"] == pytest.approx([8.0, 9.0, 10.0, 11.0, 12.0]) and f["densified"] == pytest.approx([9.0, 11.0])
     d2 = diagnose_thickness(scan, nominal, **kw).data
-    assert fake.calls == 3 and d2["cost"]["resimulations"] == 0 and d2["cost"]["resimulations_reused"] == 3
+    assert fake.calls == 4 and d2["cost"]["resimulations"] == 0 and d2["cost"]["resimulations_reused"] == 4
     assert d2["findings"][0]["parameters"] == d["findings"][0]["parameters"]
-    # a cap of the design's two runs leaves no run for the refinement: the 3-value fit stands
+    # a cap of the design's two runs leaves none for the denser design: the 3-value fit stands, said so
     d4 = diagnose_thickness(scan, nominal, out=tmp_path / "d4", figures=False, candidates=["rocking_angle"],
-                            resim_fn=resim, max_resims=2).data
+                            resim_fn=resim, max_resims=3).data
     t = d4["candidates_tried"][0]
-    assert "refined_at" not in t and len(t["design"]) == 3 and d4["cost"]["resimulations"] == 2
+    assert "densified" not in t and len(t["design"]) == 3 and d4["cost"]["resimulations"] == 2
+    assert "leaves 1 run(s), the denser design needs 2" in t["not_densified"]
     # the cap: one re-simulation allowed is too few for a 3-value design; the candidate is skipped, said so
     d3 = diagnose_thickness(scan, nominal, out=tmp_path / "d3", figures=False, candidates=["rocking_angle"],
                             resim_fn=resim, max_resims=1).data
@@ -353,7 +353,7 @@ def test_a_refused_resimulation_skips_its_candidate_and_says_why(nominal, tmp_pa
 @pytest.mark.slow
 def test_rocking_angle_concealed_in_a_real_resimulation(nominal, tmp_path):
     """The in-model path with the DEM: a part made at 11.5 deg rocking (the run: 10 deg), diagnosed with
-    rocking_angle's 3-value design (8, 10, 12 deg; two co-simulations) and one co-simulation at its fit."""
+    rocking_angle's 3-value design (8, 10, 12 deg; two co-simulations) and, named, two more at 9 and 11."""
     from robomould.master.detective.thickness import diagnose_thickness
     from robomould.master.job.run import run_scenario
     truth = tmp_path / "truth"
@@ -363,7 +363,7 @@ def test_rocking_angle_concealed_in_a_real_resimulation(nominal, tmp_path):
     d = diagnose_thickness(scan, nominal, out=tmp_path / "d", figures=False,
                            candidates=["rocking_angle", "tack_temperature"]).data
     print(json.dumps(d["candidates_tried"], indent=1), d["cost"])
-    assert d["cost"]["resimulations"] == 2 + (d["findings"][0]["effect"] == "rocking_angle")
+    assert d["cost"]["resimulations"] == 2 + 2 * (d["findings"][0]["effect"] == "rocking_angle")
     assert d["mismatch"] and _named(d, "rocking_angle")
 
 

@@ -44,9 +44,9 @@ def add_arguments(p: argparse.ArgumentParser) -> None:
     g.add_argument("--outlier-sigmas", type=float, default=5.0, metavar="Z",
                    help="thickness: readings beyond Z robust sigmas of their neighbours are screened out and "
                         "listed (at most 5 %% of the points; 0 = keep every reading; 3..20)")
-    g.add_argument("--max-resims", type=int, default=9, metavar="N",
-                   help="thickness: cap on re-simulations of the in-model candidates: their designs, then one run "
-                        "of the named one at its fit (default 9 = 4 x 2 + 1; 0 = thermal candidates only)")
+    g.add_argument("--max-resims", type=int, default=10, metavar="N",
+                   help="thickness: cap on re-simulations of the in-model candidates: their designs, then the named "
+                        "one's design made twice as dense (default 10 = 4 x 2 + 2; 0 = thermal candidates only)")
     g.add_argument("--candidates", default=None, metavar="A,B",
                    help="thickness: only these candidates (comma-separated)")
     g.add_argument("--replicate", action="append", default=None, metavar="RUN_DIR",

@@ -632,7 +632,7 @@ class ThicknessVerdict(VerdictView):
 
 
 def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, mirror: bool = False,
-                       window_deg: float = 10.0, max_resims: int = 9, candidates=None, replicate=None,
+                       window_deg: float = 10.0, max_resims: int = 10, candidates=None, replicate=None,
                        figures: bool = True, resim_fn=None, design_thermal: int = 4,
                        design_dem: int = 3, outlier_z: float = OUTLIER_Z) -> ThicknessVerdict:
     """Diagnose SCAN (a path) against RUN_DIR; with ``out`` write verdict.json, report.md, improved.toml,
@@ -785,12 +785,12 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
         ok = [f for f in ranked if ssr0 / s2 - crit(f) > CHI2_1_95 and f.holdout_after < f.holdout_before]
         if ok:
             top = ok[0]
-            if top.param.dem and top.resolved and resim_budget >= 1:
-                top, note = _refine_resimulated(top, fwd, run, sampler, y, s2, fit_mask, hold_mask, Y0, chaos,
-                                                int(round(k_nom)))
-                resim_budget -= note == "refined"
-                if note not in ("refined", "on a design value"):
-                    skipped[top.param.effect + " refinement"] = note
+            if top.param.dem and top.resolved:
+                top, used, why = _densify_resimulated(top, fwd, run, sampler, y, s2, fit_mask, hold_mask, Y0, chaos,
+                                                      int(round(k_nom)), resim_budget)
+                resim_budget -= used
+                if why is not None:
+                    top.extra["not_densified"] = why
                 best[top.param.effect] = top
                 ranked = sorted(best.values(), key=crit)
             if not top.param.dem:   # re-evaluate the fitted value exactly (no surrogate)
@@ -898,27 +898,31 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
     return v
 
 
-def _refine_resimulated(f: VariantFit, fwd: Forward, run: ThicknessRun, sampler: Sampler, y: np.ndarray, s2: float,
-                        fit_mask: np.ndarray, hold_mask: np.ndarray, Y0: np.ndarray, chaos, k: int):
-    """The named in-model candidate re-simulated once more, at its fitted value (4 significant digits),
-    and refitted with that run in its design: between design values the surrogate is an interpolation
-    of the DEM's response (the default scenario's rocking angle, fitted at 57.55 deg for 56 through
-    40 / 50 / 60, lands at 55.82 with 45 and 55 added), and the run at the fit is the one that tells
-    most.  Returns (the fit, "refined" | "on a design value" | why not)."""
+def _densify_resimulated(f: VariantFit, fwd: Forward, run: ThicknessRun, sampler: Sampler, y: np.ndarray,
+                         s2: float, fit_mask: np.ndarray, hold_mask: np.ndarray, Y0: np.ndarray, chaos, k: int,
+                         budget: int):
+    """The named in-model candidate's design made twice as dense (a run at each midpoint of its
+    design values) and refitted: between design values the fit interpolates the DEM's response, and
+    three values see too little of its bend (the default scenario's rocking angle, fitted at 57.55 deg
+    for 56 through 40 / 50 / 60 deg, lands at 55.82 with 45 and 55 added).  Midpoints, not a run at
+    the fit: a run next to a design value makes the interpolant follow the two runs' scatter (a run at
+    55.82 beside 55 put the fit at 55.15 with a CI of +-0.2).  Returns (the fit, number of new
+    runs, None | why not)."""
     p = f.param
-    v = float(f"{f.value:.4g}")
-    if np.min(np.abs(f.design - v)) < 0.01 * (p.hi - p.lo):
-        return f, "on a design value"
+    mids = 0.5 * (f.design[1:] + f.design[:-1])
+    if mids.size > budget:
+        return f, 0, f"the re-simulation cap leaves {budget} run(s), the denser design needs {mids.size}"
     try:
-        m = fwd.resim(run.sc.with_values(p.overrides(v)), f"{p.label}={v:.6g}")
-    except ValueError as e:   # UserError, FMUError: the run at the fit refused; the 3-value fit stands
-        return f, f"re-simulation at the fitted value failed: {str(e).splitlines()[0][:300]}"
-    order = np.argsort(np.append(f.design, v))
-    design = np.append(f.design, v)[order]
-    Y = np.concatenate([f.extra["maps"], sampler(m)[None]])[order]
+        ms = [fwd.resim(run.sc.with_values(p.overrides(float(v))), f"{p.label}={float(v):.6g}") for v in mids]
+    except ValueError as e:   # UserError, FMUError: a midpoint refused; the first design's fit stands
+        return f, 0, f"re-simulation of the denser design failed: {str(e).splitlines()[0][:300]}"
+    order = np.argsort(np.concatenate([f.design, mids]))
+    design = np.concatenate([f.design, mids])[order]
+    Y = np.concatenate([f.extra["maps"], np.array([sampler(m) for m in ms])])[order]
     g = fit_variant(p, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0, chaos)
-    g.extra.update(design_check=design_check(design, Y, k, chaos), maps=Y, refined_at=v, value_before_refinement=f.value)
-    return g, "refined"
+    g.extra.update(design_check=design_check(design, Y, k, chaos), maps=Y, densified=[float(v) for v in mids],
+                   value_before_densifying=f.value)
+    return g, int(mids.size), None
 
 
 def _on_top_of(t: Param1, tv: float, p: Param1) -> Param1 | None:
@@ -963,8 +967,9 @@ def _summary(f: VariantFit, ssr0: float, s2: float) -> dict:
                                     "interpolation": f.extra["half95_interpolation"]}}
                if "half95_statistical" in f.extra else {}),
             **({"design_check": f.extra["design_check"]} if "design_check" in f.extra else {}),
-            **({"refined_at": f.extra["refined_at"], "value_before_refinement": f.extra["value_before_refinement"]}
-               if "refined_at" in f.extra else {})}
+            **({"densified": f.extra["densified"], "value_before_densifying": f.extra["value_before_densifying"]}
+               if "densified" in f.extra else {}),
+            **({"not_densified": f.extra["not_densified"]} if "not_densified" in f.extra else {})}
 
 
 def _finding(f: VariantFit, ssr0: float, s2: float, n: int) -> dict:
