@@ -32,6 +32,10 @@ Stages (each a function below; ``diagnose_thickness`` chains them):
    per mode: twice the run-to-run variance -- the part is one realisation of the flow, the run it is
    compared with another), with Student's t on the Satterthwaite degrees of freedom of that sum
    (each mode's variance known to R degrees of freedom: one replicate gives wide intervals, honestly);
+   the surrogate's own error (the fit's shift under a piecewise-linear interpolant) is added in
+   quadrature; the named in-model candidate's design is then made twice as dense (its midpoints) and
+   refitted; where the residual after the first finding still exceeds the noise, each other exact
+   candidate is fitted with the first in place and the pair refitted in turn (a second finding);
    hold-out: alternate axial stations (alternate 30 deg sectors for a one-station
    scan) fitted on one half, RMS on the other before/after.  Candidates whose misfits differ by less
    than the chi^2_1 95 % quantile (in noise units) are indistinguishable, with the measurement that
