@@ -525,6 +525,39 @@ def test_in_model_ci_counts_the_surrogates_interpolation_error():
     assert half0 < 0.05 * half_interp, (half0, half_interp)
 
 
+def test_a_dense_re_simulated_design_is_smoothed_not_interpolated():
+    """Five re-simulated values whose maps scatter run to run: the least-squares quadratic per point
+    (Surrogate kind "smooth", the re-simulated candidates' surrogate) recovers a quadratic response
+    exactly without scatter, and with scatter misses the truth by less than the cubic through the
+    same maps, which follows each run's scatter."""
+    from types import SimpleNamespace
+
+    from robomould.master.detective.thickness import _best, fit_variant, smooth_basis
+    pts = _grid_points()
+    n = pts.axial_m.size
+    B = smooth_basis(pts)
+    J = 0.3 * np.cos(np.radians(pts.angle_deg)) * (1 + 4 * pts.axial_m)
+    g = lambda v: v + 0.3 * v ** 2  # noqa: E731
+    design = np.linspace(-1.0, 1.0, 5)
+    prm = SimpleNamespace(lo=-2.0, hi=2.0, dem=True)
+    from robomould.master.detective.thickness import Surrogate
+    Y = np.array([g(v) * J for v in design])[:, None, :]
+    v, _, _, _ = _best(Surrogate(design, Y, kind="smooth"), g(0.37) * J, np.ones(n, bool), -2.0, 2.0, n_grid=401)
+    assert abs(v - 0.37) < 1e-3
+    rng = np.random.default_rng(2)
+    fit, hold = np.arange(n) % 2 == 0, np.arange(n) % 2 == 1
+    err = {"smooth": [], "cubic": []}
+    for _ in range(60):
+        truth = rng.uniform(-0.7, 0.7)
+        Yn = np.array([g(x) * J + B @ (0.15 * rng.standard_normal(B.shape[1])) for x in design])[:, None, :]
+        y = g(truth) * J + 0.005 * rng.standard_normal(n)
+        err["smooth"].append(abs(fit_variant(prm, design, Yn, y, 0.005 ** 2, np.array([0.0]), fit, hold, Yn[2]).value
+                                 - truth))
+        err["cubic"].append(abs(fit_variant(SimpleNamespace(lo=-2.0, hi=2.0, dem=False), design, Yn, y, 0.005 ** 2,
+                                            np.array([0.0]), fit, hold, Yn[2]).value - truth))
+    assert np.median(err["smooth"]) < 0.8 * np.median(err["cubic"]), {k: np.median(e) for k, e in err.items()}
+
+
 def test_the_interpolation_term_takes_the_scatter_off_re_simulated_designs_only():
     """A thermal design's maps share one DEM run, so their bend is all curvature; a re-simulated
     design's bend is partly the runs' scatter, which the statistical half-width already counts."""

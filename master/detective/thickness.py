@@ -409,24 +409,39 @@ class VariantFit:
 
 
 class Surrogate:
-    """Interpolation in the value of the sampled maps Y (m design values, K offsets, n points): a
-    natural cubic spline (``kind="cubic"``, the fit's), or piecewise linear (``"linear"``, the
-    other reasonable interpolant :func:`interpolation_half` compares it with)."""
+    """The sampled maps Y (m design values, K offsets, n points) as a function of the value: a
+    natural cubic spline through them (``kind="cubic"``: exact maps, the thermal designs), piecewise
+    linear (``"linear"``, the other reasonable interpolant :func:`interpolation_half` compares with),
+    or per point the least-squares quadratic in the value (``"smooth"``: re-simulated maps of four
+    values or more, which scatter run to run -- an interpolant through them follows the scatter: the
+    tiny scenario's densified designs fitted friction at 0.510 and 0.700 for 0.559 and 0.618 with
+    the cubic, 0.559 and 0.625 with the quadratic)."""
 
     def __init__(self, design: np.ndarray, Y: np.ndarray, kind: str = "cubic"):
         from scipy.interpolate import CubicSpline, PchipInterpolator, make_interp_spline
         self.design, self.Y = design, Y
-        if kind == "linear":
+        self.c = None
+        if kind == "smooth" and design.size >= 4:
+            self.shape = Y.shape[1:]
+            self.c = np.polyfit(design, Y.reshape(design.size, -1), 2)     # (3, K n): v^2, v, 1
+        elif kind == "linear":
             self.f = make_interp_spline(design, Y, k=1, axis=0)
         else:
             self.f = (CubicSpline(design, Y, axis=0, bc_type="natural") if design.size >= 3
                       else PchipInterpolator(design, Y, axis=0))
 
     def __call__(self, v):
-        return self.f(v)
+        if self.c is None:
+            return self.f(v)
+        v = np.asarray(v, float)
+        out = np.multiply.outer(v * v, self.c[0]) + np.multiply.outer(v, self.c[1]) + self.c[2]
+        return out.reshape(v.shape + self.shape)
 
     def deriv(self, v):
-        return self.f.derivative()(v)
+        if self.c is None:
+            return self.f.derivative()(v)
+        v = np.asarray(v, float)
+        return (np.multiply.outer(2.0 * v, self.c[0]) + self.c[1]).reshape(v.shape + self.shape)
 
 
 def _best(s: Surrogate, y: np.ndarray, mask: np.ndarray, lo: float, hi: float, n_grid: int = 241):
@@ -485,7 +500,7 @@ def fit_variant(param: Param1, design: np.ndarray, Y: np.ndarray, y: np.ndarray,
     ``s2``: the per-point noise variance; ``chaos``: None, or (B, c, rough, R) -- the smooth basis,
     the simulator scatter's variance per mode and on the rough rest, its degrees of freedom
     (:func:`chaos_modes`) -- for the CI's sandwich covariance (module doc, stage 6)."""
-    s = Surrogate(design, Y)
+    s = Surrogate(design, Y, kind="smooth" if getattr(param, "dem", False) else "cubic")
     allm = np.ones(y.size, bool)
     v, kf, ssr, at_bound = _best(s, y, allm, param.lo, param.hi)
     step = deltas[1] - deltas[0] if deltas.size > 1 else 1.0
@@ -924,7 +939,9 @@ def _densify_resimulated(f: VariantFit, fwd: Forward, run: ThicknessRun, sampler
     design = np.concatenate([f.design, mids])[order]
     Y = np.concatenate([f.extra["maps"], np.array([sampler(m) for m in ms])])[order]
     g = fit_variant(p, design, Y, y, s2, sampler.deltas, fit_mask, hold_mask, Y0, chaos)
-    g.extra.update(design_check=design_check(design, Y, k, chaos), maps=Y, densified=[float(v) for v in mids],
+    # the check judges the coarse design's spacing (at half of it, the runs' scatter is a larger part of
+    # every departure and the least-squares quadratic does not pass through it anyway)
+    g.extra.update(design_check=f.extra["design_check"], maps=Y, densified=[float(v) for v in mids],
                    value_before_densifying=f.value)
     return g, int(mids.size), None
 
@@ -951,7 +968,7 @@ def _predict(f: VariantFit, sampler: Sampler, fwd: Forward, run: ThicknessRun) -
         return _interp_k(sampler(f.param.wall(fwd, run.sc, f.value)), kf)
     maps = [fwd.faces(run.sc) if v == f.param.nominal else
             fwd.resim(run.sc.with_values(f.param.overrides(v)), f"{f.param.label}={v:.6g}") for v in f.design]
-    return _at(Surrogate(f.design, np.array([sampler(m) for m in maps])), f.value, kf)
+    return _at(Surrogate(f.design, np.array([sampler(m) for m in maps]), kind="smooth"), f.value, kf)
 
 
 def _ci(f: VariantFit) -> list[float]:
