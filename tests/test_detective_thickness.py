@@ -55,6 +55,7 @@ def test_hotter_zone_is_named_with_its_power_and_written_to_improved_toml(nomina
                "--max-resims", "0", "--no-figures"])
     out = capsys.readouterr().out
     assert rc == 0 and "mismatch" in out and "cost:" in out and "thermal cycles" in out
+    assert "no --replicate run: the DEM's run-to-run scatter is unknown" in out
     d = json.loads((tmp_path / "d" / "verdict.json").read_text())
     validate(d)
     assert d["kind"] == "thickness" and d["mismatch"]

@@ -165,6 +165,11 @@ def _thickness(args) -> int:
                            candidates=names, replicate=args.replicate, figures=not args.no_figures,
                            design_dem=args.design_dem, outlier_z=args.outlier_sigmas)
     d, c = v.data, v.data["cost"]
+    if args.replicate is None or len(args.replicate) < 2:
+        print("robomould diagnose: " + ("no --replicate run: the DEM's run-to-run scatter is unknown, so a real part's "
+                                        "own realisation of the flow counts as a mismatch" if not args.replicate else
+                                        "one --replicate run: one sample of the scatter per mode; give two or more "
+                                        "for a false-alarm rate near 5 %"))
     o = d["located"]["outliers"]
     if o["count"]:
         print(f"robomould diagnose: {o['count']} reading(s) screened out as outliers ({o['rule']}): "

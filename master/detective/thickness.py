@@ -726,7 +726,10 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
         scat = {"scatter": c_modes, "scatter_dof": R}
         scatter_note = (f"from {R} replicate run{'s' * (R > 1)} ({', '.join(str(r) for r in reps)}): RMS scatter "
                         f"of scan - run {np.sqrt(rough_var + c_modes.sum() / y.size):.3g} {unit}, "
-                        f"{R} degree{'s' * (R > 1)} of freedom per smooth mode")
+                        f"{R} degree{'s' * (R > 1)} of freedom per smooth mode"
+                        + ("; one replicate is one sample of the scatter per mode: false alarms ran at 2 in 10 "
+                           "null parts with one, 0 in 10 with two (docs/detective.md) -- give two or more"
+                           if R == 1 else ""))
     n_eff = max(5.0, 0.5 * y.size)        # neighbouring roughness residuals share points: about n/2 independent
     mismatch, p, T = detect(r0, B, sigma_e, n_eff, **scat)
     smooth = B @ (B.T @ r0)
