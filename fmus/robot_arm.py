@@ -31,6 +31,34 @@ XYZ = ("x", "y", "z")
 WXYZ = ("w", "x", "y", "z")
 
 
+class _CompileClock:
+    """Adds the wall time numba spends compiling inside the block to the FMU's timing.compile_s
+    (numba's own compile events, outermost ones only: a kernel compiles the kernels it calls)."""
+
+    def __init__(self, fmu):
+        self.fmu, self.seconds = fmu, 0.0
+
+    def __enter__(self):
+        from numba.core import event
+        self._rec = event.install_recorder("numba:compile")
+        self._buf = self._rec.__enter__()
+        return self
+
+    def __exit__(self, *exc):
+        self._rec.__exit__(*exc)
+        depth, t0 = 0, 0.0
+        for t, ev in self._buf.buffer:
+            if ev.is_start:
+                t0 = t if depth == 0 else t0
+                depth += 1
+            else:
+                depth -= 1
+                if depth == 0:
+                    self.seconds += t - t0
+        self.fmu["timing.compile_s"] = float(self.fmu["timing.compile_s"]) + self.seconds
+        return False
+
+
 class RobotArm(RobomouldSlave):
     """FANUC R-2000iA/165F with the mould (robomould): powder wrench in; mould pose, twist,
     acceleration, joint angles/velocities/torques and interface work out."""
@@ -64,6 +92,8 @@ class RobotArm(RobomouldSlave):
                     description="reference joint angle of the motion generator")
         self.real("interface_work", causality="output", unit="J",
                   description="work flowing into the robot through the mould, int (F.v + T.w) dt")
+        self.real("timing.compile_s", causality="local", unit="s",
+                  description="wall time spent compiling the robot's kernels (numba; 0 when cached)")
         self.sim = None
         # Initial unknowns are computed in initialisation mode: an importer may read the outputs
         # before exitInitializationMode (libcosim does, to propagate initial values), and then
@@ -81,16 +111,21 @@ class RobotArm(RobomouldSlave):
                 self._preview_key = key
                 try:
                     self._build(quiet=True)
-                    self.sim.reset(float(self._t))
-                    self._publish()
+                    with _CompileClock(self):
+                        self.sim.reset(float(self._t))
+                        self._publish()
                 except Exception:  # reported by exitInitializationMode, which builds again
                     self.sim = None
         return self._val[name]
 
     def model_setup(self, t0):
         self._build(quiet=False)
-        self.sim.reset(float(t0))
-        self._publish()
+        with _CompileClock(self) as clock:
+            self.sim.reset(float(t0))
+            self._publish()
+        if clock.seconds > 1.0:   # a cold cache: said, and booked as compile time in timing.json
+            self.log(f"{self.instance_name}: compiled the robot's kernels in {clock.seconds:.1f} s "
+                     "(cached for the next run)")
 
     def _build(self, quiet: bool):
         values = {p: self[p] for p in self.meta}

@@ -191,3 +191,33 @@ def test_version_mismatch_refused(tmp_path):
     with pytest.raises(UserError) as e:
         s.setup(0.0, {})
     assert "0.0.0-other" in str(e.value) or "refusing" in " ".join(s.log_lines)
+
+
+def test_the_robot_fmus_compile_clock_books_numba_compiling_only():
+    """timing.compile_s (booked apart in timing.json, not in 'other'): the clock counts numba's own
+    compile events, the outermost ones only, and nothing when the kernel is already compiled."""
+    import time
+
+    import numba
+
+    from robomould.fmus.robot_arm import _CompileClock
+
+    @numba.njit
+    def inner(x):
+        return x * 2.0
+
+    @numba.njit
+    def outer(x):
+        return inner(x) + 1.0
+
+    fmu = {"timing.compile_s": 0.0}
+    t0 = time.perf_counter()
+    with _CompileClock(fmu) as first:
+        outer(1.0)
+    wall = time.perf_counter() - t0
+    assert 0.0 < first.seconds <= wall                      # nested compiles are not counted twice
+    with _CompileClock(fmu) as again:
+        time.sleep(0.05)
+        outer(2.0)
+    assert again.seconds == 0.0
+    assert fmu["timing.compile_s"] == first.seconds

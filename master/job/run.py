@@ -327,7 +327,8 @@ def time_breakdown(result, wall_s: float) -> dict:
     """Where the run's time went, each cost booked where it is spent [s of wall time].
 
     Initialisation ``init_s`` (FMU instantiation and initialisation) = ``compile_s`` (waiting for
-    the DEM kernels to compile: 0 with a warm cache) + ``fill_s`` + ``settle_s`` + ``init_other_s``.
+    the DEM kernels to compile, ``compile_dem_wait_s``, and compiling the robot's, ``compile_robot_s``:
+    both 0 with a warm cache) + ``fill_s`` + ``settle_s`` + ``init_other_s``.
     The stepping loop ``loop_s`` = the models' own stepping -- ``robot_s`` (the robot FMU's
     model_step), ``dem_s`` (the DEM sub-steps inside the powder FMU's step) -- plus
     ``dem_threads_mean``: the DEM kernels' mean numba thread count.  ``powder_step_fixed_s`` (the rest
@@ -347,9 +348,12 @@ def time_breakdown(result, wall_s: float) -> dict:
     dem = pt.get("dem_substeps_s", powder_model)
     init = st.init_s
     loop = st.loop_s or max(wall_s - init, 1e-12)
-    compile_s, fill, settle = pt.get("compile_s", 0.0), pt.get("fill_s", 0.0), pt.get("settle_s", 0.0)
+    compile_dem, fill, settle = pt.get("compile_s", 0.0), pt.get("fill_s", 0.0), pt.get("settle_s", 0.0)
+    compile_robot = rt.get("compile_s", 0.0)
+    compile_s = compile_dem + compile_robot
     fmi_layer = max(robot_fmu - robot, 0.0) + max(powder_fmu - powder_model, 0.0)
-    return {"wall_s": wall_s, "init_s": init, "compile_s": compile_s, "fill_s": fill, "settle_s": settle,
+    return {"wall_s": wall_s, "init_s": init, "compile_s": compile_s, "compile_dem_wait_s": compile_dem,
+            "compile_robot_s": compile_robot, "fill_s": fill, "settle_s": settle,
             "init_other_s": max(init - compile_s - fill - settle, 0.0), "loop_s": loop,
             "setup_finish_s": max(wall_s - init - loop, 0.0),
             "robot_s": robot, "dem_s": dem, "powder_step_fixed_s": max(powder_model - dem, 0.0),
@@ -362,7 +366,9 @@ def time_breakdown(result, wall_s: float) -> dict:
 
 def format_timing(t: dict) -> str:
     w = t["wall_s"] or 1.0
-    return (f"time: {t['wall_s']:.1f} s wall: initialisation {t['init_s']:.1f} s (compile {t['compile_s']:.1f} s, "
+    split = (f" = DEM wait {t['compile_dem_wait_s']:.1f} + robot {t['compile_robot_s']:.1f}"
+             if t.get("compile_robot_s", 0.0) > 0.05 else "")
+    return (f"time: {t['wall_s']:.1f} s wall: initialisation {t['init_s']:.1f} s (compile {t['compile_s']:.1f} s{split}, "
             f"fill {t['fill_s']:.1f} s, settle {t['settle_s']:.1f} s, other {t['init_other_s']:.1f} s), "
             f"then {t['steps']} steps -- robot {t['robot_s']:.1f} s ({100 * t['robot_s'] / w:.0f} %), "
             f"DEM {t['dem_s']:.1f} s ({100 * t['dem_s'] / w:.0f} %, {t.get('dem_threads_mean', 0.0):.2g} threads), outside the models' stepping "
