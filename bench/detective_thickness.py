@@ -131,13 +131,10 @@ def pairs_scorecard(cases: int, run_dir, seed: int = 0, verbose: bool = True) ->
     0.9..0.96 or 1.04..1.12) in one scan of a *finished* part (the nominal run with a cycle long enough
     to exhaust the pool: thermal changes then redistribute a fixed mass).  Scores: both named (the two
     findings are the two effects), both CIs holding their truths, the residual explained after both."""
-    import shutil
     warnings.simplefilter("ignore")
     t0 = time.perf_counter()
-    fin = Path(tempfile.mkdtemp(prefix="thickness_pairs_")) / "run"
-    shutil.copytree(run_dir, fin)
-    sc = Scenario.load(fin / "scenario.toml").with_values({"thermal.max_cycle_s": 14400.0})
-    (fin / "scenario.toml").write_text(sc.to_toml())
+    fin = G.finished_copy(run_dir, Path(tempfile.mkdtemp(prefix="thickness_pairs_")) / "run")
+    sc = Scenario.load(fin / "scenario.toml")
     rng = np.random.default_rng(seed + 77)
     kinds = ["heater_zone", "tack_temperature", "mould_wall"]
     both = covers = explained = 0

@@ -20,7 +20,7 @@ from robomould.scenario.schema import Scenario
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
 
-from thickness_gen import TINY, make_scan  # noqa: E402
+from thickness_gen import TINY, finished_copy, make_scan  # noqa: E402
 
 
 @pytest.fixture(scope="module")
@@ -166,16 +166,8 @@ def test_a_gauge_that_reads_six_percent_thick_is_named_as_the_recording(nominal,
 
 @pytest.fixture(scope="module")
 def finished(nominal, tmp_path_factory):
-    """The nominal run with a heating cycle long enough to exhaust the pool (a finished part: the
-    tiny run's own hour leaves 11 % of the powder loose, so every thermal change there also changes
-    the mass on the wall).  The thermal model does not act back on the DEM: the same folder with a
-    longer cap is a consistent run."""
-    import shutil
-    run = tmp_path_factory.mktemp("thickness_finished") / "run"
-    shutil.copytree(nominal, run)
-    sc = Scenario.load(run / "scenario.toml").with_values({"thermal.max_cycle_s": 14400.0})
-    (run / "scenario.toml").write_text(sc.to_toml())
-    return run
+    """The nominal run as a finished part (thickness_gen.finished_copy: a cycle that exhausts the pool)."""
+    return finished_copy(nominal, tmp_path_factory.mktemp("thickness_finished") / "run")
 
 
 def test_a_gauge_error_beside_a_cooler_zone_both_are_named(finished, tmp_path):

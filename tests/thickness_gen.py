@@ -50,3 +50,15 @@ def make_scan(run_dir, path, overrides=None, seed=0, offset_deg=3.0, rel_noise=0
     return path
 
 
+def finished_copy(run_dir, dest):
+    """``run_dir`` copied to ``dest`` with a heating cycle long enough to exhaust the pool (a finished
+    part: TINY's own hour leaves 11 % of the powder loose, so every thermal change there also changes
+    the mass on the wall).  The thermal model does not act back on the DEM: the copy with a longer cap
+    is a consistent run.  Returns ``dest``."""
+    import shutil
+    from pathlib import Path
+    dest = Path(dest)
+    shutil.copytree(run_dir, dest)
+    sc = Scenario.load(dest / "scenario.toml").with_values({"thermal.max_cycle_s": 14400.0})
+    (dest / "scenario.toml").write_text(sc.to_toml())
+    return dest

@@ -520,8 +520,7 @@ def fit_variant(param: Param1, design: np.ndarray, Y: np.ndarray, y: np.ndarray,
     half = float(np.hypot(half_stat, half_interp))
     delta = float(np.interp(kf, np.arange(deltas.size), deltas))
     out = VariantFit(param, design, v, delta, half, ssr, float(np.sqrt(ssr / n)), bool(at_bound))
-    out.extra.update(half95_statistical=float(half_stat), half95_interpolation=float(half_interp),
-                     jacobian=A, offset_index=k0)
+    out.extra.update(half95_statistical=float(half_stat), half95_interpolation=float(half_interp), jacobian=A)
     # hold-out: fitted on one half of the stations, judged on the other
     vf, kff, _, _ = _best(s, y, fit_mask, param.lo, param.hi)
     _, _, before = _nominal_fit(Y0, y, fit_mask)
@@ -809,7 +808,7 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
             top = ok[0]
             if top.param.dem and top.resolved:
                 top, used, why = _densify_resimulated(top, fwd, run, sampler, y, s2, fit_mask, hold_mask, Y0, chaos,
-                                                      int(round(k_nom)), resim_budget)
+                                                      resim_budget)
                 resim_budget -= used
                 if why is not None:
                     top.extra["not_densified"] = why
@@ -872,12 +871,8 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
                     fd["holdout_rms_before"] = top.holdout_after     # "before": with the first finding alone
                     fd["confirmed_rms"] = float(np.sqrt(np.mean((y - _predict(f2, sampler, fwd, run)) ** 2)))
                     findings.append(fd)
-                    if p1.reading is not None and p2.reading is None:      # gauge + physics: the physics' keys
-                        improved = run.sc.with_values(p2.overrides(f2.value))
-                    elif p2.reading is not None:                            # physics + gauge
-                        improved = run.sc.with_values(p1.overrides(f1.value))
-                    else:
-                        improved = run.sc.with_values({**p1.overrides(f1.value), **p2.overrides(f2.value)})
+                    # both findings' keys (a gauge's are none: the physics' alone)
+                    improved = run.sc.with_values({**p1.overrides(f1.value), **p2.overrides(f2.value)})
                     still, p_after, _ = detect(y - _predict(f2, sampler, fwd, run), B, sigma_e, n_eff, **scat)
                     located["p_value_after"] = p_after
             if still:
@@ -921,7 +916,7 @@ def diagnose_thickness(scan, run_dir, out=None, angle_offset_deg: float = 0.0, m
 
 
 def _densify_resimulated(f: VariantFit, fwd: Forward, run: ThicknessRun, sampler: Sampler, y: np.ndarray,
-                         s2: float, fit_mask: np.ndarray, hold_mask: np.ndarray, Y0: np.ndarray, chaos, k: int,
+                         s2: float, fit_mask: np.ndarray, hold_mask: np.ndarray, Y0: np.ndarray, chaos,
                          budget: int):
     """The named in-model candidate's design made twice as dense (a run at each midpoint of its
     design values) and refitted: between design values the fit interpolates the DEM's response, and
@@ -965,13 +960,11 @@ def _on_top_of(t: Param1, tv: float, p: Param1) -> Param1 | None:
 
 def _predict(f: VariantFit, sampler: Sampler, fwd: Forward, run: ThicknessRun) -> np.ndarray:
     """The fitted variant's map at the scan points (thermal: re-evaluated exactly; in-model: the
-    surrogate) at its fitted registration offset."""
+    surrogate through the design's sampled maps, as fitted) at its fitted registration offset."""
     kf = float(np.interp(f.delta_deg, sampler.deltas, np.arange(sampler.deltas.size)))
     if not f.param.dem:
         return _interp_k(sampler(f.param.wall(fwd, run.sc, f.value)), kf)
-    maps = [fwd.faces(run.sc) if v == f.param.nominal else
-            fwd.resim(run.sc.with_values(f.param.overrides(v)), f"{f.param.label}={v:.6g}") for v in f.design]
-    return _at(Surrogate(f.design, np.array([sampler(m) for m in maps]), kind="smooth"), f.value, kf)
+    return _at(Surrogate(f.design, f.extra["maps"], kind="smooth"), f.value, kf)
 
 
 def _ci(f: VariantFit) -> list[float]:
