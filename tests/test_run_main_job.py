@@ -143,6 +143,8 @@ def test_timing_books_each_cost_where_it_is_spent(tiny_run):
     cost, the FMI layer and the master -- the parts add up to the measured totals."""
     t = json.loads((tiny_run / "timing.json").read_text())
     assert t["fill_s"] > 0 and t["settle_s"] > 0 and t["compile_s"] >= 0
+    assert t["compile_s"] == pytest.approx(t["compile_dem_wait_s"] + t["compile_robot_s"], rel=1e-12)
+    assert t["compile_robot_s"] >= 0 and t["compile_dem_wait_s"] >= 0
     assert t["compile_s"] + t["fill_s"] + t["settle_s"] + t["init_other_s"] == pytest.approx(t["init_s"], rel=1e-9)
     parts = t["robot_s"] + t["dem_s"] + t["powder_step_fixed_s"] + t["fmi_layer_s"] + t["master_s"]
     assert parts == pytest.approx(t["loop_s"], rel=1e-6)
