@@ -19,6 +19,8 @@ the input is set, so masters need no algebraic loop).
 """
 from __future__ import annotations
 
+import logging
+
 import numpy as np
 
 from robomould.fmus.base import RobomouldSlave
@@ -31,21 +33,44 @@ XYZ = ("x", "y", "z")
 WXYZ = ("w", "x", "y", "z")
 
 
+log = logging.getLogger("robomould.robot")
+
+
 class _CompileClock:
     """Adds the wall time numba spends compiling inside the block to the FMU's timing.compile_s
-    (numba's own compile events, outermost ones only: a kernel compiles the kernels it calls)."""
+    (numba's own compile events, outermost ones only: a kernel compiles the kernels it calls).
+
+    The first compile of the block is announced as it starts (logger ``robomould.robot``, INFO,
+    which the CLI prints): a cold cache is never silent for the tens of seconds it takes."""
 
     def __init__(self, fmu):
         self.fmu, self.seconds = fmu, 0.0
 
     def __enter__(self):
         from numba.core import event
+
+        class _Announce(event.Listener):
+            said = False
+
+            def on_start(self, ev):
+                if not self.said:
+                    self.said = True
+                    log.info("compiling the robot's kernels (first use of this install or of changed sources; "
+                             "cached afterwards)...")
+
+            def on_end(self, ev):
+                pass
+
+        self._announce = _Announce()
+        event.register("numba:compile", self._announce)
         self._rec = event.install_recorder("numba:compile")
         self._buf = self._rec.__enter__()
         return self
 
     def __exit__(self, *exc):
+        from numba.core import event
         self._rec.__exit__(*exc)
+        event.unregister("numba:compile", self._announce)
         depth, t0 = 0, 0.0
         for t, ev in self._buf.buffer:
             if ev.is_start:
@@ -56,6 +81,8 @@ class _CompileClock:
                 if depth == 0:
                     self.seconds += t - t0
         self.fmu["timing.compile_s"] = float(self.fmu["timing.compile_s"]) + self.seconds
+        if self._announce.said:
+            log.info("compiled the robot's kernels in %.1f s", self.seconds)
         return False
 
 

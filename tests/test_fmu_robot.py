@@ -196,6 +196,7 @@ def test_version_mismatch_refused(tmp_path):
 def test_the_robot_fmus_compile_clock_books_numba_compiling_only():
     """timing.compile_s (booked apart in timing.json, not in 'other'): the clock counts numba's own
     compile events, the outermost ones only, and nothing when the kernel is already compiled."""
+    import logging
     import time
 
     import numba
@@ -210,14 +211,33 @@ def test_the_robot_fmus_compile_clock_books_numba_compiling_only():
     def outer(x):
         return inner(x) + 1.0
 
-    fmu = {"timing.compile_s": 0.0}
-    t0 = time.perf_counter()
-    with _CompileClock(fmu) as first:
-        outer(1.0)
-    wall = time.perf_counter() - t0
-    assert 0.0 < first.seconds <= wall                      # nested compiles are not counted twice
-    with _CompileClock(fmu) as again:
-        time.sleep(0.05)
-        outer(2.0)
-    assert again.seconds == 0.0
-    assert fmu["timing.compile_s"] == first.seconds
+    said = []
+
+    class Catch(logging.Handler):
+        def emit(self, record):
+            said.append(record.getMessage())
+
+    lg = logging.getLogger("robomould.robot")
+    h, level = Catch(), lg.level
+    lg.addHandler(h)
+    lg.setLevel(logging.INFO)
+    try:
+        fmu = {"timing.compile_s": 0.0}
+        t0 = time.perf_counter()
+        with _CompileClock(fmu) as first:
+            outer(1.0)
+            n_said_inside = len(said)
+        wall = time.perf_counter() - t0
+        assert 0.0 < first.seconds <= wall                      # nested compiles are not counted twice
+        # announced once while compiling (inside the block, before it ends), the time said after
+        assert n_said_inside == 1 and said[0].startswith("compiling the robot's kernels")
+        assert len(said) == 2 and said[1].startswith("compiled the robot's kernels in")
+        with _CompileClock(fmu) as again:
+            time.sleep(0.05)
+            outer(2.0)
+        assert again.seconds == 0.0
+        assert len(said) == 2                                   # a cached kernel: nothing said
+        assert fmu["timing.compile_s"] == first.seconds
+    finally:
+        lg.removeHandler(h)
+        lg.setLevel(level)
