@@ -308,6 +308,10 @@ def reset_apart(hist, stamp, npass):
                 hist[k, h] = 0.0
 
 
+KD_BLOCK = 32  # particles per partial sum of kick_drift's kinetic energy (fixed, not per thread; small, so
+#                that numba's even split of the blocks over the threads stays even in particles)
+
+
 @njit(cache=True, parallel=True)
 def kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, kick, drift, x_ref, poses_now, xref_m,
                disp, from_buf, sync=0.0):
@@ -333,48 +337,58 @@ def kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, kick, drift, x_
     g2 = gvec[2]
     # written out per component, values in locals: the loop over d with array updates in place
     # compiled about 2.5x slower (same arithmetic, same order, bit-identical results)
+    # the kinetic energy summed in fixed blocks of particles, then the blocks in order: a prange
+    # reduction would split the sum by the thread count, and the window's kinetic energy (a
+    # result) would change with the thread count while the trajectory does not
+    nb = (n + KD_BLOCK - 1) // KD_BLOCK
+    ke_part = np.zeros(max(nb, 1))
+    for b in prange(nb):
+        kb = 0.0
+        for i in range(b * KD_BLOCK, min(n, (b + 1) * KD_BLOCK)):
+            m = mass[i]
+            if from_buf:
+                f0 = 0.0; f1 = 0.0; f2 = 0.0; t0 = 0.0; t1 = 0.0; t2 = 0.0
+                for c in range(nch):
+                    f0 += fbuf[c, i, 0]; f1 += fbuf[c, i, 1]; f2 += fbuf[c, i, 2]
+                    t0 += tbuf[c, i, 0]; t1 += tbuf[c, i, 1]; t2 += tbuf[c, i, 2]
+                f0 = f0 + m * g0; f1 = f1 + m * g1; f2 = f2 + m * g2
+                f[i, 0] = f0; f[i, 1] = f1; f[i, 2] = f2
+                tq[i, 0] = t0; tq[i, 1] = t1; tq[i, 2] = t2
+            else:
+                f0 = f[i, 0]; f1 = f[i, 1]; f2 = f[i, 2]
+                t0 = tq[i, 0]; t1 = tq[i, 1]; t2 = tq[i, 2]
+            ii = inertia[i]
+            s0 = v[i, 0] + sync * f0 / m; s1 = v[i, 1] + sync * f1 / m; s2 = v[i, 2] + sync * f2 / m
+            w0 = om[i, 0] + sync * t0 / ii; w1 = om[i, 1] + sync * t1 / ii; w2 = om[i, 2] + sync * t2 / ii
+            kb += 0.5 * (m * (s0 * s0 + s1 * s1 + s2 * s2) + ii * (w0 * w0 + w1 * w1 + w2 * w2))
+            v0 = v[i, 0] + kick * f0 / m; v1 = v[i, 1] + kick * f1 / m; v2 = v[i, 2] + kick * f2 / m
+            v[i, 0] = v0; v[i, 1] = v1; v[i, 2] = v2
+            om[i, 0] += kick * t0 / ii; om[i, 1] += kick * t1 / ii; om[i, 2] += kick * t2 / ii
+            x0 = x[i, 0] + drift * v0; x1 = x[i, 1] + drift * v1; x2 = x[i, 2] + drift * v2
+            x[i, 0] = x0; x[i, 1] = x1; x[i, 2] = x2
+            r0 = x_ref[i, 0]; r1 = x_ref[i, 1]; r2 = x_ref[i, 2]
+            # displacements in the walls' frames M: a bed riding in a turning mould moves fast in the
+            # world and slowly in M (lists_stale says why M serves both lists)
+            if nw == 0:
+                disp[i, 0] = x0 - r0; disp[i, 1] = x1 - r1; disp[i, 2] = x2 - r2
+                disp[i, 3] = 0.0
+            else:
+                dd = 0.0
+                for w in range(nw):
+                    a0 = x0 - poses_now[w, 0]; a1 = x1 - poses_now[w, 1]; a2 = x2 - poses_now[w, 2]
+                    e0 = (poses_now[w, 3] * a0 + poses_now[w, 6] * a1 + poses_now[w, 9] * a2) - xref_m[w, i, 0]
+                    e1 = (poses_now[w, 4] * a0 + poses_now[w, 7] * a1 + poses_now[w, 10] * a2) - xref_m[w, i, 1]
+                    e2 = (poses_now[w, 5] * a0 + poses_now[w, 8] * a1 + poses_now[w, 11] * a2) - xref_m[w, i, 2]
+                    if w == 0:
+                        disp[i, 0] = e0; disp[i, 1] = e1; disp[i, 2] = e2
+                    s = e0 * e0 + e1 * e1 + e2 * e2
+                    if s > dd:
+                        dd = s
+                disp[i, 3] = dd
+        ke_part[b] = kb
     ke = 0.0
-    for i in prange(n):
-        m = mass[i]
-        if from_buf:
-            f0 = 0.0; f1 = 0.0; f2 = 0.0; t0 = 0.0; t1 = 0.0; t2 = 0.0
-            for c in range(nch):
-                f0 += fbuf[c, i, 0]; f1 += fbuf[c, i, 1]; f2 += fbuf[c, i, 2]
-                t0 += tbuf[c, i, 0]; t1 += tbuf[c, i, 1]; t2 += tbuf[c, i, 2]
-            f0 = f0 + m * g0; f1 = f1 + m * g1; f2 = f2 + m * g2
-            f[i, 0] = f0; f[i, 1] = f1; f[i, 2] = f2
-            tq[i, 0] = t0; tq[i, 1] = t1; tq[i, 2] = t2
-        else:
-            f0 = f[i, 0]; f1 = f[i, 1]; f2 = f[i, 2]
-            t0 = tq[i, 0]; t1 = tq[i, 1]; t2 = tq[i, 2]
-        ii = inertia[i]
-        s0 = v[i, 0] + sync * f0 / m; s1 = v[i, 1] + sync * f1 / m; s2 = v[i, 2] + sync * f2 / m
-        w0 = om[i, 0] + sync * t0 / ii; w1 = om[i, 1] + sync * t1 / ii; w2 = om[i, 2] + sync * t2 / ii
-        ke += 0.5 * (m * (s0 * s0 + s1 * s1 + s2 * s2) + ii * (w0 * w0 + w1 * w1 + w2 * w2))
-        v0 = v[i, 0] + kick * f0 / m; v1 = v[i, 1] + kick * f1 / m; v2 = v[i, 2] + kick * f2 / m
-        v[i, 0] = v0; v[i, 1] = v1; v[i, 2] = v2
-        om[i, 0] += kick * t0 / ii; om[i, 1] += kick * t1 / ii; om[i, 2] += kick * t2 / ii
-        x0 = x[i, 0] + drift * v0; x1 = x[i, 1] + drift * v1; x2 = x[i, 2] + drift * v2
-        x[i, 0] = x0; x[i, 1] = x1; x[i, 2] = x2
-        r0 = x_ref[i, 0]; r1 = x_ref[i, 1]; r2 = x_ref[i, 2]
-        # displacements in the walls' frames M: a bed riding in a turning mould moves fast in the
-        # world and slowly in M (lists_stale says why M serves both lists)
-        if nw == 0:
-            disp[i, 0] = x0 - r0; disp[i, 1] = x1 - r1; disp[i, 2] = x2 - r2
-            disp[i, 3] = 0.0
-        else:
-            dd = 0.0
-            for w in range(nw):
-                a0 = x0 - poses_now[w, 0]; a1 = x1 - poses_now[w, 1]; a2 = x2 - poses_now[w, 2]
-                e0 = (poses_now[w, 3] * a0 + poses_now[w, 6] * a1 + poses_now[w, 9] * a2) - xref_m[w, i, 0]
-                e1 = (poses_now[w, 4] * a0 + poses_now[w, 7] * a1 + poses_now[w, 10] * a2) - xref_m[w, i, 1]
-                e2 = (poses_now[w, 5] * a0 + poses_now[w, 8] * a1 + poses_now[w, 11] * a2) - xref_m[w, i, 2]
-                if w == 0:
-                    disp[i, 0] = e0; disp[i, 1] = e1; disp[i, 2] = e2
-                s = e0 * e0 + e1 * e1 + e2 * e2
-                if s > dd:
-                    dd = s
-            disp[i, 3] = dd
+    for b in range(nb):
+        ke += ke_part[b]
     return ke
 
 

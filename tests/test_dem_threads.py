@@ -88,10 +88,13 @@ def test_a_tuner_switching_threads_gives_the_same_run_as_one_thread():
         sim.fill(mass=0.04, seed=3)
         sim.thread_tuner = tuner
         numba.set_num_threads(1)
+        sim.windows = []  # every advance's outputs: the window means and sums are results too
         for k in range(40):
             h = 2e-3
             sim.advance(h, WallTrajectory.constant_acceleration(sim.time, h, (0, 0, 0), (1, 0, 0, 0), (0, 0, 0),
                                                                 (0, 0, 3.0)))
+            sim.windows.append(np.concatenate([[sim.kinetic_energy_mean, sim.kinetic_energy], sim.n_contacts_mean,
+                                               sim.wall_wrench_mean.ravel(), sim.wall_work_window]))
         return sim
 
     clock = Clock()
@@ -108,5 +111,6 @@ def test_a_tuner_switching_threads_gives_the_same_run_as_one_thread():
     for a, b in ((fixed.state.x, flipping.state.x), (fixed.state.v, flipping.state.v),
                  (fixed.state.omega, flipping.state.omega), (fixed.state.face_impulse, flipping.state.face_impulse)):
         assert np.array_equal(a, b)
+    assert np.array_equal(np.array(fixed.windows), np.array(flipping.windows))
     assert fixed.n_rebuilds == flipping.n_rebuilds
     numba.set_num_threads(numba.config.NUMBA_NUM_THREADS)
