@@ -126,12 +126,54 @@ def test_the_final_cells_design_brackets_the_screens_fit_inside_the_bounds():
         assert 0.0 <= vals[0] and vals[-1] <= 0.3
 
 
+def _standin_one_speed(values, powder_toml_text, radius_m, cell, protocol, rpm, seed):
+    """A stand-in for drumcache.run_one_speed (same arguments and result), analytic: DAOR rises
+    linearly with rolling resistance, saturates with sliding friction (12 deg (1 - exp(-mu/0.2)):
+    near its ceiling at the nominal 0.8, so friction cannot lift the angle), grows with the Froude
+    number and with the side walls (width / diameter), and scatters by 0.3 deg from run to run."""
+    import tomllib
+    pw = tomllib.loads(powder_toml_text).get("powder", {})
+    mu = float(values.get("mu_pp", pw.get("mu_pp", 0.8)))
+    mu_r = float(values.get("rolling_friction", pw.get("rolling_friction", 0.0)))
+    fr = (2 * math.pi * rpm / 60) ** 2 * cell["diameter_m"] / 2 / 9.81
+    z = np.random.default_rng([int(seed), int(round(mu * 1e6)), int(round(mu_r * 1e6)), int(round(rpm * 1e4)),
+                               int(round(cell["diameter_m"] * 1e6))]).standard_normal()
+    daor = (15.0 + 12.0 * (1 - math.exp(-mu / 0.2)) + 60.0 * mu_r + 25.0 * math.sqrt(fr)
+            + 30.0 * cell["width_m"] / cell["diameter_m"] + 0.3 * z)
+    return {"daor_deg": daor, "daor_std_deg": 1.0, "images": int(protocol["n_snapshots"]), "cohesive_index": 1.0,
+            "steady": True}
+
+
+@pytest.fixture
+def standin_lab(tmp_path, monkeypatch):
+    """The drum cache's runs made by the analytic stand-in, on an in-process (threaded) cluster."""
+    from distributed import Client, LocalCluster
+
+    from robomould.master.studies import drumcache
+    monkeypatch.setattr(drumcache, "run_one_speed", _standin_one_speed)
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as c, \
+            Client(c) as client:
+        yield tmp_path, client
+
+
+def test_the_screening_route_on_a_standin_drum(standin_lab):
+    """The screening route (the next test's, on the DEM) in seconds: the same assertions on a drum
+    whose response is known (_standin_one_speed)."""
+    _check_screening_route(standin_lab)
+
+
+@pytest.mark.slow
 def test_a_screening_cell_names_the_effect_and_the_table_cell_fits_it(lab):
     """A table made in the larger cell with rolling resistance: every candidate is screened in the
     smaller cell on the table's departures from the larger cell's nominal; only the kept ones are
     run in the larger cell, around the screen's fit, and fitted there; the fit brings the larger
     cell's re-simulated DAOR towards the table.  (Cohesion is left out to keep it CI-sized: the
-    route, not the rolling/cohesion ambiguity, is under test.)"""
+    route, not the rolling/cohesion ambiguity, is under test.)  Slow (2-6 min on 2 cores): in CI
+    the route runs on the stand-in drum above."""
+    _check_screening_route(lab)
+
+
+def _check_screening_route(lab):
     root, client = lab
     c = DRUM_CANDIDATES["rolling_resistance"]
     truth = TRUTH["rolling_resistance"]
