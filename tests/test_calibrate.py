@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 from robomould.dem.drum import DrumCell, DrumProtocol, run_drum
-from robomould.master.studies.calibrate import GP, calibrate, parse_fit, read_measured
+from robomould.master.studies.calibrate import CONFIRM_ROUNDS, GP, calibrate, parse_fit, read_measured
 from robomould.master.cli.main import main
 from robomould.master.studies.drum import drum_powder
 from robomould.scenario.errors import UserError
@@ -106,22 +106,64 @@ def cluster():
         yield client
 
 
+def _standin_daor(values, powder_toml_text, radius_m, cell, protocol, rpm, seed):
+    """A stand-in for master.studies.drum.candidate_daor (same arguments and result), analytic, with
+    the DEM drum's shape at these speeds: DAOR = 12 + 24 (1 - exp(-mu_pp / 0.07)) + 0.12 rpm deg,
+    a seed-to-seed scatter of 1 deg."""
+    mu = float(values["mu_pp"])
+    out = {"daor": [], "std": [], "n": [], "ci": [], "steady": []}
+    for r in rpm:
+        z = np.random.default_rng([int(seed), int(round(mu * 1e9)), int(round(r * 1e3))]).standard_normal()
+        out["daor"].append(12.0 + 24.0 * (1 - math.exp(-mu / 0.07)) + 0.12 * r + z)
+        out["std"].append(1.5)
+        out["n"].append(int(protocol["n_snapshots"]))
+        out["ci"].append(1.0)
+        out["steady"].append(True)
+    return out
+
+
+def test_calibration_closes_the_loop_on_a_standin_drum(tmp_path, monkeypatch):
+    """The closed loop below (the fit, its files, the resume) in seconds, on an analytic drum
+    (_standin_daor) run by an in-process cluster; the DEM drum's response to mu_pp is checked by
+    tests/test_drum.py and the DEM fit loop by tests/test_detective_drum.py."""
+    from distributed import Client, LocalCluster
+
+    from robomould.master.studies import drum
+    monkeypatch.setattr(drum, "candidate_daor", _standin_daor)
+    base = Scenario().with_values({"powder.youngs_modulus_pa": 1e6})
+    got = _standin_daor({"mu_pp": HIDDEN_MU_PP}, base.to_toml(), 1e-3, {}, {"n_snapshots": 6}, SPEEDS, 11)
+    rows = [(r, d, s) for r, d, s in zip(SPEEDS, got["daor"], got["std"])]
+    with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as c, \
+            Client(c) as client:
+        confirms = _closes_the_loop(tmp_path, client, base, rows)
+    # the GP's first optimum lies in the design's gap (0.02..0.067, where its mean reverts towards its
+    # constant mean: chi2 0.65 at 0.03 against 1.7 at 0.08): the confirmation run there (DAOR ~20 deg
+    # for a table at 30) moves the optimum, and the second confirmation, near 0.08, holds
+    assert confirms == 2
+
+
+@pytest.mark.slow
 def test_calibration_closes_the_loop(tmp_path, cluster):
     """A DAOR table simulated at mu_pp = 0.08 (seed 11) is fitted back with mu_pp free in
     [0.02, 0.3] (candidates on seed 1, so the 'measurement' has its own noise): within 0.04 of the
     hidden value, with a finite 1-sigma uncertainty, and the confirmation run within 3 deg of the
     table at every speed.  In this drum at 20 / 40 rpm DAOR is ~15 deg at mu_pp = 0.02, ~28 / 31
     deg at 0.08 and ~33 / 37 deg at 0.2, with a seed-to-seed scatter of ~1 deg.
-    Then the re-run from the same folder takes every candidate from candidates.csv."""
+    Then the re-run from the same folder takes every candidate from candidates.csv.  Slow (2-4 min
+    on 2 cores): in CI the loop runs on the stand-in drum above."""
     base = Scenario().with_values({"powder.youngs_modulus_pa": 1e6})
     hidden = drum_powder(base.with_values({"powder.mu_pp": HIDDEN_MU_PP}), 1e-3)
-    rows = run_drum(hidden, SPEEDS, TINY, TINY_PROTO, seed=11)
+    rows = [(r.rpm, r.daor_deg, r.daor_std_deg) for r in run_drum(hidden, SPEEDS, TINY, TINY_PROTO, seed=11)]
+    _closes_the_loop(tmp_path, cluster, base, rows)
+
+
+def _closes_the_loop(tmp_path, cluster, base, rows):
     meas_path = tmp_path / "measured.csv"
     with open(meas_path, "w", newline="") as f:
         w = csv.writer(f)
         w.writerow(["rpm", "daor_deg", "daor_std_deg"])
         for r in rows:
-            w.writerow([r.rpm, r.daor_deg, r.daor_std_deg])
+            w.writerow(list(r))
     meas = read_measured(meas_path)
     out = tmp_path / "fit"
     kw = dict(base_scenario=base, radius_m=1e-3, cell=TINY, protocol=TINY_PROTO, bounds={"mu_pp": (0.02, 0.3)},
@@ -129,12 +171,13 @@ def test_calibration_closes_the_loop(tmp_path, cluster):
               replicates=2)
     res = calibrate(meas, ["mu_pp"], out, **kw)
     fit, sig = res.best["mu_pp"], res.sigma["mu_pp"]
-    assert abs(fit - HIDDEN_MU_PP) <= 0.04, (res, [r.daor_deg for r in rows])
+    assert abs(fit - HIDDEN_MU_PP) <= 0.04, (res, rows)
     assert 0 < sig < 0.1
     assert np.all(np.abs(res.residual_deg) < 3.0), res
     # files: the log has every candidate, the powder file is a scenario robomould run accepts
     log = list(csv.DictReader(open(out / "candidates.csv")))
-    assert len(log) == res.n_evaluations == 4 + 1 + 2 + 1
+    confirms = sum(r["kind"] == "confirm" for r in log)
+    assert len(log) == res.n_evaluations == 4 + 1 + 2 + confirms and 1 <= confirms <= CONFIRM_ROUNDS
     assert {r["kind"] for r in log} == {"design", "replicate", "round1", "confirm"}
     info = json.loads((out / "calibration.json").read_text())
     assert info["best"]["mu_pp"] == pytest.approx(fit) and len(info["residual_deg"]) == 2
@@ -154,7 +197,8 @@ def test_calibration_closes_the_loop(tmp_path, cluster):
     said = []
     res2 = calibrate(meas, ["mu_pp"], out, progress=said.append, **kw)
     assert res2.best == res.best and res2.n_evaluations == res.n_evaluations
-    assert said and all("from candidates.csv" in s for s in said)
+    assert said and all("from candidates.csv" in s or "the optimum moved" in s for s in said)
+    return confirms
 
 
 @pytest.mark.slow

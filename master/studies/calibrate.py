@@ -25,7 +25,9 @@ Result.  theta* = argmin of the GP-mean chi2; its uncertainty from the curvature
 surrogate objective (Gauss-Newton): Cov = (J^T W J)^-1, J = d mu_s / d theta (finite differences
 of the GP means), W = diag(1/sigma_s^2) -- a 1-sigma, locally linear estimate (infinite for a
 parameter the data do not constrain).  A confirmation run of the simulator at theta* gives the
-residual per speed (simulated - measured).  Files: OUT/powder.toml ([powder] material only: no
+residual per speed (simulated - measured); it joins the data, and where theta* then moves by more
+than its 1-sigma it is confirmed again (at most CONFIRM_ROUNDS runs: a GP optimum in a gap of the
+design is a promise no run has seen).  Files: OUT/powder.toml ([powder] material only: no
 particle radius, no drum-wall friction; a scenario file ``robomould run`` accepts),
 OUT/calibration.json, OUT/candidates.csv, OUT/calibration.png (measured vs fitted DAOR).
 """
@@ -398,6 +400,10 @@ class _Surrogate:
         return np.sum(((mu - self.m) ** 2 - kappa * var) / self.sigma2, axis=1)
 
 
+#: confirmation runs at most (the first, then one wherever the optimum moved with the last one)
+CONFIRM_ROUNDS = 3
+
+
 def _correlation(cov) -> list:
     c = np.asarray(cov, dtype=float)
     s = np.sqrt(np.abs(np.diag(c)))
@@ -547,16 +553,32 @@ def calibrate(measured: Measured, names: Sequence[str], out_dir, *, base_scenari
         if len(X) < 2:
             errs = "; ".join(str(r.get("error")) for *_, r in evals if not r.get("ok"))[:500]
             raise UserError(f"calibration: only {len(X)} candidate run(s) succeeded; {errs}")
+        # confirmation run of the simulator at the optimum: the residual per speed.  The run joins
+        # the data and the optimum is sought again; where it moves by more than its own 1-sigma
+        # (at least 2 % of the range) the first optimum lay in a gap of the design, where a GP mean
+        # reverts towards its constant mean, and the new one is confirmed (at most CONFIRM_ROUNDS runs)
         sur = surrogate()
         u_best = _minimise(lambda U: sur.chi2(U, 0.0), d, seed + 7)
-        best = _from_unit(u_best, names, bounds)
+        for attempt in range(CONFIRM_ROUNDS):
+            best = _from_unit(u_best, names, bounds)
+            n_before = len(evals)
+            run_batch([(best, seed, "confirm")])
+            conf = evals[-1][3] if len(evals) > n_before else {"ok": False}
+            if not conf.get("ok"):
+                break
+            sur = surrogate()
+            u_next = _minimise(lambda U: sur.chi2(U, 0.0), d, seed + 7)
+            _, sig_next = curvature(sur, u_next, names, bounds)
+            tol = np.array([max(0.02, sig_next[nm] / (bounds[nm][1] - bounds[nm][0])) for nm in names])
+            if attempt == CONFIRM_ROUNDS - 1 or np.all(np.abs(u_next - u_best) <= tol):
+                break
+            say(f"the optimum moved from {', '.join(f'{v:.4g}' for v in best.values())} to "
+                f"{', '.join(f'{v:.4g}' for v in _from_unit(u_next, names, bounds).values())} with the confirmation "
+                "run: confirming there")
+            u_best = u_next
         mu_best, _ = sur.predict(u_best[None, :])
         cov, sigma = curvature(sur, u_best, names, bounds)
         at_bound = {nm: bool(u_best[j] < 1e-3 or u_best[j] > 1 - 1e-3) for j, nm in enumerate(names)}
-        # confirmation run of the simulator at the optimum: the residual per speed
-        n_before = len(evals)
-        run_batch([(best, seed, "confirm")])
-        conf = evals[-1][3] if len(evals) > n_before else {"ok": False}
         conf_d = conf["daor"] if conf.get("ok") else [float("nan")] * len(rpm)
         conf_s = conf["std"] if conf.get("ok") else [float("nan")] * len(rpm)
     finally:
