@@ -32,11 +32,13 @@ SHORT = 60  # characters of a bad value a message quotes (a 50 MB value is not e
 
 
 def short(value: Any, limit: int = SHORT) -> str:
-    """``repr(value)``, cut to ``limit`` characters with the total length said when longer."""
+    """``repr(value)``, cut to ``limit`` characters with the total length said when longer: its
+    first third and last two thirds, so that a long path keeps its file name."""
     text = repr(value)
     if len(text) <= limit:
         return text
-    return f"{text[:limit]}... ({len(text)} characters)"
+    head = limit // 3
+    return f"{text[:head]}...{text[len(text) - (limit - head):]} ({len(text)} characters)"
 
 
 @dataclass(frozen=True)

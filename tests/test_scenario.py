@@ -100,3 +100,16 @@ def test_docs_list_every_key_as_the_schema_does():
     doc = Path(__file__).resolve().parent.parent / "docs" / "scenario.md"
     assert doc.read_text().strip() == schema_markdown().strip(), \
         "docs/scenario.md is stale: python -m robomould.scenario.schema > docs/scenario.md"
+
+
+def test_a_long_quoted_value_keeps_its_end_a_path_its_file_name(tmp_path):
+    """Messages quote at most SHORT characters of a value: a long path must still name its file
+    (a path cut after 60 characters lost 'binary.toml' from the message about that file)."""
+    from robomould.scenario.schema import SHORT, short
+    path = "/home/someone/projects/moulding/very/deep/folder/of/scenarios/2026/binary.toml"
+    text = short(path)
+    assert "binary.toml" in text and text.startswith("'/home/") and f"({len(repr(path))} characters)" in text
+    assert len(text.split(" (")[0]) == SHORT + 3                       # the two parts and the '...'
+    assert short("x" * 10) == repr("x" * 10)                           # short values are quoted whole
+    big = short(list(range(100000)))                                   # a huge value is not echoed
+    assert len(big) < 100 and big.endswith(f"({len(repr(list(range(100000))))} characters)")
