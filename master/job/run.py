@@ -371,10 +371,15 @@ def format_timing(t: dict) -> str:
     return (f"time: {t['wall_s']:.1f} s wall: initialisation {t['init_s']:.1f} s (compile {t['compile_s']:.1f} s{split}, "
             f"fill {t['fill_s']:.1f} s, settle {t['settle_s']:.1f} s, other {t['init_other_s']:.1f} s), "
             f"then {t['steps']} steps -- robot {t['robot_s']:.1f} s ({100 * t['robot_s'] / w:.0f} %), "
-            f"DEM {t['dem_s']:.1f} s ({100 * t['dem_s'] / w:.0f} %, {t.get('dem_threads_mean', 0.0):.2g} threads), outside the models' stepping "
+            f"DEM {t['dem_s']:.1f} s ({100 * t['dem_s'] / w:.0f} %, {_threads(t.get('dem_threads_mean', 0.0))}), outside the models' stepping "
             f"{t['fmi_master_overhead_s']:.1f} s ({100 * t['overhead_fraction']:.1f} % of the stepping: powder FMU "
             f"fixed {t['powder_step_fixed_s']:.1f} s, FMI layer {t['fmi_layer_s']:.1f} s, master "
             f"{t['master_s']:.1f} s); results file set-up and finish {t.get('setup_finish_s', 0.0):.2f} s")
+
+
+def _threads(mean: float) -> str:
+    """'1 thread', '2 threads', '1.5 threads' (the mean over the run's sub-steps)."""
+    return f"{mean:.2g} thread" + ("" if mean == 1.0 else "s")
 
 
 # ------------------------------------------------------------------------------ post-processing
