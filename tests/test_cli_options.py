@@ -233,3 +233,29 @@ def test_run_refuses_a_motion_beyond_the_joint_limits_before_any_fmu(tmp_path, c
     rc = main(["run", "--out", str(tmp_path / "out"), "--set", "motion.rotations_per_half_rock=2.4"])
     _one_line_error(capsys, rc, "motion.rotations_per_half_rock = 2.4", "J6", "position limit -360.0 deg")
     assert not (tmp_path / "out").exists()
+
+
+def test_a_refused_run_starts_no_compile_and_notices_follow_stderr(tmp_path, monkeypatch):
+    """A run refused on its options starts no kernel warm-up (a cold cache compiled in the background
+    for a typo); the engines' notices go to the sys.stderr of the moment, also when main() is called
+    again in one process after the first call's stream was closed (a notebook, a test)."""
+    import io
+    import logging
+    import sys
+
+    from robomould.dem import kernel_cache
+    started = []
+    monkeypatch.setattr(kernel_cache, "start_warmup", lambda: started.append(1))
+    first = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", first)
+    assert main(["run", "--set", "motion.rocking_angle_deg", "--out", str(tmp_path / "o")]) == 2
+    assert started == [] and "expected KEY=VALUE" in first.getvalue()
+    logging.getLogger("robomould.dem").info("a notice")
+    assert "robomould: a notice" in first.getvalue()
+    first.close()
+    second = io.StringIO()
+    monkeypatch.setattr(sys, "stderr", second)
+    assert main(["run", "--set", "motion.rocking_angle_deg=1000", "--out", str(tmp_path / "o")]) == 2
+    logging.getLogger("robomould.dem").info("another notice")
+    assert started == [] and "robomould: another notice" in second.getvalue()
+    assert "Logging error" not in second.getvalue()

@@ -94,9 +94,22 @@ def _announce_engine_notices() -> None:
     """The engines' notices (e.g. that the DEM kernels are compiling, and for how long) go to
     stderr as plain lines: a command is never silent for tens of seconds."""
     import logging
+
+    class _CurrentStderr(logging.StreamHandler):
+        """Writes to the sys.stderr of the moment: main() called again in one process (a notebook, a
+        test) after stderr was replaced must not write into the stream of an earlier call."""
+
+        @property
+        def stream(self):
+            return sys.stderr
+
+        @stream.setter
+        def stream(self, value):
+            pass
+
     lg = logging.getLogger("robomould")
     if not any(getattr(h, "_robomould_cli", False) for h in lg.handlers):
-        h = logging.StreamHandler(sys.stderr)
+        h = _CurrentStderr()
         h.setFormatter(logging.Formatter("robomould: %(message)s"))
         h._robomould_cli = True
         lg.addHandler(h)

@@ -32,8 +32,6 @@ def run(args) -> int:
     from robomould.scenario.build import preflight
     from robomould.scenario.schema import Scenario
     check_threads(args.threads)
-    from robomould.dem.kernel_cache import start_warmup
-    start_warmup()  # a cold kernel cache compiles on another core while the robot and FMUs are set up
     out = check_out_dir(args.out)
     sets = parse_sets(args.set)
     if args.threads is not None:
@@ -43,6 +41,10 @@ def run(args) -> int:
         sets["powder.threads"] = args.threads
     sc = Scenario.load(args.scenario, sets)
     preflight(sc)
+    from robomould.dem.kernel_cache import start_warmup
+    # a cold kernel cache compiles on another core while the robot and FMUs are set up (after the
+    # checks: a refused command starts no compile)
+    start_warmup()
     out = run_scenario(sc, out, resume=args.resume, progress=not args.quiet, one_way=args.one_way)
     print(f"results in {out}: {written_files(Path(out))}")
     return 0

@@ -153,11 +153,16 @@ class Progress:
     The ETA is the stepping rate's: wall time per simulated second measured from the first
     reported step on (initialisation, compile included, is not a rate of anything)."""
 
-    def __init__(self, enabled: bool = True, stream=sys.stderr):
-        self.enabled, self.stream = enabled, stream
+    def __init__(self, enabled: bool = True, stream=None):
+        # None: the sys.stderr of the moment (a default argument would bind the stream of the import)
+        self.enabled, self._stream = enabled, stream
         self.t_wall0 = time.perf_counter()
         self._last = 0.0
         self._first = None  # (simulated time, wall time) of the first call
+
+    @property
+    def stream(self):
+        return sys.stderr if self._stream is None else self._stream
 
     def __call__(self, t: float, t_end: float) -> None:
         if not self.enabled:
