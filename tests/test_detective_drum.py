@@ -3,9 +3,11 @@
 and the value recovered; a null table (the nominal powder, another seed) gives no finding; bad
 tables are one-line errors; the Bond-number rule is checked against the engine's own contact laws.
 
-A reduced cell (30 mm x 6 mm, ~290 spheres) and two speeds keep it CI-sized; every simulation
-goes through one content-addressed cache shared by the module (the nominal runs and the
-candidates' design runs are made once and re-used by every table)."""
+A reduced cell (30 mm x 6 mm, ~290 spheres) and two speeds; every simulation goes through one
+content-addressed cache shared by the module (the nominal runs and the candidates' design runs are
+made once and re-used by every table).  The diagnoses on the DEM take minutes each and are marked
+slow; CI runs the same diagnoses on an analytic stand-in drum (_standin_one_speed) and the null
+table on the DEM."""
 from __future__ import annotations
 
 import json
@@ -59,10 +61,19 @@ def _diagnose(lab, table, name):
     return diagnose_drum(table, SC, out=root / name, cache=root / "cache", client=client, **KW)
 
 
-@pytest.mark.parametrize("effect", ["rolling_resistance", pytest.param("cohesion", marks=pytest.mark.slow)])
+@pytest.mark.slow
+@pytest.mark.parametrize("effect", ["rolling_resistance", "cohesion"])
 def test_concealed_effect_named_and_fitted(effect, lab):
     """Named first, or in a pair the table cannot separate (cohesion at Bond number ~2.5 raises DAOR by
-    about the same ~5 deg at 12 and 30 rpm as rolling resistance does: docs/detective.md, Limits)."""
+    about the same ~5 deg at 12 and 30 rpm as rolling resistance does: docs/detective.md, Limits).
+    Slow (3-6 min each on 2 cores): in CI the same diagnosis runs on the stand-in drum
+    (test_concealed_effect_named_and_fitted_on_a_standin_drum); the DEM drum's response to each
+    effect is checked by tests/test_drum.py, and this route on the DEM by the scorecard in
+    docs/detective.md."""
+    _check_concealed(lab, effect)
+
+
+def _check_concealed(lab, effect):
     c = DRUM_CANDIDATES[effect]
     v = _diagnose(lab, _table(lab, effect, {c.param: TRUTH[effect]}), effect)
     d = v.data
@@ -126,20 +137,25 @@ def test_the_final_cells_design_brackets_the_screens_fit_inside_the_bounds():
         assert 0.0 <= vals[0] and vals[-1] <= 0.3
 
 
+K_TOP = DRUM_CANDIDATES["cohesion"].bounds(SC, 1e-3)[1]
+
+
 def _standin_one_speed(values, powder_toml_text, radius_m, cell, protocol, rpm, seed):
     """A stand-in for drumcache.run_one_speed (same arguments and result), analytic: DAOR rises
     linearly with rolling resistance, saturates with sliding friction (12 deg (1 - exp(-mu/0.2)):
-    near its ceiling at the nominal 0.8, so friction cannot lift the angle), grows with the Froude
-    number and with the side walls (width / diameter), and scatters by 0.3 deg from run to run."""
+    near its ceiling at the nominal 0.8, so friction cannot lift the angle), rises with cohesion
+    most at low speed (8 deg k / k_top x 12 rpm / rpm), grows with the Froude number and with the
+    side walls (width / diameter), and scatters by 0.3 deg from run to run."""
     import tomllib
     pw = tomllib.loads(powder_toml_text).get("powder", {})
     mu = float(values.get("mu_pp", pw.get("mu_pp", 0.8)))
     mu_r = float(values.get("rolling_friction", pw.get("rolling_friction", 0.0)))
+    k = float(values.get("cohesion_energy_density", pw.get("cohesion_energy_density", 0.0)))
     fr = (2 * math.pi * rpm / 60) ** 2 * cell["diameter_m"] / 2 / 9.81
-    z = np.random.default_rng([int(seed), int(round(mu * 1e6)), int(round(mu_r * 1e6)), int(round(rpm * 1e4)),
-                               int(round(cell["diameter_m"] * 1e6))]).standard_normal()
-    daor = (15.0 + 12.0 * (1 - math.exp(-mu / 0.2)) + 60.0 * mu_r + 25.0 * math.sqrt(fr)
-            + 30.0 * cell["width_m"] / cell["diameter_m"] + 0.3 * z)
+    z = np.random.default_rng([int(seed), int(round(mu * 1e6)), int(round(mu_r * 1e6)), int(round(k)),
+                               int(round(rpm * 1e4)), int(round(cell["diameter_m"] * 1e6))]).standard_normal()
+    daor = (15.0 + 12.0 * (1 - math.exp(-mu / 0.2)) + 60.0 * mu_r + 8.0 * k / K_TOP * 12.0 / rpm
+            + 25.0 * math.sqrt(fr) + 30.0 * cell["width_m"] / cell["diameter_m"] + 0.3 * z)
     return {"daor_deg": daor, "daor_std_deg": 1.0, "images": int(protocol["n_snapshots"]), "cohesive_index": 1.0,
             "steady": True}
 
@@ -154,6 +170,13 @@ def standin_lab(tmp_path, monkeypatch):
     with LocalCluster(n_workers=1, threads_per_worker=2, processes=False, dashboard_address=None) as c, \
             Client(c) as client:
         yield tmp_path, client
+
+
+@pytest.mark.parametrize("effect", ["rolling_resistance", "cohesion"])
+def test_concealed_effect_named_and_fitted_on_a_standin_drum(effect, standin_lab):
+    """The diagnosis of the DEM test above (named, CI covering the truth, hold-out improved, the
+    sequential design, improved.toml) in seconds, on a drum whose response is known."""
+    _check_concealed(standin_lab, effect)
 
 
 def test_the_screening_route_on_a_standin_drum(standin_lab):
