@@ -161,7 +161,7 @@ def powder_study(tmp_path, overrides, intervals, seeds):
     from robomould.master.studies.converge import plot, study, write_table
     from robomould.master.job.run import run_scenario
     sc = Scenario.load(overrides=overrides)
-    run = functools.partial(run_scenario, fmu_dir=tmp_path / "fmus")
+    run = functools.partial(run_scenario, fmu_dir=tmp_path / "fmus", figures=False)  # as the study's own
     res = study(sc, intervals, tmp_path, seeds=seeds, run=run)
     write_table(res, tmp_path / "converge.csv")
     plot(res, tmp_path / "converge.png")
@@ -239,6 +239,10 @@ def test_tiny_powder_converges_in_the_interval_to_the_seed_noise_floor(tmp_path)
     check_servo_carries_the_powder(tmp_path / "interval_2ms", tmp_path / "one_way")
     assert (tmp_path / "converge.png").is_file()
     assert (tmp_path / "converge.csv").read_text().splitlines()[-2].startswith("noise_floor")
+    # the runs wrote every data file and no pictures (the study draws its own)
+    run = tmp_path / "interval_2ms"
+    assert {"results.h5", "powder.h5", "thickness.csv", "ring.csv", "timing.json"} <= {p.name for p in run.iterdir()}
+    assert not list(run.glob("*.png"))
 
 
 @pytest.mark.slow

@@ -196,8 +196,11 @@ class RunSummary:
 
 
 def run_scenario(scenario: Scenario, out_dir: str | Path, *, resume: bool = False, progress: bool = True,
-                 fmu_dir: str | Path | None = None, one_way: bool = False) -> Path:
+                 fmu_dir: str | Path | None = None, one_way: bool = False, figures: bool = True) -> Path:
     """Run the co-simulation of ``scenario`` into ``out_dir``; returns ``out_dir``.
+
+    ``figures`` False: no PNG pictures (a study's runs: drawing them took ~7 of a tiny run's 11 s);
+    every data file is written as with them.
 
     ``resume``: continue a killed run from ``out_dir/checkpoint.rmstate`` (same scenario
     required) to the same result as an uninterrupted run.  A refused resume (no checkpoint,
@@ -232,7 +235,7 @@ def run_scenario(scenario: Scenario, out_dir: str | Path, *, resume: bool = Fals
     wall = time.perf_counter() - t0
     timing = time_breakdown(result, wall)
     (out / "timing.json").write_text(json.dumps(timing, indent=2))
-    finish_results(scenario, out)
+    finish_results(scenario, out, figures=figures)
     if progress:
         print(format_timing(timing), file=sys.stderr)
     return out
@@ -388,8 +391,8 @@ def _threads(mean: float) -> str:
 
 
 # ------------------------------------------------------------------------------ post-processing
-def finish_results(sc: Scenario, out: Path) -> None:
-    """Wall-contact map into results.h5, thickness tables and pictures."""
+def finish_results(sc: Scenario, out: Path, figures: bool = True) -> None:
+    """Wall-contact map into results.h5, thickness tables and (``figures``) pictures."""
     import h5py
 
     from robomould.master.analysis.thickness import write_points_csv
@@ -422,7 +425,7 @@ def finish_results(sc: Scenario, out: Path) -> None:
     if cycle is not None:
         print(thermal.summary_line(cycle), file=sys.stderr)
     if sc.mould.geometry != "liner":
-        if cycle is not None:
+        if cycle is not None and figures:
             thermal.thermal_pictures(sc, out, cycle, (verts, faces), None, None)
         return  # the measurement grid is defined on the liner's cylinder
     try:
@@ -435,6 +438,8 @@ def finish_results(sc: Scenario, out: Path) -> None:
         mm = thermal.mm_columns(cycle, (verts, faces), tables, sc.mould.liner_radius_m)
         write_points_csv(out / "thickness.csv", *tables["grid"], extra=mm["grid"])
         write_points_csv(out / "ring.csv", *tables["ring"], extra=mm["ring"])
+    if not figures:
+        return
     make_pictures(sc, out, tables)
     if cycle is not None:
         grid, grid_mm = (tables["grid"][0], mm["grid"]["thickness_mm"]) if tables else (None, None)

@@ -511,7 +511,8 @@ def study(scenario: Scenario, intervals: Sequence[float], out_dir: Path, *, seed
         from robomould.master.job.run import ensure_fmus, run_scenario
         if runner is not None:
             ensure_fmus(out_dir / "fmus")  # once, here: workers building them side by side would race
-        run = functools.partial(run_scenario, fmu_dir=out_dir / "fmus")
+        # no pictures per run: the study draws its own (converge.png); every data file is written
+        run = functools.partial(run_scenario, fmu_dir=out_dir / "fmus", figures=False)
     jobs, intervals, reference, steps = _plan(scenario, intervals, reference, seeds, one_way, out_dir, fix_steps)
     todo = [j for j in jobs if not _done(*j)]
     if runner is None:
