@@ -117,7 +117,9 @@ class Forward:
             fn = self.resim_fn
             if fn is None:
                 from robomould.master.job.run import run_scenario
-                fn = lambda s, o: run_scenario(s, o, progress=False, fmu_dir=self.cache_dir / "fmus")  # noqa: E731
+                # (no pictures: a re-simulation is read for its maps, never looked at)
+                fn = lambda s, o: run_scenario(s, o, progress=False, fmu_dir=self.cache_dir / "fmus",  # noqa: E731
+                                               figures=False)
             fn(sc, d)
             wall = time.perf_counter() - t0
             self.resims += 1
