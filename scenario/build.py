@@ -175,14 +175,26 @@ def usable_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
+#: the thread budget a study's task gives its run (written by master.studies.runner.set_threads):
+#: "auto" stays within it
+TASK_THREADS_ENV = "ROBOMOULD_TASK_THREADS"
+
+
 def dem_threads(scenario) -> int:
     """numba threads for the scenario's DEM kernels: ``powder.threads``, or for "auto" the cores this
     process may use, capped at numba's thread ceiling NUMBA_NUM_THREADS -- which a study's Dask
-    worker starts with cores / workers (master.studies.runner), so concurrent runs share the cores."""
+    worker starts with cores / workers (master.studies.runner), so concurrent runs share the cores --
+    and at the task's budget TASK_THREADS_ENV where a study's task set one (a worker of a given
+    cluster has the machine's ceiling: its task's 1 thread would else become the tuner's 2)."""
+    import os
+
     import numba
     n = scenario.powder.threads
     if n == "auto":
         n = usable_cores()
+        budget = os.environ.get(TASK_THREADS_ENV, "")
+        if budget.isdigit() and int(budget) >= 1:
+            n = min(n, int(budget))
     return max(1, min(int(n), numba.config.NUMBA_NUM_THREADS))
 
 

@@ -126,7 +126,7 @@ def test_converge_set_reaches_every_run(tmp_path, monkeypatch, capsys):
     from robomould.scenario.thickness import ring_points
     seen = []
 
-    def fake_run_scenario(sc, out, progress=False, one_way=False, fmu_dir=None):
+    def fake_run_scenario(sc, out, progress=False, one_way=False, fmu_dir=None, figures=True):
         seen.append(sc)
         out.mkdir(parents=True, exist_ok=True)
         level = 10.0 + 1e2 * sc.cosim.coupling_interval_s ** 2 + 1e-3 * sc.powder.seed

@@ -99,3 +99,22 @@ def test_the_powder_sim_is_tuned_only_when_threads_are_auto(threads, tuned):
     if tuned:
         assert sim.thread_tuner.max_threads == dem_threads(sc)
     assert sum(sim.work_by_threads.values()) > 0  # the settling was stepped and booked
+
+
+def test_auto_keeps_to_a_study_tasks_thread_budget(monkeypatch):
+    """A study's task with 1 thread on a worker whose numba ceiling is the machine's (a given
+    cluster): "auto" must not tune up to 2 threads (the sweep's runs reported 2); outside a task,
+    and after it, the budget is gone."""
+    import os
+
+    from robomould.master.studies.runner import call_in_worker
+    from robomould.scenario.build import TASK_THREADS_ENV, dem_threads
+    from robomould.scenario.schema import Scenario
+    sc = Scenario()
+    assert sc.powder.threads == "auto"
+    got = call_in_worker(lambda: (dem_threads(sc), dem_threads(Scenario().with_values({"powder.threads": 2}))),
+                         threads=1)
+    assert got["ok"] and got["value"][0] == 1                      # auto within the task's budget
+    assert got["value"][1] == min(2, numba.config.NUMBA_NUM_THREADS)  # an explicit count is the user's
+    assert TASK_THREADS_ENV not in os.environ
+    assert dem_threads(sc) == min(usable_cores(), numba.config.NUMBA_NUM_THREADS)
