@@ -9,6 +9,9 @@ DemSim.fill_and_settle; fmus/powder_dem.py).
 """
 from __future__ import annotations
 
+import threading
+from contextlib import contextmanager
+
 import math
 
 import numpy as np
@@ -175,26 +178,36 @@ def usable_cores() -> int:
         return max(1, os.cpu_count() or 1)
 
 
-#: the thread budget a study's task gives its run (written by master.studies.runner.set_threads):
-#: "auto" stays within it
-TASK_THREADS_ENV = "ROBOMOULD_TASK_THREADS"
+#: the thread budget of the study task running in this thread (master.studies.runner.call_in_worker
+#: sets it for the task's duration): "auto" stays within it.  Per thread, not an environment
+#: variable: an in-process cluster runs several tasks at once in one process
+_TASK = threading.local()
+
+
+@contextmanager
+def task_threads(n: int):
+    """Within the block, this thread's runs keep powder.threads = "auto" to at most ``n`` threads."""
+    prev = getattr(_TASK, "threads", None)
+    _TASK.threads = max(1, int(n))
+    try:
+        yield
+    finally:
+        _TASK.threads = prev
 
 
 def dem_threads(scenario) -> int:
     """numba threads for the scenario's DEM kernels: ``powder.threads``, or for "auto" the cores this
     process may use, capped at numba's thread ceiling NUMBA_NUM_THREADS -- which a study's Dask
     worker starts with cores / workers (master.studies.runner), so concurrent runs share the cores --
-    and at the task's budget TASK_THREADS_ENV where a study's task set one (a worker of a given
-    cluster has the machine's ceiling: its task's 1 thread would else become the tuner's 2)."""
-    import os
-
+    and at the budget of the study task running in this thread (:func:`task_threads`; a worker of a
+    given cluster has the machine's ceiling: its task's 1 thread would else become the tuner's 2)."""
     import numba
     n = scenario.powder.threads
     if n == "auto":
         n = usable_cores()
-        budget = os.environ.get(TASK_THREADS_ENV, "")
-        if budget.isdigit() and int(budget) >= 1:
-            n = min(n, int(budget))
+        budget = getattr(_TASK, "threads", None)
+        if budget is not None:
+            n = min(n, budget)
     return max(1, min(int(n), numba.config.NUMBA_NUM_THREADS))
 
 

@@ -105,10 +105,10 @@ def test_auto_keeps_to_a_study_tasks_thread_budget(monkeypatch):
     """A study's task with 1 thread on a worker whose numba ceiling is the machine's (a given
     cluster): "auto" must not tune up to 2 threads (the sweep's runs reported 2); outside a task,
     and after it, the budget is gone."""
-    import os
+    import threading
 
     from robomould.master.studies.runner import call_in_worker
-    from robomould.scenario.build import TASK_THREADS_ENV, dem_threads
+    from robomould.scenario.build import dem_threads, task_threads
     from robomould.scenario.schema import Scenario
     sc = Scenario()
     assert sc.powder.threads == "auto"
@@ -116,5 +116,15 @@ def test_auto_keeps_to_a_study_tasks_thread_budget(monkeypatch):
                          threads=1)
     assert got["ok"] and got["value"][0] == 1                      # auto within the task's budget
     assert got["value"][1] == min(2, numba.config.NUMBA_NUM_THREADS)  # an explicit count is the user's
-    assert TASK_THREADS_ENV not in os.environ
-    assert dem_threads(sc) == min(usable_cores(), numba.config.NUMBA_NUM_THREADS)
+    full = min(usable_cores(), numba.config.NUMBA_NUM_THREADS)
+    assert dem_threads(sc) == full                                 # the budget ended with the task
+    seen = {}                                                      # and is the task's thread's alone
+
+    def other():
+        seen["other"] = dem_threads(sc)
+    with task_threads(1):
+        t = threading.Thread(target=other)
+        t.start()
+        t.join()
+        seen["here"] = dem_threads(sc)
+    assert seen == {"other": full, "here": 1}

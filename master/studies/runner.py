@@ -76,16 +76,15 @@ def resolve(fn: Callable | str) -> Callable:
 def call_in_worker(fn: Callable | str, args: tuple = (), kwargs: dict | None = None, threads: int = 1) -> dict:
     """Run ``fn(*args, **kwargs)`` with ``threads`` numba threads (see the module doc); never raises
     except for KeyboardInterrupt / SystemExit."""
-    from robomould.scenario.build import TASK_THREADS_ENV
+    from robomould.scenario.build import task_threads
     t0, c0 = time.perf_counter(), time.process_time()
     info: dict[str, Any] = {"host": platform.node(), "pid": os.getpid()}
-    before = os.environ.get(TASK_THREADS_ENV)
     try:
         drop_fmu_resource_paths()
         set_threads(threads)
         # the task's budget, which a run's powder.threads = "auto" keeps to (scenario.build.dem_threads)
-        os.environ[TASK_THREADS_ENV] = str(int(threads))
-        value = resolve(fn)(*args, **(kwargs or {}))
+        with task_threads(threads):
+            value = resolve(fn)(*args, **(kwargs or {}))
         import numba
         # cpu_s: the worker process's CPU time over the task (one task per worker process at a
         # time): the cost of the work itself, whatever else the machine was running
@@ -96,11 +95,6 @@ def call_in_worker(fn: Callable | str, args: tuple = (), kwargs: dict | None = N
             raise
         return {"ok": False, "error": f"{type(e).__name__}: {e}", "traceback": traceback.format_exc(),
                 "wall_s": time.perf_counter() - t0, **info}
-    finally:  # the budget is the task's, not the process's (a task may run in the caller's process)
-        if before is None:
-            os.environ.pop(TASK_THREADS_ENV, None)
-        else:
-            os.environ[TASK_THREADS_ENV] = before
 
 
 class Runner:
