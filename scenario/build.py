@@ -9,10 +9,9 @@ DemSim.fill_and_settle; fmus/powder_dem.py).
 """
 from __future__ import annotations
 
+import math
 import threading
 from contextlib import contextmanager
-
-import math
 
 import numpy as np
 
