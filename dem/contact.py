@@ -31,9 +31,13 @@ def hertz_history(delta, vn, vt0, vt1, vt2, en0, en1, en2, hist, h, reff, meff, 
     sq = math.sqrt(reff * delta)
     kn = 4.0 / 3.0 * yeff * sq
     kt = 8.0 * geff * sq
-    sn = 2.0 * yeff * sq
-    gn = -2.0 * SQRT_5_6 * beta * math.sqrt(sn * meff)
-    gt = -2.0 * SQRT_5_6 * beta * math.sqrt(kt * meff)
+    # gamma_n = -2 sqrt(5/6) beta sqrt(S_n m*), S_n = 2 Y* sq; gamma_t the same with k_t = 8 G* sq:
+    # both share sqrt(sq m*), and sqrt(2 Y*), sqrt(8 G*) are the same for every contact of a
+    # material pair (hoisted out of the contact loops once inlined): one square root per contact
+    # instead of two
+    sqm = math.sqrt(sq * meff)
+    gn = -2.0 * SQRT_5_6 * beta * math.sqrt(2.0 * yeff) * sqm
+    gt = -2.0 * SQRT_5_6 * beta * math.sqrt(8.0 * geff) * sqm
     fn = kn * delta - gn * vn
     if limit_force and fn < 0.0:
         fn = 0.0
@@ -49,9 +53,11 @@ def hertz_history(delta, vn, vt0, vt1, vt2, en0, en1, en2, hist, h, reff, meff, 
     ft0 = -kt * s0
     ft1 = -kt * s1
     ft2 = -kt * s2
-    shr = math.sqrt(s0 * s0 + s1 * s1 + s2 * s2)
+    shr2 = s0 * s0 + s1 * s1 + s2 * s2
     fmax = mu * abs(fn)
-    if kt * shr > fmax:
+    # Coulomb test kt |s| > mu |Fn| on the squares (both sides >= 0): the root only when slipping
+    if kt * kt * shr2 > fmax * fmax:
+        shr = math.sqrt(shr2)
         if shr != 0.0:
             ratio = fmax / (kt * shr)
             ft0 *= ratio

@@ -131,9 +131,12 @@ def compute_forces(x, v, om, radius, mass, pstart, pj, phist, wstart, wtri, whis
                 vt0 = vr0 - vn * e0 - (w1 * e2 - w2 * e1)
                 vt1 = vr1 - vn * e1 - (w2 * e0 - w0 * e2)
                 vt2 = vr2 - vn * e2 - (w0 * e1 - w1 * e0)
-                reff = ri * rj / rs
                 mj = mass[j]
-                meff = mi * mj / (mi + mj)
+                # R* = ri rj / (ri + rj), m* = mi mj / (mi + mj) over one common denominator: one
+                # division per contact instead of two
+                inv = 1.0 / (rs * (mi + mj))
+                reff = ri * rj * (mi + mj) * inv
+                meff = mi * mj * rs * inv
                 if pstamp[k] < npass - 1:  # apart at some pass since its last contact: reset
                     for h in range(6):
                         phist[k, h] = 0.0
@@ -358,12 +361,16 @@ def kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, kick, drift, x_
                 f0 = f[i, 0]; f1 = f[i, 1]; f2 = f[i, 2]
                 t0 = tq[i, 0]; t1 = tq[i, 1]; t2 = tq[i, 2]
             ii = inertia[i]
-            s0 = v[i, 0] + sync * f0 / m; s1 = v[i, 1] + sync * f1 / m; s2 = v[i, 2] + sync * f2 / m
-            w0 = om[i, 0] + sync * t0 / ii; w1 = om[i, 1] + sync * t1 / ii; w2 = om[i, 2] + sync * t2 / ii
+            # accelerations a = F/m, alpha = T/I from two reciprocals per particle (twelve divisions
+            # were ~10 % of a sub-step: this kernel has no fastmath licence to do it itself)
+            a0 = f0 * (1.0 / m); a1 = f1 * (1.0 / m); a2 = f2 * (1.0 / m)
+            b0 = t0 * (1.0 / ii); b1 = t1 * (1.0 / ii); b2 = t2 * (1.0 / ii)
+            s0 = v[i, 0] + sync * a0; s1 = v[i, 1] + sync * a1; s2 = v[i, 2] + sync * a2
+            w0 = om[i, 0] + sync * b0; w1 = om[i, 1] + sync * b1; w2 = om[i, 2] + sync * b2
             kb += 0.5 * (m * (s0 * s0 + s1 * s1 + s2 * s2) + ii * (w0 * w0 + w1 * w1 + w2 * w2))
-            v0 = v[i, 0] + kick * f0 / m; v1 = v[i, 1] + kick * f1 / m; v2 = v[i, 2] + kick * f2 / m
+            v0 = v[i, 0] + kick * a0; v1 = v[i, 1] + kick * a1; v2 = v[i, 2] + kick * a2
             v[i, 0] = v0; v[i, 1] = v1; v[i, 2] = v2
-            om[i, 0] += kick * t0 / ii; om[i, 1] += kick * t1 / ii; om[i, 2] += kick * t2 / ii
+            om[i, 0] += kick * b0; om[i, 1] += kick * b1; om[i, 2] += kick * b2
             x0 = x[i, 0] + drift * v0; x1 = x[i, 1] + drift * v1; x2 = x[i, 2] + drift * v2
             x[i, 0] = x0; x[i, 1] = x1; x[i, 2] = x2
             r0 = x_ref[i, 0]; r1 = x_ref[i, 1]; r2 = x_ref[i, 2]
