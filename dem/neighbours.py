@@ -181,6 +181,26 @@ def _row_sort_transfer(i, start, nbj, hist, old_start, old_j, old_hist, has_old)
                     hist[p, h] = old_hist[q, h]
 
 
+@njit(cache=True)
+def _cells_of_boxes(i0, i1, d, tris):
+    """Every (cell, triangle) pair of the cell boxes i0[k]..i1[k] (inclusive, per axis) of
+    triangle tris[k] in a grid of d cells per axis, cell = (gz d1 + gy) d0 + gx: (cells, owners)."""
+    m = 0
+    for k in range(tris.shape[0]):
+        m += (i1[k, 0] - i0[k, 0] + 1) * (i1[k, 1] - i0[k, 1] + 1) * (i1[k, 2] - i0[k, 2] + 1)
+    cells = np.empty(m, dtype=np.int64)
+    owners = np.empty(m, dtype=np.int64)
+    q = 0
+    for k in range(tris.shape[0]):
+        for gx in range(i0[k, 0], i1[k, 0] + 1):
+            for gy in range(i0[k, 1], i1[k, 1] + 1):
+                for gz in range(i0[k, 2], i1[k, 2] + 1):
+                    cells[q] = (gz * d[1] + gy) * d[0] + gx
+                    owners[q] = tris[k]
+                    q += 1
+    return cells, owners
+
+
 def build_triangle_bins(verts, tri_v, tri_wall, n_walls, margin, tri_n):
     """Static bins per wall in its frame M: each triangle listed in every cell its AABB
     (inflated by ``margin`` = r_max + skin) overlaps.  Returns flat arrays for the kernels;
@@ -206,15 +226,7 @@ def build_triangle_bins(verts, tri_v, tri_wall, n_walls, margin, tri_n):
         origin[w], csize[w], dims[w] = lo, cs, d
         i0 = np.clip(np.floor((tlo - lo) / cs).astype(np.int64), 0, d - 1)
         i1 = np.clip(np.floor((thi - lo) / cs).astype(np.int64), 0, d - 1)
-        cells, owners = [], []
-        for k in range(len(tris)):
-            gx, gy, gz = np.meshgrid(np.arange(i0[k, 0], i1[k, 0] + 1), np.arange(i0[k, 1], i1[k, 1] + 1),
-                                     np.arange(i0[k, 2], i1[k, 2] + 1), indexing="ij")
-            c = ((gz * d[1] + gy) * d[0] + gx).ravel()
-            cells.append(c)
-            owners.append(np.full(c.size, tris[k]))
-        cells = np.concatenate(cells) if cells else np.zeros(0, np.int64)
-        owners = np.concatenate(owners) if owners else np.zeros(0, np.int64)
+        cells, owners = _cells_of_boxes(i0, i1, d, tris.astype(np.int64))
         order = np.lexsort((owners, cells))
         ncell = int(np.prod(d))
         st = np.zeros(ncell + 1, dtype=np.int64)
