@@ -526,9 +526,13 @@ def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass,
     n_sub = poses.shape[0]
     n = x.shape[0]
     ipass = npass[0]  # force passes since the pair list's build (compute_forces' lazy history resets)
+    # kick_drift's from_buf as runtime booleans: a constant True or False at a call site is typed as a
+    # literal, and numba compiled the parallel kick_drift once per literal besides the plain bool of
+    # the Python callers (three specialisations of the same machine code on every cold install)
+    summed = n_sub >= 0  # (always True)
     if first_kick:
         kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, 0.5 * dt, dt, x_ref, poses[0], xref_m, disp,
-                   False, 0.0)
+                   not summed, 0.0)
     for k in range(k0, n_sub):
         pk = poses[k]
         if n > 0 and (check_first or k > k0):
@@ -558,10 +562,10 @@ def run_steps(k0, check_first, first_kick, poses, x, v, om, f, tq, radius, mass,
             npw += ncnt[c, 1]
         if k == n_sub - 1:
             ke = kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, 0.5 * dt, 0.0, x_ref, pk, xref_m,
-                            disp, True, 0.5 * dt)
+                            disp, summed, 0.5 * dt)
         else:
             ke = kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, dt, dt, x_ref, poses[k + 1],
-                            xref_m, disp, True, 0.5 * dt)
+                            xref_m, disp, summed, 0.5 * dt)
         wins[0] += ke
         wins[1] += npp
         wins[2] += npw

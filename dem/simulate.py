@@ -388,7 +388,7 @@ class DemSim:
         st = self.state
         self._forces(st.wall_pose, self.dt, st.phist.copy(), st.whist.copy())
         kick_drift(st.x, st.v, st.omega, st.force, st.torque, st.mass, st.inertia, self._fbuf, self._tbuf,
-                   self._g, 0.0, 0.0, st.x_ref, st.wall_pose, self._xref_m, self._disp, True)
+                   self._g, 0.0, 0.0, st.x_ref, st.wall_pose, self._xref_m, self._disp, True, 0.0)
         reduce_walls(self._wbuf, self._fimp, self._fflag, 0.0, np.zeros(self.n_faces), np.zeros(self.n_faces),
                      self._wrench_step)
         st.wall_wrench = self._wrench_step[:len(self.walls)].copy()

@@ -42,7 +42,7 @@ def test_kernels_match_reference():
     from robomould.dem.kernels import frame_coords, kick_drift, reduce_walls
     st = sim.state
     kick_drift(st.x, st.v, st.omega, st.force, st.torque, st.mass, st.inertia, sim._fbuf, sim._tbuf,
-               np.zeros(3), 0.0, 0.0, st.x_ref, poses, frame_coords(st.x_ref, poses), sim._disp, True)
+               np.zeros(3), 0.0, 0.0, st.x_ref, poses, frame_coords(st.x_ref, poses), sim._disp, True, 0.0)
     w = np.zeros((2, 6))
     reduce_walls(sim._wbuf, sim._fimp, sim._fflag, dt, np.zeros(sim.n_faces), np.zeros(sim.n_faces), w)
     F, T, nph, nwh, wrench = reference_forces(p, s0, [box, cube], poses, ph, wh, dt)
@@ -57,3 +57,20 @@ def test_kernels_match_reference():
     for (i, t), h in nwh.items():
         k = st.wstart[i] + np.searchsorted(st.wtri[st.wstart[i]:st.wstart[i + 1]], t)
         assert np.allclose(st.whist[k], h, rtol=1e-9, atol=1e-15)
+
+
+def test_kick_drift_has_one_specialisation_for_every_caller():
+    """run_steps and DemSim call the parallel kick_drift with the same argument types: a constant
+    True/False at a call site is typed as a literal and compiled apart (three compiles of one kernel
+    on every cold install, ~10 s of the first run's wait), so the flags are passed as runtime bools.
+    What was compiled is read from numba's cache index of kick_drift, which DemSim's warm-up filled
+    for the current sources (a kernel loaded from the cache does not show its callees' signatures
+    in their dispatchers)."""
+    from robomould.dem.kernels import kick_drift
+    sim = DemSim(DemParams.from_material(), [MeshWall(box_mesh([0.1, 0.1, 0.1]), name="box")])
+    sim.fill(n=20, seed=1)
+    sim.advance(n_steps=5)
+    sim._initial_forces()
+    index = kick_drift._cache._cache_file._load_index()  # {(signature, target, ...): file}
+    tails = {tuple(str(t) for t in key[0][-2:]) for key in index}
+    assert tails == {("bool", "float64")}, tails

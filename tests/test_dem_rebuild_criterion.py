@@ -169,7 +169,7 @@ def test_kick_drift_measures_displacements_in_the_walls_frame():
         disp = np.zeros((st.n, 4))
         kick_drift(x, st.v.copy(), st.omega.copy(), st.force.copy(), st.torque.copy(), st.mass, st.inertia,
                    sim._fbuf, sim._tbuf, np.zeros(3), 0.0, 0.0, st.x_ref, pose[None],
-                   frame_coords(st.x_ref, st.wall_pose_ref), disp, False)
+                   frame_coords(st.x_ref, st.wall_pose_ref), disp, False, 0.0)
         assert np.abs(disp[:, :3] - shift_m).max() < 1e-15
         assert np.linalg.norm(x - st.x_ref, axis=1).min() > 0.05  # far in the world
         assert not lists_stale(disp, SKIN ** 2)
