@@ -57,12 +57,6 @@ def _winding_and_distance(pts, verts, tri_v):
     return wind, dist
 
 
-#: the first block of lattice sites tested by place_particles: this many per particle wanted, at
-#: least BLOCK_MIN_SITES (each further block twice the last)
-BLOCK_PER_PARTICLE = 2
-BLOCK_MIN_SITES = 1024
-
-
 def _rotation(pose_row):
     return pose_row[3:12].reshape(3, 3), pose_row[:3]
 
@@ -109,34 +103,20 @@ def place_particles(sim, mass=None, n=None, fill_fraction=None, wall=0, seed=Non
     hi = w.vertices.max(axis=0)
     axes = [np.arange(lo[d] + 0.5 * pitch, hi[d], pitch) for d in range(3)]
     sites = np.stack(np.meshgrid(*axes, indexing="ij"), axis=-1).reshape(-1, 3)
-    R, pw = _rotation(sim.state.wall_pose[wall])
-    g = np.asarray(p.gravity, dtype=float)
-    gm = R.T @ g if np.linalg.norm(g) > 0 else np.array([0.0, 0.0, -1.0])
-    # the lowest sites along gravity first (a stable sort: equal depths keep the lattice order), then
-    # tested against the mesh in blocks from the bottom up until `count` lie inside with clearance:
-    # the same sites in the same order as testing every lattice site and sorting the survivors
-    # (filtering keeps a stable order), at the cost of the sites needed -- the test is
-    # O(sites x faces), and the bounding box of a liner holds several times the bed's sites
-    depth = sites[:, 0] * gm[0] + sites[:, 1] * gm[1] + sites[:, 2] * gm[2]  # larger = lower (per row)
-    sites = sites[np.argsort(-depth, kind="stable")]
-    inside = []
-    found = 0
-    start = 0
-    block = max(BLOCK_PER_PARTICLE * count, BLOCK_MIN_SITES)
-    while start < len(sites) and found < count:
-        part = np.ascontiguousarray(sites[start:start + block])
-        wind, dist = _winding_and_distance(part, w.vertices, w.faces)
-        part = part[(np.abs(wind) > 0.5) & (dist >= 1.02 * rmax + math.sqrt(3.0) * j)]
-        inside.append(part)
-        found += len(part)
-        start += block
-        block *= 2
-    sites = np.concatenate(inside) if inside else sites[:0]
-    if len(sites) < count:  # (every site was tested: len(sites) is the lattice's capacity)
+    if len(sites):
+        wind, dist = _winding_and_distance(np.ascontiguousarray(sites), w.vertices, w.faces)
+        keep = (np.abs(wind) > 0.5) & (dist >= 1.02 * rmax + math.sqrt(3.0) * j)
+        sites = sites[keep]
+    if len(sites) < count:
         raise DemInputError(f"fill: {count} particles of radius up to {rmax:.4g} m cannot fit in wall "
                             f"{w.name!r}: the lattice holds {len(sites)} (container volume {vol:.4g} m^3); "
                             "reduce the powder mass or the particle radius")
-    sites = sites[:count] + rng.uniform(-j, j, size=(count, 3))
+    R, pw = _rotation(sim.state.wall_pose[wall])
+    g = np.asarray(p.gravity, dtype=float)
+    gm = R.T @ g if np.linalg.norm(g) > 0 else np.array([0.0, 0.0, -1.0])
+    depth = sites @ gm  # larger = lower
+    order = np.argsort(-depth, kind="stable")
+    sites = sites[order[:count]] + rng.uniform(-j, j, size=(count, 3))
     x = sites @ R.T + pw
     st = DemState.from_particles(x, radii, p.density, wall_pose=sim.state.wall_pose.copy(),
                                  n_faces=sim.n_faces, seed=seed)
