@@ -363,8 +363,10 @@ def kick_drift(x, v, om, f, tq, mass, inertia, fbuf, tbuf, gvec, kick, drift, x_
             ii = inertia[i]
             # accelerations a = F/m, alpha = T/I from two reciprocals per particle (twelve divisions
             # were ~10 % of a sub-step: this kernel has no fastmath licence to do it itself)
-            a0 = f0 * (1.0 / m); a1 = f1 * (1.0 / m); a2 = f2 * (1.0 / m)
-            b0 = t0 * (1.0 / ii); b1 = t1 * (1.0 / ii); b2 = t2 * (1.0 / ii)
+            im = 1.0 / m
+            iin = 1.0 / ii
+            a0 = f0 * im; a1 = f1 * im; a2 = f2 * im
+            b0 = t0 * iin; b1 = t1 * iin; b2 = t2 * iin
             s0 = v[i, 0] + sync * a0; s1 = v[i, 1] + sync * a1; s2 = v[i, 2] + sync * a2
             w0 = om[i, 0] + sync * b0; w1 = om[i, 1] + sync * b1; w2 = om[i, 2] + sync * b2
             kb += 0.5 * (m * (s0 * s0 + s1 * s1 + s2 * s2) + ii * (w0 * w0 + w1 * w1 + w2 * w2))
